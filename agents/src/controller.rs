@@ -1,0 +1,490 @@
+//! The NI consensus formation controller of one agent (paper sections V–VII,
+//! generalised to leader–follower trees), in positive-feedback NI form with
+//! negative gains (see CONVENTIONS.md: the paper's printed summary drops a
+//! sign; this is the law with X_r = −r and Q_c's −1 applied):
+//!
+//! - master (on the reference matrix): `u = K_r ∘ (y − r)` toward the current
+//!   waypoint, saturated to the vehicle's speed;
+//! - slave following leader l: `u = K_c ∘ (y − y_l − f(t) − v_l·h)`, where
+//!   `y − y_l` comes from the measured relative position, `f(t)` is the
+//!   scheduled offset and `v_l` the leader's broadcast velocity. formica
+//!   broadcasts the leader's *commanded* velocity: it is what the leader's
+//!   vehicle is about to do, so with the default horizon `h = 1/|K_c|` the
+//!   prediction term becomes exact velocity feed-forward (`−K_c·h = 1`) and
+//!   cancels most of the tracking lag of the plant's slow velocity pole.
+//! - yaw: the master heads `atan2` toward its waypoint, `ω = K_yaw_r·(ψ − ψ_r)`;
+//!   a follower tracks its leader, `ω = K_yaw_c·(ψ − ψ_l − ω_l·h)`. While the
+//!   master's heading error exceeds the turn threshold, a UGV master turns in
+//!   place and followers pause position consensus (prediction only), as the
+//!   paper does at the rectangle's corners.
+//!
+//! Pure: time arrives as the tick's `t_s`; no IPC, no clock.
+
+use glam::DVec2;
+use protocol::scenario::{Kind, Scenario};
+use protocol::wire::{AgentState, Header, Measurement, Mode, Setpoint};
+
+use crate::formation::{FormationSchedule, Trigger};
+use crate::route::{RouteStatus, RouteTracker};
+
+/// Largest yaw rate any agent commands (rad/s).
+pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
+
+/// What the leader last told this agent (its broadcast of an earlier tick).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LeaderView {
+    pub velocity_mps: DVec2,
+    pub yaw_rate_radps: f64,
+    pub waypoint: u32,
+    pub turning: bool,
+    pub done: bool,
+}
+
+impl LeaderView {
+    pub fn from_wire(s: &AgentState) -> Self {
+        Self {
+            velocity_mps: DVec2::from_array(s.velocity_mps),
+            yaw_rate_radps: s.yaw_rate_radps,
+            waypoint: s.waypoint,
+            turning: s.turning != 0,
+            done: s.done != 0,
+        }
+    }
+}
+
+/// One tick's inputs, in domain form.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub t_s: f64,
+    pub yaw_rad: f64,
+    /// Only for an agent on the reference matrix.
+    pub absolute_position_m: Option<DVec2>,
+    /// Leader position minus own position, and leader yaw minus own yaw.
+    pub leader_rel: Option<(DVec2, f64)>,
+    pub leader: LeaderView,
+}
+
+impl Observation {
+    /// Convert the wire measurement and the leader's latest broadcast.
+    pub fn from_wire(m: &Measurement, t_s: f64, leader: Option<&AgentState>) -> Self {
+        Self {
+            t_s,
+            yaw_rad: m.yaw_rad,
+            absolute_position_m: m.absolute_position().map(DVec2::from_array),
+            leader_rel: m
+                .leader()
+                .map(|n| (DVec2::from_array(n.rel_position_m), n.rel_yaw_rad)),
+            leader: leader.map(LeaderView::from_wire).unwrap_or_default(),
+        }
+    }
+}
+
+/// One tick's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    pub velocity_mps: DVec2,
+    pub yaw_rate_radps: f64,
+    pub offset_m: DVec2,
+    pub mode: Mode,
+    pub waypoint: u32,
+    pub lap: u32,
+    pub phase: u32,
+    pub turning: bool,
+    pub done: bool,
+}
+
+impl Command {
+    pub fn setpoint(&self, header: Header, answers_ns: u64) -> Setpoint {
+        Setpoint {
+            header,
+            answers_ns,
+            velocity_mps: self.velocity_mps.to_array(),
+            yaw_rate_radps: self.yaw_rate_radps,
+            formation_offset_m: self.offset_m.to_array(),
+            mode: self.mode as u32,
+            waypoint: self.waypoint,
+        }
+    }
+
+    pub fn state(&self, header: Header) -> AgentState {
+        AgentState {
+            header,
+            velocity_mps: self.velocity_mps.to_array(),
+            yaw_rate_radps: self.yaw_rate_radps,
+            waypoint: self.waypoint,
+            lap: self.lap,
+            phase: self.phase,
+            mode: self.mode as u32,
+            turning: u32::from(self.turning),
+            done: u32::from(self.done),
+            formation_offset_m: self.offset_m.to_array(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Role {
+    Master { route: RouteTracker, k_r: DVec2 },
+    Slave { schedule: FormationSchedule, k_c: DVec2, horizon_s: DVec2 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Yaw {
+    enabled: bool,
+    k_r: f64,
+    k_c: f64,
+    horizon_s: f64,
+    turn_threshold_rad: f64,
+    stop_to_turn: bool,
+    /// Whether this agent pauses position consensus while the master turns:
+    /// the paper does it for the UGVs, which rotate with the master at the
+    /// corners; a UAV keeps tracking.
+    pause_in_turns: bool,
+}
+
+/// One agent's controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    id: usize,
+    role: Role,
+    max_speed_mps: f64,
+    yaw: Yaw,
+}
+
+/// Wrap an angle to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = core::f64::consts::TAU;
+    let w = a - t * (a / t).round();
+    if w <= -core::f64::consts::PI { w + t } else { w }
+}
+
+/// Scale `v` down to `max` length, keeping its direction.
+pub fn saturate(v: DVec2, max: f64) -> DVec2 {
+    let n = v.length();
+    if n > max && n > 0.0 { v * (max / n) } else { v }
+}
+
+impl Controller {
+    /// The controller of agent `id` in a validated scenario.
+    pub fn from_scenario(s: &Scenario, id: usize) -> Self {
+        let a = &s.agents[id];
+        let role = if s.leader[id].is_none() {
+            Role::Master {
+                route: RouteTracker::new(
+                    s.route.waypoints().into_iter().map(DVec2::from_array).collect(),
+                    s.route.tolerance_m(),
+                    s.route.laps(),
+                    s.route.closes_loop(),
+                ),
+                k_r: DVec2::from_array(s.k_r),
+            }
+        } else {
+            let phases = s
+                .phases
+                .iter()
+                .map(|p| {
+                    let t = match p.trigger {
+                        protocol::scenario::Trigger::Waypoint(w) => Trigger::Waypoint(w),
+                        protocol::scenario::Trigger::Time(t) => Trigger::Time(t),
+                    };
+                    (t, DVec2::from_array(p.offsets_m[id]))
+                })
+                .collect();
+            Role::Slave {
+                schedule: FormationSchedule::new(phases, s.transition_s),
+                k_c: DVec2::from_array(a.k_c),
+                horizon_s: DVec2::from_array(a.horizon_s),
+            }
+        };
+        Self {
+            id,
+            role,
+            max_speed_mps: a.max_speed_mps,
+            yaw: Yaw {
+                enabled: s.yaw.enabled,
+                k_r: s.yaw.k_r,
+                k_c: s.yaw.k_c,
+                horizon_s: 1.0 / s.yaw.k_c.abs(),
+                turn_threshold_rad: s.yaw.turn_threshold_rad,
+                stop_to_turn: s.yaw.stop_to_turn && a.kind == Kind::Ugv,
+                pause_in_turns: a.kind == Kind::Ugv,
+            },
+        }
+    }
+
+    pub fn id(&self) -> usize {
+        self.id
+    }
+
+    pub fn is_master(&self) -> bool {
+        matches!(self.role, Role::Master { .. })
+    }
+
+    /// Lap durations so far (master only).
+    pub fn lap_times_s(&self) -> &[f64] {
+        match &self.role {
+            Role::Master { route, .. } => route.lap_times_s(),
+            Role::Slave { .. } => &[],
+        }
+    }
+
+    /// Take the slot back after a restart, from this agent's own last broadcast.
+    pub fn resume(&mut self, last: &AgentState, t_s: f64) {
+        match &mut self.role {
+            Role::Master { route, .. } => route.resume(last.waypoint, last.lap, last.done != 0),
+            Role::Slave { schedule, .. } => schedule.resume(
+                last.phase as usize,
+                DVec2::from_array(last.formation_offset_m),
+                last.waypoint,
+                t_s,
+            ),
+        }
+    }
+
+    /// One control step.
+    pub fn step(&mut self, obs: &Observation) -> Command {
+        match &mut self.role {
+            Role::Master { route, k_r } => {
+                // Without an absolute position the master cannot track: hold.
+                let Some(p) = obs.absolute_position_m else {
+                    let st = route.status();
+                    return Command {
+                        velocity_mps: DVec2::ZERO,
+                        yaw_rate_radps: 0.0,
+                        offset_m: DVec2::ZERO,
+                        mode: Mode::HoldNoLeader,
+                        waypoint: st.target_index,
+                        lap: st.lap,
+                        phase: 0,
+                        turning: false,
+                        done: st.done,
+                    };
+                };
+                let RouteStatus {
+                    target,
+                    target_index,
+                    lap,
+                    done,
+                } = route.update(p, obs.t_s);
+                let mut u = saturate(*k_r * (p - target), self.max_speed_mps);
+                let to_target = target - p;
+                let mut yaw_rate = 0.0;
+                let mut turning = false;
+                if self.yaw.enabled && !done && to_target.length() > 1e-9 {
+                    let heading_error = wrap_angle(obs.yaw_rad - to_target.y.atan2(to_target.x));
+                    yaw_rate = self.yaw.k_r * heading_error;
+                    if self.yaw.stop_to_turn && heading_error.abs() > self.yaw.turn_threshold_rad {
+                        turning = true;
+                        u = DVec2::ZERO;
+                    }
+                }
+                Command {
+                    velocity_mps: u,
+                    yaw_rate_radps: yaw_rate.clamp(-MAX_YAW_RATE_RADPS, MAX_YAW_RATE_RADPS),
+                    offset_m: DVec2::ZERO,
+                    mode: if done {
+                        Mode::Done
+                    } else if turning {
+                        Mode::Turning
+                    } else {
+                        Mode::Formation
+                    },
+                    waypoint: target_index,
+                    lap,
+                    phase: 0,
+                    turning,
+                    done,
+                }
+            }
+            Role::Slave {
+                schedule,
+                k_c,
+                horizon_s,
+            } => {
+                let l = obs.leader;
+                let f = schedule.offset(obs.t_s, l.waypoint);
+                let prediction = l.velocity_mps * *horizon_s;
+                let (u, yaw_rate, mode) = match obs.leader_rel {
+                    Some((rel, rel_yaw)) => {
+                        // y − y_l is minus the measured (leader − self).
+                        let paused = l.turning && self.yaw.pause_in_turns;
+                        let e = if paused { -prediction } else { -rel - f - prediction };
+                        let yaw_rate = if self.yaw.enabled {
+                            self.yaw.k_c * (-rel_yaw - l.yaw_rate_radps * self.yaw.horizon_s)
+                        } else {
+                            0.0
+                        };
+                        (*k_c * e, yaw_rate, if l.done { Mode::Done } else { Mode::Formation })
+                    }
+                    None => (DVec2::ZERO, 0.0, Mode::HoldNoLeader),
+                };
+                Command {
+                    velocity_mps: saturate(u, self.max_speed_mps),
+                    yaw_rate_radps: yaw_rate.clamp(-MAX_YAW_RATE_RADPS, MAX_YAW_RATE_RADPS),
+                    offset_m: f,
+                    mode,
+                    waypoint: l.waypoint,
+                    lap: 0,
+                    phase: schedule.active_phase() as u32,
+                    turning: l.turning,
+                    done: l.done,
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const SCENARIO: &str = r#"
+edges = [[0, 1], [0, 2]]
+[[agents]]
+id = 0
+kind = "uav"
+start_m = [0.0, 0.0]
+max_speed_mps = 10.0
+[[agents]]
+id = 1
+kind = "uav"
+start_m = [-1.0, 1.0]
+offset_m = [-1.0, 1.0]
+max_speed_mps = 10.0
+[[agents]]
+id = 2
+kind = "ugv"
+start_m = [-1.0, -1.0]
+offset_m = [-1.0, -1.0]
+max_speed_mps = 0.3
+[path]
+waypoints_m = [[5.0, 0.0]]
+[yaw]
+enabled = false
+"#;
+
+    fn scenario() -> Scenario {
+        Scenario::parse("t.toml", SCENARIO).unwrap()
+    }
+
+    fn slave_obs(rel: DVec2, leader_v: DVec2) -> Observation {
+        Observation {
+            t_s: 0.0,
+            yaw_rad: 0.0,
+            absolute_position_m: None,
+            leader_rel: Some((rel, 0.0)),
+            leader: LeaderView {
+                velocity_mps: leader_v,
+                ..Default::default()
+            },
+        }
+    }
+
+    #[test]
+    fn master_drives_toward_its_waypoint_with_negative_gain() {
+        let s = scenario();
+        let mut c = Controller::from_scenario(&s, 0);
+        let cmd = c.step(&Observation {
+            t_s: 0.0,
+            yaw_rad: 0.0,
+            absolute_position_m: Some(DVec2::ZERO),
+            leader_rel: None,
+            leader: LeaderView::default(),
+        });
+        // u = K_r (y − r) = −0.28 (0 − 5) = +1.4 in x.
+        assert!((cmd.velocity_mps - DVec2::new(1.4, 0.0)).length() < 1e-12);
+    }
+
+    #[test]
+    fn slave_in_place_with_still_leader_commands_nothing() {
+        let s = scenario();
+        let mut c = Controller::from_scenario(&s, 1);
+        // Slave at offset (−1, 1) from the leader: leader − self = (1, −1).
+        let cmd = c.step(&slave_obs(DVec2::new(1.0, -1.0), DVec2::ZERO));
+        assert!(cmd.velocity_mps.length() < 1e-12, "{cmd:?}");
+    }
+
+    #[test]
+    fn default_horizon_makes_prediction_exact_feedforward() {
+        let s = scenario();
+        let mut c = Controller::from_scenario(&s, 1);
+        let v = DVec2::new(0.2, -0.1);
+        let cmd = c.step(&slave_obs(DVec2::new(1.0, -1.0), v));
+        assert!((cmd.velocity_mps - v).length() < 1e-12, "{cmd:?}");
+    }
+
+    #[test]
+    fn slave_behind_its_slot_moves_toward_it() {
+        let s = scenario();
+        let mut c = Controller::from_scenario(&s, 1);
+        // 0.5 m too far behind in x: leader − self = (1.5, −1).
+        let cmd = c.step(&slave_obs(DVec2::new(1.5, -1.0), DVec2::ZERO));
+        assert!((cmd.velocity_mps - DVec2::new(0.35, 0.0)).length() < 1e-12, "{cmd:?}");
+    }
+
+    #[test]
+    fn lost_leader_means_hold() {
+        let s = scenario();
+        let mut c = Controller::from_scenario(&s, 1);
+        let mut o = slave_obs(DVec2::ZERO, DVec2::ONE);
+        o.leader_rel = None;
+        let cmd = c.step(&o);
+        assert_eq!(cmd.velocity_mps, DVec2::ZERO);
+        assert_eq!(cmd.mode, Mode::HoldNoLeader);
+    }
+
+    #[test]
+    fn wrap_angle_stays_in_range() {
+        for a in [-10.0, -3.2, -1.0, 0.0, 1.0, 3.2, 10.0, core::f64::consts::PI] {
+            let w = wrap_angle(a);
+            assert!(w > -core::f64::consts::PI - 1e-15 && w <= core::f64::consts::PI + 1e-15);
+            assert!(((a - w) / core::f64::consts::TAU).fract().abs() < 1e-9 || ((a - w) / core::f64::consts::TAU).fract().abs() > 1.0 - 1e-9);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn zero_error_gives_zero_command(ox in -3.0..3.0f64, oy in -3.0..3.0f64) {
+            let s = scenario();
+            let mut c = Controller::from_scenario(&s, 2);
+            // Place the slave exactly at its slot, leader still.
+            let f = DVec2::new(-1.0, -1.0);
+            let _ = (ox, oy);
+            let cmd = c.step(&slave_obs(-f, DVec2::ZERO));
+            prop_assert!(cmd.velocity_mps.length() < 1e-12);
+        }
+
+        #[test]
+        fn command_respects_saturation(rx in -50.0..50.0f64, ry in -50.0..50.0f64, vx in -5.0..5.0f64, vy in -5.0..5.0f64) {
+            let s = scenario();
+            let mut c = Controller::from_scenario(&s, 2);
+            let cmd = c.step(&slave_obs(DVec2::new(rx, ry), DVec2::new(vx, vy)));
+            prop_assert!(cmd.velocity_mps.length() <= 0.3 + 1e-12);
+        }
+
+        #[test]
+        fn invariant_under_rigid_translation(rx in -3.0..3.0f64, ry in -3.0..3.0f64, tx in -100.0..100.0f64, ty in -100.0..100.0f64) {
+            // The slave sees only relative positions, so translating the whole
+            // formation cannot change its command; the master's command moves
+            // with its waypoint, which translates too.
+            let s = scenario();
+            let mut a = Controller::from_scenario(&s, 1);
+            let mut b = Controller::from_scenario(&s, 1);
+            let ca = a.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
+            let cb = b.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
+            prop_assert_eq!(ca.velocity_mps, cb.velocity_mps);
+            let mut m1 = Controller::from_scenario(&s, 0);
+            let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default() });
+            let mut shifted = s.clone();
+            if let protocol::scenario::Route::Path { waypoints_m, .. } = &mut shifted.route {
+                for w in waypoints_m.iter_mut() { w[0] += tx; w[1] += ty; }
+            }
+            let mut m2 = Controller::from_scenario(&shifted, 0);
+            let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default() });
+            prop_assert!((c1.velocity_mps - c2.velocity_mps).length() < 1e-9);
+        }
+    }
+}

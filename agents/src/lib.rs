@@ -1,0 +1,12 @@
+//! An agent: the NI consensus formation controller of one robot.
+//!
+//! - [`controller`]: the control law (master tracking, slave consensus with
+//!   next-position prediction, yaw consensus) — pure math, no IPC, no clock;
+//! - [`formation`]: the time-varying formation schedule and its transitions;
+//! - [`route`]: the master's waypoints, laps and goal;
+//! - [`process`]: the `formica agent` process — opens the services, waits on
+//!   the WaitSet, converts wire ⇄ domain and calls the controller.
+pub mod controller;
+pub mod formation;
+pub mod route;
+pub mod process;

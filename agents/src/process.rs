@@ -1,0 +1,141 @@
+//! The `formica agent --id I` process: one robot's controller.
+//!
+//! Loop: wait on the WaitSet for the plant's wake-up; take the newest
+//! measurement; read the leader's broadcast of an *earlier* tick (in lockstep
+//! the leader's tick k−1 broadcast is always there when tick k starts, so
+//! this is deterministic, and it is the one-tick communication delay a real
+//! radio link has); step the controller; broadcast own state, then the set
+//! point, and wake the plant.
+//!
+//! On start it reads its own last broadcast back from the service's history
+//! and resumes from it (waypoint, phase, lap): a restarted agent gets its
+//! slot back from the bus, not from a file.
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use protocol::clock::monotonic_ns;
+use protocol::scenario::Scenario;
+use protocol::services::{self, Ipc, RunSpec};
+use protocol::signals;
+use protocol::wire::{AgentState, Header, Measurement};
+
+use crate::controller::{Controller, Observation};
+
+/// What one agent process is asked to do.
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    pub run_id: String,
+    pub scenario: Scenario,
+    pub id: usize,
+}
+
+/// Up to a few leader broadcasts, so that a tick-k broadcast arriving before
+/// our own tick k is not lost and not used too early.
+#[derive(Debug, Default)]
+struct LeaderBuffer {
+    slots: [Option<AgentState>; 4],
+}
+
+impl LeaderBuffer {
+    fn push(&mut self, s: AgentState) {
+        // Replace the oldest (or an empty) slot.
+        let idx = (0..self.slots.len())
+            .min_by_key(|&i| self.slots[i].map_or(0, |x| x.header.tick + 1))
+            .expect("slots");
+        self.slots[idx] = Some(s);
+    }
+
+    /// The newest broadcast of a tick before `k`.
+    fn before(&self, k: u64) -> Option<AgentState> {
+        self.slots
+            .iter()
+            .flatten()
+            .filter(|s| s.header.tick < k)
+            .max_by_key(|s| s.header.tick)
+            .copied()
+    }
+}
+
+/// Run the agent until a termination request.
+pub fn run(cfg: AgentConfig) -> Result<()> {
+    let s = &cfg.scenario;
+    let id = cfg.id;
+    anyhow::ensure!(id < s.n_agents(), "agent {id}: no such agent (the scenario has {})", s.n_agents());
+    let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
+    let node = spec.node(&format!("agent-{id}"))?;
+    let ctx = |what: &str| format!("agent {id}: {what}");
+
+    let measurements = spec.measurement(&node, id)?.subscriber_builder().create().with_context(|| ctx("measurement subscriber"))?;
+    let setpoints = spec.setpoint(&node, id)?.publisher_builder().create().with_context(|| ctx("setpoint publisher"))?;
+    let state_service = spec.agent_state(&node, id)?;
+    // Read our own last broadcast (history) before publishing anew.
+    let mut own_history = Some(state_service.subscriber_builder().create().with_context(|| ctx("own state subscriber"))?);
+    let state_pub = state_service.publisher_builder().create().with_context(|| ctx("state publisher"))?;
+    let leader_sub: Option<Subscriber<Ipc, AgentState, ()>> = match s.leader[id] {
+        Some(l) => Some(spec.agent_state(&node, l)?.subscriber_builder().create().with_context(|| ctx("leader state subscriber"))?),
+        None => None,
+    };
+    let wake_plant = spec.plant_wake(&node)?.notifier_builder().create().with_context(|| ctx("plant/wake notifier"))?;
+    let wake_me = spec.agent_wake(&node, id)?.listener_builder().create().with_context(|| ctx("wake listener"))?;
+    let waitset = services::waitset()?;
+    let _guard = waitset.attach_notification(&wake_me).with_context(|| ctx("attach wake listener"))?;
+
+    let mut controller = Controller::from_scenario(s, id);
+    let mut leader = LeaderBuffer::default();
+    let mut last_tick: Option<u64> = None;
+    let mut seq = 0u64;
+
+    while !signals::terminated() {
+        // Newest measurement only: an older one is already answered too late.
+        let mut newest: Option<Measurement> = None;
+        while let Some(sample) = measurements.receive().with_context(|| ctx("receive measurement"))? {
+            let m = *sample.payload();
+            if m.is_finite() && last_tick.is_none_or(|t| m.header.tick > t) {
+                newest = Some(m);
+            }
+        }
+        if let Some(ls) = &leader_sub {
+            while let Some(sample) = ls.receive().with_context(|| ctx("receive leader state"))? {
+                if sample.payload().is_finite() {
+                    leader.push(*sample.payload());
+                }
+            }
+        }
+        if let Some(m) = newest {
+            let k = m.header.tick;
+            let t_s = k as f64 * s.dt_s;
+            if let Some(history) = own_history.take() {
+                while let Some(sample) = history.receive().with_context(|| ctx("receive own state"))? {
+                    let last = *sample.payload();
+                    if last.header.tick < k && last.is_finite() {
+                        controller.resume(&last, t_s);
+                    }
+                }
+            }
+            let obs = Observation::from_wire(&m, t_s, leader.before(k).as_ref());
+            let cmd = controller.step(&obs);
+            seq += 1;
+            let now = monotonic_ns();
+            state_pub
+                .send_copy(cmd.state(Header::new(k, seq, id as u32, now)))
+                .with_context(|| ctx("publish state"))?;
+            setpoints
+                .send_copy(cmd.setpoint(Header::new(k, seq, id as u32, monotonic_ns()), m.header.publish_ns))
+                .with_context(|| ctx("publish setpoint"))?;
+            let _ = wake_plant.notify();
+            last_tick = Some(k);
+        }
+        // Wait for the next wake-up; the timeout only bounds how long a
+        // termination request can go unnoticed if no signal interrupts us.
+        let _ = waitset.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            Duration::from_millis(200),
+        );
+        // Consume the notifications, or the WaitSet would wake at once again.
+        let _ = wake_me.try_wait(|_| {});
+    }
+    Ok(())
+}

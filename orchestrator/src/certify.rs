@@ -1,0 +1,153 @@
+//! Certifying a scenario before it flies: every loop of every agent (x, y
+//! and yaw), continuous and ZOH-discretised at the scenario's `dt`, and the
+//! whole network's discretised closed loop.
+//!
+//! The network matrix couples each follower to its leader (`u_i = K_c(y_i −
+//! y_l − …)`), so in a leader–follower tree it is block-triangular and its
+//! spectrum is the union of the per-loop spectra; it is computed anyway, as
+//! the independent check that the wiring did not create a loop the
+//! per-agent certificate missed.
+
+use nalgebra::DMatrix;
+use plant_sim::{models, ni, ss::StateSpace};
+use protocol::scenario::Scenario;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopVerdict {
+    pub agent: usize,
+    pub axis: &'static str,
+    pub model: String,
+    pub gain: f64,
+    pub continuous_stable: bool,
+    pub stable_gain_interval: Option<[Option<f64>; 2]>,
+    pub discrete_spectral_radius: Option<f64>,
+    pub discrete_stable: bool,
+    pub sni: bool,
+    pub ni: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    pub stable: bool,
+    pub summary: String,
+    pub loops: Vec<LoopVerdict>,
+    /// Spectral radius of the whole network's discretised closed loop.
+    pub network_spectral_radius: Option<f64>,
+    pub network_states: usize,
+}
+
+fn loop_gains(s: &Scenario, i: usize) -> [(&'static str, String, f64); 3] {
+    let a = &s.agents[i];
+    let (kx, ky, kyaw) = if s.leader[i].is_none() {
+        (s.k_r[0], s.k_r[1], s.yaw.k_r)
+    } else {
+        (a.k_c[0], a.k_c[1], s.yaw.k_c)
+    };
+    [
+        ("x", a.model_x.clone(), kx),
+        ("y", a.model_y.clone(), ky),
+        ("yaw", a.model_yaw.clone(), kyaw),
+    ]
+}
+
+pub fn certify(s: &Scenario) -> Verdict {
+    let mut loops = Vec::new();
+    let mut problems = Vec::new();
+    // Per-model discretisations are shared: a swarm has few distinct models.
+    let mut cache: std::collections::HashMap<String, Option<plant_sim::ss::DiscreteStateSpace>> =
+        std::collections::HashMap::new();
+    let mut blocks: Vec<(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)> = Vec::new();
+    for i in 0..s.n_agents() {
+        for (axis, model, k) in loop_gains(s, i) {
+            if axis == "yaw" && !s.yaw.enabled {
+                continue;
+            }
+            let Ok(tf) = models::named(&model) else {
+                problems.push(format!("agent {i} {axis}: unknown model {model:?}"));
+                continue;
+            };
+            let dss = cache
+                .entry(model.clone())
+                .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
+                .clone();
+            let continuous_stable = ni::closed_loop_stable(&tf, k);
+            let rho = dss.as_ref().and_then(|d| ni::discrete_spectral_radius(d, k));
+            let discrete_stable = dss.as_ref().is_some_and(|d| ni::discrete_stable(d, k));
+            if !continuous_stable || !discrete_stable {
+                problems.push(format!(
+                    "agent {i} {axis} ({model}, K = {k}) is unstable{}",
+                    rho.map_or(String::new(), |r| format!(" (discrete spectral radius {r:.6})"))
+                ));
+            }
+            if let Some(d) = &dss
+                && let Some(acl) = ni::discrete_closed_loop_matrix(d, k)
+            {
+                // Coupling to the leader's same axis: −K·Bd·C_leader.
+                let coupling = d.bd() * d.c() * (-k);
+                blocks.push((i, s.leader[i], acl, coupling));
+            }
+            loops.push(LoopVerdict {
+                agent: i,
+                axis,
+                model,
+                gain: k,
+                continuous_stable,
+                stable_gain_interval: ni::stable_gain_interval(&tf).map(|(lo, hi)| [lo, hi]),
+                discrete_spectral_radius: rho,
+                discrete_stable,
+                sni: ni::is_sni(&tf),
+                ni: ni::is_ni(&tf),
+            });
+        }
+    }
+    let (network_spectral_radius, network_states) = network_radius(s, &blocks);
+    if let Some(r) = network_spectral_radius
+        && r >= 1.0
+    {
+        problems.push(format!("the network's discrete closed loop has spectral radius {r:.6} ≥ 1"));
+    }
+    let stable = problems.is_empty();
+    Verdict {
+        stable,
+        summary: if stable { "every loop is stable".into() } else { problems.join("; ") },
+        loops,
+        network_spectral_radius,
+        network_states,
+    }
+}
+
+/// Assemble the network matrix (per agent, per axis block; a follower's
+/// block row has its leader's same-axis coupling) and its spectral radius.
+/// Skipped (None) above 1200 states, where the eigen-solve would dominate
+/// and the block-triangular structure already gives the answer.
+fn network_radius(s: &Scenario, blocks: &[(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)]) -> (Option<f64>, usize) {
+    let total: usize = blocks.iter().map(|b| b.2.nrows()).sum();
+    if total == 0 || total > 1200 {
+        return (None, total);
+    }
+    // Offsets of each (agent, axis-order) block.
+    let mut offsets = Vec::with_capacity(blocks.len());
+    let mut at = 0;
+    for b in blocks {
+        offsets.push(at);
+        at += b.2.nrows();
+    }
+    let axes_per_agent = if s.yaw.enabled { 3 } else { 2 };
+    let mut m = DMatrix::<f64>::zeros(total, total);
+    for (bi, (agent, leader, acl, coupling)) in blocks.iter().enumerate() {
+        let o = offsets[bi];
+        m.view_mut((o, o), acl.shape()).copy_from(acl);
+        if let Some(l) = leader {
+            let axis = bi % axes_per_agent;
+            let lb = l * axes_per_agent + axis;
+            if lb < blocks.len() && blocks[lb].0 == *l && blocks[lb].2.nrows() == coupling.ncols() {
+                let lo = offsets[lb];
+                m.view_mut((o, lo), coupling.shape()).copy_from(coupling);
+            }
+        }
+        let _ = agent;
+    }
+    let rho = m.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max);
+    (Some(rho), total)
+}

@@ -1,0 +1,61 @@
+//! `formica run --in-process`: the same scenario stepped in one process with
+//! the same libraries, the same wire conversions and the same one-tick leader
+//! delay as the multi-process lockstep run. It is the reference the
+//! determinism check compares against, and the benchmarks' baseline.
+
+use std::path::Path;
+
+use agents::controller::{Controller, Observation};
+use anyhow::{Context, Result};
+use plant_sim::record::{Applied, Recorder};
+use plant_sim::world::World;
+use protocol::clock::monotonic_ns;
+use protocol::scenario::Scenario;
+use protocol::wire::{AgentState, Header, PUBLISHER_PLANT, RobotState};
+
+use crate::metrics::Counters;
+
+pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
+    let n = s.n_agents();
+    let mut world = World::new(s)?;
+    let mut controllers: Vec<Controller> = (0..n).map(|i| Controller::from_scenario(s, i)).collect();
+    let path = out_dir.join("trajectory.bin");
+    let mut recorder = Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
+    // Each agent's broadcast of the previous tick: what its followers read.
+    let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
+    let mut next: Vec<Option<AgentState>> = vec![None; n];
+    let mut states = vec![RobotState::default(); n];
+    let mut applied = vec![Applied::default(); n];
+    let mut commands = vec![[0.0; 3]; n];
+    let started = monotonic_ns();
+    for k in 0..ticks {
+        if protocol::signals::terminated() {
+            break;
+        }
+        let t_s = k as f64 * s.dt_s;
+        for i in 0..n {
+            states[i] = world.state(i);
+            let m = world.measurement(i, Header::new(k, k, PUBLISHER_PLANT, 0));
+            let leader = s.leader[i].and_then(|l| broadcast[l].as_ref());
+            let cmd = controllers[i].step(&Observation::from_wire(&m, t_s, leader));
+            next[i] = Some(cmd.state(Header::new(k, k, i as u32, 0)));
+            let sp = cmd.setpoint(Header::new(k, k, i as u32, 0), 0);
+            commands[i] = [sp.velocity_mps[0], sp.velocity_mps[1], sp.yaw_rate_radps];
+            applied[i] = Applied {
+                command: commands[i],
+                offset_m: sp.formation_offset_m,
+                mode: sp.mode,
+                waypoint: sp.waypoint,
+                flags: 0,
+            };
+        }
+        recorder.write(k, &states, &applied).context("write trajectory")?;
+        world.step(&commands);
+        std::mem::swap(&mut broadcast, &mut next);
+    }
+    recorder.finish().context("flush trajectory")?;
+    Ok(Counters {
+        wall_s: (monotonic_ns() - started) as f64 * 1e-9,
+        ..Default::default()
+    })
+}

@@ -1,0 +1,63 @@
+//! `formica`: the orchestrator and, by subcommand, every process role.
+//!
+//! `formica run` spawns `formica plant` and one `formica agent --id I` per
+//! robot from this same executable; each role's logic lives in its own
+//! crate's library (`plant_sim::process`, `agents::process`), this binary
+//! only parses arguments and dispatches.
+
+mod certify;
+mod check;
+mod exit;
+mod hygiene;
+mod inprocess;
+mod metrics;
+mod roles;
+mod run;
+mod spawn;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "formica", version, about = "Zero-copy multiprocess runtime for NI consensus formation control")]
+struct Cli {
+    /// Print less.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Fly a scenario: spawn the plant and one process per agent.
+    Run(run::RunArgs),
+    /// Certify plants, gains or a whole scenario (NI analysis, real closed-loop poles).
+    Check(check::CheckArgs),
+    /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
+    Clean,
+    /// (role) The plant process: every robot's dynamics.
+    #[command(hide = true)]
+    Plant(roles::PlantArgs),
+    /// (role) One agent's controller process.
+    #[command(hide = true)]
+    Agent(roles::AgentArgs),
+}
+
+fn main() -> ExitCode {
+    protocol::services::quiet_iceoryx2();
+    protocol::signals::install();
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
+        Command::Check(args) => return check::run(args),
+        Command::Clean => roles::clean(),
+        Command::Plant(args) => roles::plant(args),
+        Command::Agent(args) => roles::agent(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => exit::report(&e),
+    }
+}

@@ -1,0 +1,80 @@
+//! The role subcommands `formica plant` and `formica agent`, started by
+//! `formica run` (never by hand), and `formica clean`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Result;
+use protocol::scenario::{Clock, Scenario};
+
+use crate::exit;
+
+#[derive(Debug, clap::Args)]
+pub struct PlantArgs {
+    #[arg(long)]
+    pub run: String,
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[arg(long)]
+    pub clock: Clock,
+    #[arg(long)]
+    pub duration: f64,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 60.0)]
+    pub startup_timeout: f64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct AgentArgs {
+    #[arg(long)]
+    pub run: String,
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[arg(long)]
+    pub id: usize,
+}
+
+fn load(path: &PathBuf) -> Result<Scenario> {
+    Scenario::load(path).map_err(|e| exit::bad_input(e.to_string()))
+}
+
+pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
+    let mut scenario = load(&a.scenario)?;
+    scenario.duration_s = a.duration;
+    let ticks = scenario.ticks();
+    plant_sim::process::run(plant_sim::process::PlantConfig {
+        run_id: a.run.clone(),
+        scenario,
+        clock: a.clock,
+        ticks,
+        out_dir: a.out.clone(),
+        startup_timeout: Duration::from_secs_f64(a.startup_timeout),
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    agents::process::run(agents::process::AgentConfig {
+        run_id: a.run.clone(),
+        scenario,
+        id: a.id,
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn clean() -> Result<ExitCode> {
+    let dead = crate::hygiene::dead_runs(&crate::run::live_dir());
+    let mut total = 0;
+    for run in &dead {
+        for f in crate::hygiene::sweep(Some(run)) {
+            println!("removed {}", f.display());
+            total += 1;
+        }
+        std::fs::remove_file(crate::run::live_dir().join(run)).ok();
+    }
+    println!("formica clean: removed {total} files of {} dead runs", dead.len());
+    Ok(ExitCode::SUCCESS)
+}

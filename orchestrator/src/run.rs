@@ -1,0 +1,256 @@
+//! `formica run SCENARIO`: spawn the plant and one process per agent,
+//! supervise them, stop them in order, clean up, and write the run directory
+//! (the scenario as run, the trajectory recording, `metrics.json`).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use plant_sim::record::Recording;
+use protocol::scenario::{Clock, Scenario};
+use protocol::services::{RunSpec, new_run_id};
+use protocol::signals;
+
+use crate::hygiene;
+use crate::metrics::{self, Counters, Metrics};
+use crate::spawn::{self, Proc, Role};
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Clock: lockstep (deterministic, as fast as possible) or realtime.
+    #[arg(long)]
+    pub clock: Option<Clock>,
+    /// Simulated duration in seconds (overrides the scenario's duration_s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Run directory (default: a new folder under runs/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Step everything in this one process (the determinism reference).
+    #[arg(long)]
+    pub in_process: bool,
+    /// Run even if `formica check` finds a loop unstable.
+    #[arg(long)]
+    pub force: bool,
+    /// Start agents from this executable instead of formica itself (tests
+    /// and fault fixtures).
+    #[arg(long, hide = true)]
+    pub agent_exe: Option<PathBuf>,
+    /// How long tick 0 waits for every agent to start (s).
+    #[arg(long, default_value_t = 60.0, hide = true)]
+    pub startup_timeout: f64,
+}
+
+/// Where live runs register their orchestrator's pid, so the next formica
+/// command can tell a dead run's leftovers from a live run's files.
+pub fn live_dir() -> PathBuf {
+    PathBuf::from("/tmp/formica-live")
+}
+
+pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
+    let mut scenario = Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
+    if let Some(c) = args.clock {
+        scenario.clock = c;
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(crate::exit::bad_input(format!("--duration: must be a positive number of seconds, got {d}")));
+        }
+        scenario.duration_s = d;
+    }
+    if !(args.startup_timeout.is_finite() && args.startup_timeout > 0.0) {
+        return Err(crate::exit::bad_input("--startup-timeout: must be positive".to_string()));
+    }
+    if !args.force {
+        let verdict = crate::certify::certify(&scenario);
+        if !verdict.stable {
+            return Err(crate::exit::unstable(format!(
+                "{}: `formica check` finds this scenario unstable ({}); run with --force to fly it anyway",
+                args.scenario.display(),
+                verdict.summary
+            )));
+        }
+    }
+    let run_id = new_run_id();
+    let out = match &args.out {
+        Some(d) => d.clone(),
+        None => PathBuf::from("runs").join(format!("{}-{}", scenario.name, run_id)),
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("create run directory {}", out.display()))?;
+    let scenario_copy = out.join("scenario.toml");
+    std::fs::copy(&args.scenario, &scenario_copy)
+        .with_context(|| format!("copy the scenario into {}", out.display()))?;
+    let ticks = scenario.ticks();
+    let clock = scenario.clock;
+
+    let counters = if args.in_process {
+        crate::inprocess::run(&scenario, ticks, &out)?
+    } else {
+        run_processes(&scenario, &scenario_copy, &run_id, ticks, &out, args)?
+    };
+
+    let rec = Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
+    let m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
+    std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
+    if !quiet {
+        print_summary(&m, &out);
+    }
+    if signals::terminated() {
+        bail!("interrupted: the run was stopped early; {} holds what was recorded", out.display());
+    }
+    Ok(m)
+}
+
+fn run_processes(
+    s: &Scenario,
+    scenario_path: &Path,
+    run_id: &str,
+    ticks: u64,
+    out: &Path,
+    args: &RunArgs,
+) -> Result<Counters> {
+    let spec = RunSpec::new(run_id, s.follower_counts())?;
+    std::fs::create_dir_all(live_dir()).ok();
+    let live_file = live_dir().join(run_id);
+    std::fs::write(&live_file, std::process::id().to_string()).ok();
+    let exe = spawn::self_exe()?;
+    let agent_exe = args.agent_exe.clone().unwrap_or_else(|| exe.clone());
+    let scenario_arg = scenario_path.display().to_string();
+    let common = |role: &str| -> Vec<String> {
+        vec![
+            role.to_string(),
+            "--run".into(),
+            run_id.to_string(),
+            "--scenario".into(),
+            scenario_arg.clone(),
+        ]
+    };
+
+    let result = (|| -> Result<Counters> {
+        let mut procs: Vec<Proc> = Vec::with_capacity(s.n_agents() + 1);
+        let mut plant_args = common("plant");
+        plant_args.extend([
+            "--clock".into(),
+            s.clock.name().into(),
+            "--duration".into(),
+            format!("{}", s.duration_s),
+            "--out".into(),
+            out.display().to_string(),
+            "--startup-timeout".into(),
+            format!("{}", args.startup_timeout),
+        ]);
+        procs.push(spawn::spawn(Role::Plant, &exe, &plant_args)?);
+        for i in 0..s.n_agents() {
+            let mut a = common("agent");
+            a.extend(["--id".into(), i.to_string()]);
+            match spawn::spawn(Role::Agent(i), &agent_exe, &a) {
+                Ok(p) => procs.push(p),
+                Err(e) => {
+                    spawn::stop_all(&mut procs, Duration::from_secs(2));
+                    return Err(e);
+                }
+            }
+        }
+        let outcome = supervise(&mut procs, ticks);
+        let killed = spawn::stop_all(&mut procs, Duration::from_secs(2));
+        if !killed.is_empty() {
+            tracing_warn(&format!("stopped with SIGKILL after the grace period: {killed:?}"));
+        }
+        outcome?;
+        let stats: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("plant.json")).context("read plant.json")?,
+        )
+        .context("parse plant.json")?;
+        let get = |k: &str| stats[k].as_u64().unwrap_or(0);
+        Ok(Counters {
+            wall_s: stats["wall_s"].as_f64().unwrap_or(0.0),
+            deadline_misses: get("deadline_misses"),
+            stale_setpoints: get("stale_setpoints"),
+            rejected_samples: get("rejected_samples"),
+        })
+    })();
+
+    // Whatever happened, leave nothing behind.
+    hygiene::cleanup_dead_nodes(&spec);
+    hygiene::sweep(Some(run_id));
+    std::fs::remove_file(&live_file).ok();
+    result
+}
+
+/// Wait for the plant to finish its ticks. Any other death ends the run
+/// with an error naming the process (restarts are the supervision issue's).
+fn supervise(procs: &mut [Proc], _ticks: u64) -> Result<()> {
+    let started = Instant::now();
+    loop {
+        if signals::terminated() {
+            // Stop the plant first so it flushes its recording.
+            procs[0].signal(libc::SIGTERM);
+            let t = Instant::now();
+            while procs[0].poll().is_none() && t.elapsed() < Duration::from_secs(5) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            return Ok(());
+        }
+        for p in procs.iter_mut() {
+            if let Some(st) = p.poll() {
+                match p.role {
+                    Role::Plant if st.success() => return Ok(()),
+                    role => {
+                        bail!(
+                            "{role} {} after {:.1} s; the run was stopped",
+                            spawn::describe(st),
+                            started.elapsed().as_secs_f64()
+                        )
+                    }
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+fn tracing_warn(msg: &str) {
+    eprintln!("formica: warning: {msg}");
+}
+
+fn print_summary(m: &Metrics, out: &Path) {
+    println!(
+        "{}: {} ticks ({:.1} s simulated) in {:.2} s wall ({:.0}× real time), clock {}{}",
+        m.scenario,
+        m.ticks,
+        m.sim_s,
+        m.wall_s,
+        m.realtime_factor,
+        m.clock,
+        if m.in_process { ", in-process" } else { "" }
+    );
+    for a in &m.agents {
+        if let Some(e) = &a.formation_error_m {
+            println!(
+                "  agent {} ({}, {}): formation error max {:.4} m, rms {:.4} m",
+                a.id, a.kind, a.role, e.max, e.rms
+            );
+        } else {
+            println!("  agent {} ({}, {})", a.id, a.kind, a.role);
+        }
+    }
+    let fmt = |v: Option<f64>| v.map_or("not reached".to_string(), |t| format!("{t:.2} s"));
+    if m.lap_time_s.is_some() || m.goal_time_s.is_none() {
+        println!("  lap time: {}", fmt(m.lap_time_s));
+    }
+    if m.goal_time_s.is_some() {
+        println!("  goal time: {}", fmt(m.goal_time_s));
+    }
+    println!(
+        "  min separation {:.3} m, deadline misses {}, stale set points {}, rejected samples {}",
+        m.min_separation_m.unwrap_or(f64::NAN),
+        m.deadline_misses,
+        m.stale_setpoints,
+        m.rejected_samples
+    );
+    println!("  trajectory sha256 {}", m.trajectory_sha256);
+    println!("  run directory {}", out.display());
+}

@@ -1,0 +1,170 @@
+//! Starting and stopping the processes of a run.
+//!
+//! Every child is started from `current_exe()` (or the `--agent-exe`
+//! override) with a role subcommand, and before exec:
+//! - every descriptor ≥ 3 is marked close-on-exec (iceoryx2 opens its own
+//!   without it, and a child holding the orchestrator's shared-memory
+//!   descriptors would keep them alive after the orchestrator is gone);
+//! - it asks for SIGKILL when the orchestrator dies (`PR_SET_PDEATHSIG`), so a
+//!   SIGKILLed orchestrator leaves no agent behind;
+//! - it gets its own process group, so a Ctrl-C at the terminal reaches only
+//!   the orchestrator, which then stops the run in order.
+
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+
+/// What a child is, for messages and supervision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Role {
+    Plant,
+    Agent(usize),
+    Sense,
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Role::Plant => write!(f, "plant"),
+            Role::Agent(i) => write!(f, "agent {i}"),
+            Role::Sense => write!(f, "sense"),
+        }
+    }
+}
+
+/// A running child, killed on drop if still alive.
+#[derive(Debug)]
+pub struct Proc {
+    pub role: Role,
+    pub child: Child,
+    pub exited: Option<ExitStatus>,
+}
+
+impl Proc {
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// Reap without blocking; `Some` once it has exited.
+    pub fn poll(&mut self) -> Option<ExitStatus> {
+        if self.exited.is_none()
+            && let Ok(Some(st)) = self.child.try_wait()
+        {
+            self.exited = Some(st);
+        }
+        self.exited
+    }
+
+    pub fn signal(&self, sig: i32) {
+        if self.exited.is_none() {
+            // SAFETY: kill with a pid we own; at worst ESRCH.
+            unsafe { libc::kill(self.pid(), sig) };
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.poll().is_none() {
+            self.signal(libc::SIGKILL);
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Describe an exit status in words.
+pub fn describe(st: ExitStatus) -> String {
+    match (st.code(), st.signal()) {
+        (Some(c), _) => format!("exited with status {c}"),
+        (None, Some(s)) => format!("was killed by signal {s} ({})", signal_name(s)),
+        _ => "ended".to_string(),
+    }
+}
+
+fn signal_name(s: i32) -> &'static str {
+    match s {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGSTOP => "SIGSTOP",
+        _ => "signal",
+    }
+}
+
+/// Start `exe args...` as a child of this process.
+pub fn spawn(role: Role, exe: &Path, args: &[String]) -> Result<Proc> {
+    let parent = std::process::id() as i32;
+    let mut cmd = Command::new(exe);
+    cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
+    // SAFETY: only async-signal-safe calls (syscall, fcntl, prctl, setpgid, getppid)
+    // between fork and exec; no allocation.
+    unsafe {
+        cmd.pre_exec(move || {
+            mark_fds_cloexec();
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0);
+            if libc::getppid() != parent {
+                // The orchestrator died between fork and prctl.
+                libc::_exit(1);
+            }
+            libc::setpgid(0, 0);
+            Ok(())
+        });
+    }
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start {role}: {} could not be executed", exe.display()))?;
+    Ok(Proc {
+        role,
+        child,
+        exited: None,
+    })
+}
+
+/// Mark every descriptor ≥ 3 close-on-exec (the exec-error pipe of
+/// `Command` is already close-on-exec, so error reporting keeps working).
+fn mark_fds_cloexec() {
+    const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
+    // SAFETY: close_range only changes descriptor flags.
+    let r = unsafe { libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, CLOSE_RANGE_CLOEXEC) };
+    if r != 0 {
+        // Kernels before 5.11: walk a bounded range.
+        for fd in 3..4096 {
+            // SAFETY: fcntl on a possibly closed fd returns EBADF, harmless.
+            unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
+        }
+    }
+}
+
+/// SIGTERM every live process, wait up to `grace`, then SIGKILL the rest.
+/// Returns the roles that had to be killed.
+pub fn stop_all(procs: &mut [Proc], grace: Duration) -> Vec<Role> {
+    for p in procs.iter_mut() {
+        if p.poll().is_none() {
+            p.signal(libc::SIGCONT); // a stopped process cannot handle SIGTERM
+            p.signal(libc::SIGTERM);
+        }
+    }
+    let start = Instant::now();
+    while start.elapsed() < grace && procs.iter_mut().any(|p| p.poll().is_none()) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut killed = Vec::new();
+    for p in procs.iter_mut() {
+        if p.poll().is_none() {
+            p.signal(libc::SIGKILL);
+            let _ = p.child.wait().map(|st| p.exited = Some(st));
+            killed.push(p.role);
+        }
+    }
+    killed
+}
+
+/// The executable children are started from.
+pub fn self_exe() -> Result<PathBuf> {
+    std::env::current_exe().context("cannot find the formica executable (current_exe)")
+}

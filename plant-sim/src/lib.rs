@@ -1,0 +1,22 @@
+//! Plant models and their analysis: transfer functions → exact discrete
+//! state space, and the negative-imaginary (NI) certificate of a loop.
+//!
+//! Data flow: a [`tf::TransferFunction`] (parsed, or a named model from
+//! [`models`]) is realised in [`ss`] and discretised by exact zero-order
+//! hold for stepping; [`ni`] answers the questions the paper answers by eye
+//! on a Nyquist plot — is `P` (S)NI, where does `Im P(jω)` change sign, which
+//! constant gains are stable, continuous and at `dt` — from polynomial roots
+//! ([`poly`]) instead of frequency grids; [`report`] gathers one loop's
+//! answers for people and for JSON.
+//!
+//! Everything here is pure: no I/O, no clock. Time enters only as `dt`.
+
+pub mod models;
+pub mod ni;
+pub mod poly;
+pub mod report;
+pub mod ss;
+pub mod tf;
+pub mod process;
+pub mod record;
+pub mod world;

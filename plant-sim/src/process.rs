@@ -1,0 +1,281 @@
+//! The `formica plant` process: steps every robot's dynamics, publishes
+//! measurements and world state, collects set points.
+//!
+//! One tick, both clocks:
+//! 1. publish each agent's measurement of tick k and wake it;
+//! 2. publish the world state of tick k and wake the detector;
+//! 3. collect set points answering tick k — lockstep: until every agent has
+//!    answered or the deadline passed; realtime: until the next tick is due;
+//! 4. record tick k and step the world.
+//!
+//! Non-finite set points are rejected and counted; a missing set point is
+//! held (realtime: for `hold_s`, then the robot brakes to zero, as a real
+//! vehicle's failsafe would).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::EventId;
+use protocol::clock::{monotonic_ns, sleep_until_ns};
+use protocol::scenario::{Clock, Scenario};
+use protocol::services::{Ipc, RunSpec, WAKE_MEASUREMENT};
+use protocol::signals;
+use protocol::wire::{Header, Measurement, PUBLISHER_PLANT, RobotState, Setpoint, WorldState};
+use serde::Serialize;
+
+use crate::record::{Applied, FLAG_BRAKED, FLAG_STALE, Recorder};
+use crate::world::World;
+
+/// What the plant is asked to do.
+#[derive(Debug, Clone)]
+pub struct PlantConfig {
+    pub run_id: String,
+    pub scenario: Scenario,
+    pub clock: Clock,
+    pub ticks: u64,
+    pub out_dir: PathBuf,
+    /// How long tick 0 waits for every agent to come up.
+    pub startup_timeout: Duration,
+}
+
+/// Counters the plant reports in `plant.json`.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PlantStats {
+    pub ticks: u64,
+    pub wall_s: f64,
+    /// Lockstep: ticks whose deadline passed with agents missing.
+    /// Realtime: set points that had not arrived when their tick ended.
+    pub deadline_misses: u64,
+    /// Ticks × robots driven by a held or braking set point.
+    pub stale_setpoints: u64,
+    /// Samples rejected as non-finite.
+    pub rejected_samples: u64,
+    /// Realtime: ticks the plant itself started late by more than dt/2.
+    pub late_ticks: u64,
+}
+
+struct Ports {
+    world: Publisher<Ipc, WorldState, ()>,
+    measurements: Vec<Publisher<Ipc, Measurement, ()>>,
+    setpoints: Vec<Subscriber<Ipc, Setpoint, ()>>,
+    wake_agents: Vec<Notifier<Ipc>>,
+    wake_sense: Notifier<Ipc>,
+    wake_me: Listener<Ipc>,
+}
+
+/// Per-agent view of the latest set point.
+#[derive(Debug, Clone, Copy, Default)]
+struct Latest {
+    setpoint: Option<Setpoint>,
+    /// Tick of the set point held.
+    tick: u64,
+}
+
+/// Run the plant until the last tick or a termination request.
+pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
+    let s = &cfg.scenario;
+    let n = s.n_agents();
+    let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
+    let node = spec.node("plant")?;
+    let ports = open_ports(&spec, &node, n)?;
+    let mut world = World::new(s)?;
+    let mut recorder = Recorder::create(&cfg.out_dir.join("trajectory.bin"), n, s.dt_s)
+        .with_context(|| format!("plant: create {}", cfg.out_dir.join("trajectory.bin").display()))?;
+
+    let mut stats = PlantStats::default();
+    let mut latest = vec![Latest::default(); n];
+    let mut states = vec![RobotState::default(); n];
+    let mut applied = vec![Applied::default(); n];
+    let mut commands = vec![[0.0; 3]; n];
+    let mut seq = 0u64;
+    let dt_ns = (s.dt_s * 1e9) as u64;
+    let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
+    let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
+    let started = monotonic_ns();
+
+    for k in 0..cfg.ticks {
+        if signals::terminated() {
+            break;
+        }
+        let tick_start = match cfg.clock {
+            Clock::Realtime => {
+                let due = started + k * dt_ns;
+                sleep_until_ns(due);
+                if monotonic_ns() > due + dt_ns / 2 {
+                    stats.late_ticks += 1;
+                }
+                due
+            }
+            Clock::Lockstep => monotonic_ns(),
+        };
+        for (i, st) in states.iter_mut().enumerate() {
+            *st = world.state(i);
+        }
+        publish_tick(&ports, &world, &states, k, &mut seq)?;
+
+        // Collect set points answering tick k.
+        let wait_until = match cfg.clock {
+            Clock::Lockstep => {
+                let d = if k == 0 { cfg.startup_timeout } else { deadline };
+                monotonic_ns() + d.as_nanos() as u64
+            }
+            Clock::Realtime => tick_start + dt_ns,
+        };
+        let answered = collect(&ports, &mut latest, k, wait_until, &mut stats);
+        if !answered && cfg.clock == Clock::Lockstep {
+            stats.deadline_misses += 1;
+        }
+
+        for i in 0..n {
+            let l = &latest[i];
+            let (cmd, flags) = match l.setpoint {
+                Some(sp) if l.tick == k => (sp, 0),
+                Some(sp) if k - l.tick <= hold_ticks || cfg.clock == Clock::Lockstep => {
+                    stats.stale_setpoints += 1;
+                    (sp, FLAG_STALE)
+                }
+                Some(sp) => {
+                    stats.stale_setpoints += 1;
+                    (
+                        Setpoint {
+                            velocity_mps: [0.0; 2],
+                            yaw_rate_radps: 0.0,
+                            ..sp
+                        },
+                        FLAG_STALE | FLAG_BRAKED,
+                    )
+                }
+                None => {
+                    stats.stale_setpoints += 1;
+                    (Setpoint::default(), FLAG_STALE | FLAG_BRAKED)
+                }
+            };
+            if cfg.clock == Clock::Realtime && l.tick != k {
+                stats.deadline_misses += 1;
+            }
+            commands[i] = [cmd.velocity_mps[0], cmd.velocity_mps[1], cmd.yaw_rate_radps];
+            applied[i] = Applied {
+                command: commands[i],
+                offset_m: cmd.formation_offset_m,
+                mode: cmd.mode,
+                waypoint: cmd.waypoint,
+                flags,
+            };
+        }
+        recorder.write(k, &states, &applied).context("plant: write trajectory")?;
+        world.step(&commands);
+        stats.ticks = k + 1;
+    }
+    recorder.finish().context("plant: flush trajectory")?;
+    stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
+    let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
+    std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
+    Ok(stats)
+}
+
+fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Result<Ports> {
+    let world = spec.world(node)?.publisher_builder().create().context("plant: world publisher")?;
+    let mut measurements = Vec::with_capacity(n);
+    let mut setpoints = Vec::with_capacity(n);
+    let mut wake_agents = Vec::with_capacity(n);
+    for i in 0..n {
+        measurements.push(
+            spec.measurement(node, i)?
+                .publisher_builder()
+                .create()
+                .with_context(|| format!("plant: agent/{i}/measurement publisher"))?,
+        );
+        setpoints.push(
+            spec.setpoint(node, i)?
+                .subscriber_builder()
+                .create()
+                .with_context(|| format!("plant: agent/{i}/setpoint subscriber"))?,
+        );
+        wake_agents.push(
+            spec.agent_wake(node, i)?
+                .notifier_builder()
+                .create()
+                .with_context(|| format!("plant: agent/{i}/wake notifier"))?,
+        );
+    }
+    let wake_sense = spec.sense_wake(node)?.notifier_builder().create().context("plant: sense/wake notifier")?;
+    let wake_me = spec.plant_wake(node)?.listener_builder().create().context("plant: plant/wake listener")?;
+    Ok(Ports {
+        world,
+        measurements,
+        setpoints,
+        wake_agents,
+        wake_sense,
+        wake_me,
+    })
+}
+
+fn publish_tick(ports: &Ports, world: &World, states: &[RobotState], k: u64, seq: &mut u64) -> Result<()> {
+    for (i, publisher) in ports.measurements.iter().enumerate() {
+        *seq += 1;
+        let m = world.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
+        publisher.send_copy(m).with_context(|| format!("plant: publish agent/{i}/measurement"))?;
+        // A wake-up lost to a dead agent is not an error: it is restarted.
+        let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+    }
+    let mut sample = ports.world.loan().context("plant: loan world sample")?;
+    let w = sample.payload_mut();
+    *seq += 1;
+    w.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
+    w.sim_time_s = world.sim_time_s();
+    w.len = states.len() as u32;
+    w.robots[..states.len()].copy_from_slice(states);
+    sample.send().context("plant: publish world")?;
+    let _ = ports.wake_sense.notify();
+    Ok(())
+}
+
+/// Drain set points until every agent answered tick `k` or `until_ns`.
+/// Returns whether every agent answered.
+fn collect(
+    ports: &Ports,
+    latest: &mut [Latest],
+    k: u64,
+    until_ns: u64,
+    stats: &mut PlantStats,
+) -> bool {
+    let mut answered = latest.iter().filter(|l| l.tick == k && l.setpoint.is_some()).count();
+    loop {
+        for (i, sub) in ports.setpoints.iter().enumerate() {
+            while let Ok(Some(sample)) = sub.receive() {
+                let sp = *sample.payload();
+                if !sp.is_finite() {
+                    stats.rejected_samples += 1;
+                    continue;
+                }
+                // Older answers never replace newer ones.
+                if latest[i].setpoint.is_none() || sp.header.tick >= latest[i].tick {
+                    let was = latest[i].tick == k && latest[i].setpoint.is_some();
+                    latest[i] = Latest {
+                        setpoint: Some(sp),
+                        tick: sp.header.tick,
+                    };
+                    if !was && sp.header.tick == k {
+                        answered += 1;
+                    }
+                }
+            }
+        }
+        if answered >= latest.len() {
+            return true;
+        }
+        let now = monotonic_ns();
+        if now >= until_ns || signals::terminated() {
+            return answered >= latest.len();
+        }
+        // Sleep until an agent wakes us (or the deadline); drain the events.
+        let _ = ports
+            .wake_me
+            .timed_wait(|_| {}, Duration::from_nanos(until_ns - now));
+    }
+}

@@ -1,0 +1,229 @@
+//! The trajectory recording: every robot's true state and the set point
+//! applied to it, per tick, in a small little-endian binary format.
+//!
+//! The plant process writes it while it steps (the plant sees every set point
+//! it applies, so nothing can be missed), and `formica run --in-process`
+//! writes the same bytes, which is what the determinism check compares.
+//!
+//! Layout: a 24-byte file header `b"FMTR"`, version u32, agents u32, pad u32,
+//! dt f64; then one frame per tick: tick u64, then per robot 13 f64
+//! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, offset x y)
+//! and 4 u32 (mode, waypoint, flags, pad) = 120 bytes.
+
+use std::io::{self, BufWriter, Read, Write};
+use std::path::Path;
+
+use protocol::wire::RobotState;
+
+const MAGIC: &[u8; 4] = b"FMTR";
+const VERSION: u32 = 1;
+/// Bytes per robot per frame.
+pub const ROBOT_BYTES: usize = 13 * 8 + 4 * 4;
+
+/// Frame flag: the set point was stale (held or braked) this tick.
+pub const FLAG_STALE: u32 = 1 << 0;
+/// Frame flag: the robot braked (no fresh set point within the hold time).
+pub const FLAG_BRAKED: u32 = 1 << 1;
+
+/// What was applied to one robot in one tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Applied {
+    pub command: [f64; 3],
+    pub offset_m: [f64; 2],
+    pub mode: u32,
+    pub waypoint: u32,
+    pub flags: u32,
+}
+
+/// One tick of the recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub tick: u64,
+    pub states: Vec<RobotState>,
+    pub applied: Vec<Applied>,
+}
+
+/// Writes frames to a file.
+#[derive(Debug)]
+pub struct Recorder {
+    out: BufWriter<std::fs::File>,
+    agents: usize,
+    buf: Vec<u8>,
+}
+
+impl Recorder {
+    pub fn create(path: &Path, agents: usize, dt_s: f64) -> io::Result<Self> {
+        let mut out = BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?);
+        out.write_all(MAGIC)?;
+        out.write_all(&VERSION.to_le_bytes())?;
+        out.write_all(&(agents as u32).to_le_bytes())?;
+        out.write_all(&0u32.to_le_bytes())?;
+        out.write_all(&dt_s.to_le_bytes())?;
+        Ok(Self {
+            out,
+            agents,
+            buf: Vec::with_capacity(8 + agents * ROBOT_BYTES),
+        })
+    }
+
+    /// Append one tick. `states` and `applied` have one entry per robot.
+    pub fn write(&mut self, tick: u64, states: &[RobotState], applied: &[Applied]) -> io::Result<()> {
+        debug_assert_eq!(states.len(), self.agents);
+        self.buf.clear();
+        self.buf.extend_from_slice(&tick.to_le_bytes());
+        for (s, a) in states.iter().zip(applied) {
+            for v in [
+                s.position_m[0],
+                s.position_m[1],
+                s.velocity_mps[0],
+                s.velocity_mps[1],
+                s.yaw_rad,
+                s.yaw_rate_radps,
+                a.command[0],
+                a.command[1],
+                a.command[2],
+                a.offset_m[0],
+                a.offset_m[1],
+            ] {
+                self.buf.extend_from_slice(&v.to_le_bytes());
+            }
+            // Two spare f64 keep the record 8-aligned and leave room.
+            self.buf.extend_from_slice(&0f64.to_le_bytes());
+            self.buf.extend_from_slice(&0f64.to_le_bytes());
+            for v in [a.mode, a.waypoint, a.flags, 0] {
+                self.buf.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        self.out.write_all(&self.buf)
+    }
+
+    pub fn finish(mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+}
+
+/// A recording read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    pub agents: usize,
+    pub dt_s: f64,
+    pub frames: Vec<Frame>,
+}
+
+fn f64_at(b: &[u8], at: usize) -> f64 {
+    f64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+}
+
+impl Recording {
+    pub fn read(path: &Path) -> io::Result<Self> {
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)?.read_to_end(&mut bytes)?;
+        let bad = |m: &str| io::Error::new(io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+        if bytes.len() < 24 || &bytes[..4] != MAGIC {
+            return Err(bad("not a formica trajectory recording"));
+        }
+        if u32_at(&bytes, 4) != VERSION {
+            return Err(bad("unsupported recording version"));
+        }
+        let agents = u32_at(&bytes, 8) as usize;
+        let dt_s = f64_at(&bytes, 16);
+        let frame_len = 8 + agents * ROBOT_BYTES;
+        let body = &bytes[24..];
+        // A torn last frame (a crash mid-write) is dropped, not an error.
+        let frames = body
+            .chunks_exact(frame_len)
+            .map(|f| {
+                let tick = u64::from_le_bytes(f[..8].try_into().expect("8 bytes"));
+                let mut states = Vec::with_capacity(agents);
+                let mut applied = Vec::with_capacity(agents);
+                for r in 0..agents {
+                    let o = 8 + r * ROBOT_BYTES;
+                    let v = |k: usize| f64_at(f, o + 8 * k);
+                    states.push(RobotState {
+                        position_m: [v(0), v(1)],
+                        velocity_mps: [v(2), v(3)],
+                        yaw_rad: v(4),
+                        yaw_rate_radps: v(5),
+                    });
+                    let u = |k: usize| u32_at(f, o + 13 * 8 + 4 * k);
+                    applied.push(Applied {
+                        command: [v(6), v(7), v(8)],
+                        offset_m: [v(9), v(10)],
+                        mode: u(0),
+                        waypoint: u(1),
+                        flags: u(2),
+                    });
+                }
+                Frame { tick, states, applied }
+            })
+            .collect();
+        Ok(Self { agents, dt_s, frames })
+    }
+
+    /// The bytes of every true state in tick order, for hashing.
+    pub fn state_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.frames.len() * (8 + self.agents * 48));
+        for f in &self.frames {
+            out.extend_from_slice(&f.tick.to_le_bytes());
+            for s in &f.states {
+                for v in [
+                    s.position_m[0],
+                    s.position_m[1],
+                    s.velocity_mps[0],
+                    s.velocity_mps[1],
+                    s.yaw_rad,
+                    s.yaw_rate_radps,
+                ] {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip() {
+        let dir = std::env::temp_dir().join(format!("fmtr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.bin");
+        let mut r = Recorder::create(&path, 2, 0.01).unwrap();
+        let s = [
+            RobotState {
+                position_m: [1.0, 2.0],
+                velocity_mps: [0.1, 0.2],
+                yaw_rad: 0.5,
+                yaw_rate_radps: -0.1,
+            },
+            RobotState::default(),
+        ];
+        let a = [
+            Applied {
+                command: [0.3, 0.0, 0.1],
+                offset_m: [-1.0, 1.0],
+                mode: 3,
+                waypoint: 2,
+                flags: FLAG_STALE,
+            },
+            Applied::default(),
+        ];
+        r.write(0, &s, &a).unwrap();
+        r.write(1, &s, &a).unwrap();
+        r.finish().unwrap();
+        let back = Recording::read(&path).unwrap();
+        assert_eq!(back.agents, 2);
+        assert_eq!(back.dt_s, 0.01);
+        assert_eq!(back.frames.len(), 2);
+        assert_eq!(back.frames[1].states[0], s[0]);
+        assert_eq!(back.frames[1].applied[0], a[0]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

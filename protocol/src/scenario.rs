@@ -1,0 +1,1147 @@
+//! The scenario schema: what a formation run is made of, as the user writes it
+//! in TOML, and the validated form every process reads its part of.
+//!
+//! Loading is two steps. [`raw`] mirrors the file (serde, `deny_unknown_fields`,
+//! spans on the values a later check may need to point at); [`Scenario::parse`]
+//! then resolves defaults, expands a `[swarm]` generator and validates the
+//! whole (graph, gains, geometry). Every error names the file, line, column
+//! and field, so nothing is spawned for a bad file.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::ops::Range;
+use std::path::Path;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+/// Default prediction horizon marker: `horizon_s = "auto"` means 1/|K_c| per axis.
+pub const AUTO: &str = "auto";
+
+/// A scenario the file could not give: where and what.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    pub file: String,
+    pub line: usize,
+    pub column: usize,
+    pub field: String,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.field.is_empty() {
+            write!(f, "{}:{}:{}: {}", self.file, self.line, self.column, self.message)
+        } else {
+            write!(
+                f,
+                "{}:{}:{}: {}: {}",
+                self.file, self.line, self.column, self.field, self.message
+            )
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// The clock a run steps on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Tick k+1 only when every live agent answered tick k (or a deadline passed).
+    Lockstep,
+    /// Tick on the wall clock every `dt_s`.
+    Realtime,
+}
+
+impl Clock {
+    pub fn name(self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::str::FromStr for Clock {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "lockstep" => Ok(Clock::Lockstep),
+            "realtime" => Ok(Clock::Realtime),
+            other => Err(format!(
+                "unknown clock {other:?}: use \"lockstep\" or \"realtime\""
+            )),
+        }
+    }
+}
+
+/// Vehicle kind: picks the default plant models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    Ugv,
+    Uav,
+}
+
+impl Kind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Ugv => "ugv",
+            Kind::Uav => "uav",
+        }
+    }
+}
+
+/// The file as written. Public so the README's key reference can be checked
+/// against it.
+pub mod raw {
+    use super::*;
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct File {
+        pub name: Option<String>,
+        pub description: Option<String>,
+        pub dt_s: Option<Spanned<f64>>,
+        pub duration_s: Option<Spanned<f64>>,
+        pub clock: Option<Clock>,
+        pub settle_s: Option<Spanned<f64>>,
+        pub seed: Option<u64>,
+        pub timing: Option<Timing>,
+        #[serde(default)]
+        pub agents: Vec<Spanned<Agent>>,
+        pub edges: Option<Spanned<Vec<Spanned<[i64; 2]>>>>,
+        pub swarm: Option<Spanned<Swarm>>,
+        pub gains: Option<Gains>,
+        pub yaw: Option<Yaw>,
+        pub path: Option<Spanned<PathSpec>>,
+        pub goal: Option<Spanned<Goal>>,
+        pub formation: Option<Formation>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Timing {
+        pub deadline_ms: Option<Spanned<f64>>,
+        pub hold_s: Option<Spanned<f64>>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Agent {
+        pub id: i64,
+        pub kind: Kind,
+        pub model: Option<Models>,
+        pub start_m: [f64; 2],
+        pub start_yaw_rad: Option<f64>,
+        pub max_speed_mps: Option<Spanned<f64>>,
+        pub radius_m: Option<Spanned<f64>>,
+        pub offset_m: Option<[f64; 2]>,
+        pub k_c: Option<Spanned<[f64; 2]>>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Models {
+        pub x: Option<String>,
+        pub y: Option<String>,
+        pub yaw: Option<String>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Swarm {
+        pub count: usize,
+        pub shape: String,
+        pub spacing_m: Option<f64>,
+        pub kind: Option<Kind>,
+        pub start_m: Option<[f64; 2]>,
+        pub max_speed_mps: Option<f64>,
+        pub radius_m: Option<f64>,
+        pub columns: Option<usize>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Gains {
+        pub k_r: Option<Spanned<[f64; 2]>>,
+        pub k_c: Option<Spanned<[f64; 2]>>,
+        pub horizon_s: Option<Spanned<toml::Value>>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Yaw {
+        pub enabled: Option<bool>,
+        pub k_r: Option<Spanned<f64>>,
+        pub k_c: Option<Spanned<f64>>,
+        pub turn_threshold_rad: Option<Spanned<f64>>,
+        pub stop_to_turn: Option<bool>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct PathSpec {
+        pub waypoints_m: Vec<[f64; 2]>,
+        pub tolerance_m: Option<f64>,
+        pub laps: Option<u32>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Goal {
+        pub position_m: [f64; 2],
+        pub tolerance_m: Option<f64>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Formation {
+        pub transition_s: Option<Spanned<f64>>,
+        pub tolerance_m: Option<Spanned<f64>>,
+        #[serde(default)]
+        pub phases: Vec<Spanned<Phase>>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Phase {
+        pub at_waypoint: Option<u32>,
+        pub at_s: Option<f64>,
+        pub offsets_m: BTreeMap<String, [f64; 2]>,
+    }
+}
+
+/// One robot, resolved.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AgentSpec {
+    pub id: usize,
+    pub kind: Kind,
+    pub model_x: String,
+    pub model_y: String,
+    pub model_yaw: String,
+    pub start_m: [f64; 2],
+    pub start_yaw_rad: f64,
+    pub max_speed_mps: f64,
+    pub radius_m: f64,
+    /// Consensus gain (x, y); negative.
+    pub k_c: [f64; 2],
+    /// Prediction horizon (x, y) in s.
+    pub horizon_s: [f64; 2],
+}
+
+/// Where the master goes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub enum Route {
+    /// Waypoints in order, `laps` times round (a lap returns to the first).
+    Path {
+        waypoints_m: Vec<[f64; 2]>,
+        tolerance_m: f64,
+        laps: u32,
+    },
+    /// One goal; the run's task is done when the master is within tolerance.
+    Goal {
+        position_m: [f64; 2],
+        tolerance_m: f64,
+    },
+}
+
+impl Route {
+    pub fn waypoints(&self) -> Vec<[f64; 2]> {
+        match self {
+            Route::Path { waypoints_m, .. } => waypoints_m.clone(),
+            Route::Goal { position_m, .. } => vec![*position_m],
+        }
+    }
+
+    pub fn tolerance_m(&self) -> f64 {
+        match self {
+            Route::Path { tolerance_m, .. } | Route::Goal { tolerance_m, .. } => *tolerance_m,
+        }
+    }
+
+    /// Laps to drive (a goal is one pass).
+    pub fn laps(&self) -> u32 {
+        match self {
+            Route::Path { laps, .. } => *laps,
+            Route::Goal { .. } => 1,
+        }
+    }
+
+    /// A path returns to its first waypoint at the end of every lap.
+    pub fn closes_loop(&self) -> bool {
+        matches!(self, Route::Path { .. })
+    }
+}
+
+/// When a formation phase takes effect.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Trigger {
+    /// When the master starts heading for this waypoint (0-based).
+    Waypoint(u32),
+    /// At this simulated time.
+    Time(f64),
+}
+
+/// A set of offsets in force from its trigger on.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Phase {
+    pub trigger: Trigger,
+    /// Offset of every slave from its leader (index = agent id; the master's is zero).
+    pub offsets_m: Vec<[f64; 2]>,
+}
+
+/// Yaw consensus settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct YawSpec {
+    pub enabled: bool,
+    pub k_r: f64,
+    pub k_c: f64,
+    /// Followers pause position consensus (and a UGV master turns in place)
+    /// while the master's heading error exceeds this.
+    pub turn_threshold_rad: f64,
+    pub stop_to_turn: bool,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub dt_s: f64,
+    pub duration_s: f64,
+    pub clock: Clock,
+    pub settle_s: f64,
+    pub seed: u64,
+    /// Lockstep: wall-clock wait per tick before missing agents count stale.
+    pub deadline_ms: f64,
+    /// Realtime: a stale set point is held this long, then the robot brakes.
+    pub hold_s: f64,
+    pub agents: Vec<AgentSpec>,
+    /// `leader[i]` is agent i's leader; `None` for the master.
+    pub leader: Vec<Option<usize>>,
+    pub master: usize,
+    pub route: Route,
+    /// Master reference gain (x, y); negative.
+    pub k_r: [f64; 2],
+    pub yaw: YawSpec,
+    pub transition_s: f64,
+    /// Formation error tolerance for "recovered"/"restored" judgements.
+    pub formation_tolerance_m: f64,
+    /// Phase 0 is the initial formation (trigger `Time(0)`).
+    pub phases: Vec<Phase>,
+}
+
+/// Defaults, in one place so the docs can quote them.
+pub mod defaults {
+    pub const DT_S: f64 = 0.01;
+    pub const DURATION_S: f64 = 60.0;
+    pub const SETTLE_S: f64 = 2.0;
+    pub const DEADLINE_MS: f64 = 1000.0;
+    pub const HOLD_S: f64 = 0.1;
+    pub const MAX_SPEED_MPS: f64 = 0.3;
+    pub const RADIUS_M: f64 = 0.16;
+    pub const K_R: [f64; 2] = [-0.28, -0.28];
+    pub const K_C: [f64; 2] = [-0.7, -0.7];
+    pub const YAW_K_R: f64 = -0.56;
+    pub const YAW_K_C: f64 = -1.07;
+    pub const TURN_THRESHOLD_RAD: f64 = 0.35;
+    pub const TOLERANCE_M: f64 = 0.05;
+    pub const TRANSITION_S: f64 = 2.0;
+    pub const FORMATION_TOLERANCE_M: f64 = 0.1;
+    pub const SPACING_M: f64 = 0.8;
+}
+
+struct Ctx<'a> {
+    file: &'a str,
+    text: &'a str,
+}
+
+impl Ctx<'_> {
+    fn at(&self, span: Option<Range<usize>>, field: &str, message: impl Into<String>) -> ScenarioError {
+        let (line, column) = match span {
+            Some(r) => line_col(self.text, r.start),
+            None => (1, 1),
+        };
+        ScenarioError {
+            file: self.file.to_string(),
+            line,
+            column,
+            field: field.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+/// 1-based line and column of a byte offset.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rfind('\n').map_or(offset, |nl| offset - nl - 1) + 1;
+    (line, column)
+}
+
+impl Scenario {
+    /// Load and validate a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: file.clone(),
+            line: 0,
+            column: 0,
+            field: String::new(),
+            message: format!("cannot read the scenario: {e}"),
+        })?;
+        Self::parse(&file, &text)
+    }
+
+    /// Parse and validate scenario text; `file` names it in errors.
+    pub fn parse(file: &str, text: &str) -> Result<Self, ScenarioError> {
+        let cx = Ctx { file, text };
+        let raw: raw::File = toml::from_str(text).map_err(|e| {
+            let msg = e.message().trim().replace('\n', " ");
+            cx.at(e.span(), "", msg)
+        })?;
+        resolve(&cx, raw)
+    }
+
+    pub fn n_agents(&self) -> usize {
+        self.agents.len()
+    }
+
+    /// Followers of each agent, in id order.
+    pub fn followers(&self, agent: usize) -> Vec<usize> {
+        (0..self.agents.len())
+            .filter(|&j| self.leader[j] == Some(agent))
+            .collect()
+    }
+
+    pub fn follower_counts(&self) -> Vec<usize> {
+        (0..self.agents.len())
+            .map(|i| self.followers(i).len())
+            .collect()
+    }
+
+    /// Depth of each agent in the tree (master 0).
+    pub fn depth(&self, agent: usize) -> usize {
+        let mut d = 0;
+        let mut a = agent;
+        while let Some(l) = self.leader[a] {
+            d += 1;
+            a = l;
+        }
+        d
+    }
+
+    pub fn ticks(&self) -> u64 {
+        (self.duration_s / self.dt_s).round() as u64
+    }
+
+    /// Desired position of every agent relative to the master for a phase.
+    pub fn formation_positions(&self, phase: &Phase) -> Vec<[f64; 2]> {
+        (0..self.agents.len())
+            .map(|i| {
+                let mut p = [0.0, 0.0];
+                let mut a = i;
+                while let Some(l) = self.leader[a] {
+                    p[0] += phase.offsets_m[a][0];
+                    p[1] += phase.offsets_m[a][1];
+                    a = l;
+                }
+                p
+            })
+            .collect()
+    }
+
+    /// Incidence matrix Q_i (N×L, one column per edge, +1 at the leader — the
+    /// head — and −1 at the follower), the consensus matrix Q_c (−1 where the
+    /// agent is the follower of that edge: it uses the edge) and the reference
+    /// matrix Q_r (N×1, 1 for the master). Rows are agents, columns edges in
+    /// follower-id order.
+    pub fn graph_matrices(&self) -> GraphMatrices {
+        let edges: Vec<(usize, usize)> = (0..self.agents.len())
+            .filter_map(|f| self.leader[f].map(|l| (l, f)))
+            .collect();
+        let n = self.agents.len();
+        let mut qi = vec![vec![0i8; edges.len()]; n];
+        let mut qc = vec![vec![0i8; edges.len()]; n];
+        for (e, &(l, f)) in edges.iter().enumerate() {
+            qi[l][e] = 1;
+            qi[f][e] = -1;
+            qc[f][e] = -1;
+        }
+        let qr = (0..n).map(|i| i8::from(i == self.master)).collect();
+        GraphMatrices {
+            edges,
+            incidence: qi,
+            consensus: qc,
+            reference: qr,
+        }
+    }
+}
+
+/// The paper's graph matrices for a scenario's tree.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GraphMatrices {
+    /// (leader, follower) per column.
+    pub edges: Vec<(usize, usize)>,
+    pub incidence: Vec<Vec<i8>>,
+    pub consensus: Vec<Vec<i8>>,
+    pub reference: Vec<i8>,
+}
+
+fn finite_positive(
+    cx: &Ctx,
+    v: &Option<Spanned<f64>>,
+    field: &str,
+    default: f64,
+) -> Result<f64, ScenarioError> {
+    match v {
+        None => Ok(default),
+        Some(s) => {
+            let x = *s.get_ref();
+            if x.is_finite() && x > 0.0 {
+                Ok(x)
+            } else {
+                Err(cx.at(Some(s.span()), field, format!("must be a positive number, got {x}")))
+            }
+        }
+    }
+}
+
+fn negative_pair(
+    cx: &Ctx,
+    v: &Option<Spanned<[f64; 2]>>,
+    field: &str,
+    default: [f64; 2],
+) -> Result<[f64; 2], ScenarioError> {
+    match v {
+        None => Ok(default),
+        Some(s) => {
+            let k = *s.get_ref();
+            if k.iter().all(|x| x.is_finite() && *x < 0.0) {
+                Ok(k)
+            } else {
+                Err(cx.at(
+                    Some(s.span()),
+                    field,
+                    format!(
+                        "gains must be negative (positive-feedback NI form, u = K·e with K < 0), got [{}, {}]",
+                        k[0], k[1]
+                    ),
+                ))
+            }
+        }
+    }
+}
+
+fn negative(cx: &Ctx, v: &Option<Spanned<f64>>, field: &str, default: f64) -> Result<f64, ScenarioError> {
+    match v {
+        None => Ok(default),
+        Some(s) => {
+            let k = *s.get_ref();
+            if k.is_finite() && k < 0.0 {
+                Ok(k)
+            } else {
+                Err(cx.at(
+                    Some(s.span()),
+                    field,
+                    format!("gain must be negative (positive-feedback NI form), got {k}"),
+                ))
+            }
+        }
+    }
+}
+
+fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
+    let dt_s = finite_positive(cx, &raw.dt_s, "dt_s", defaults::DT_S)?;
+    let duration_s = finite_positive(cx, &raw.duration_s, "duration_s", defaults::DURATION_S)?;
+    if duration_s / dt_s > 1e9 {
+        return Err(cx.at(raw.duration_s.as_ref().map(|s| s.span()), "duration_s", "more than 1e9 ticks"));
+    }
+    let settle_s = match &raw.settle_s {
+        None => defaults::SETTLE_S,
+        Some(s) if s.get_ref().is_finite() && *s.get_ref() >= 0.0 => *s.get_ref(),
+        Some(s) => {
+            return Err(cx.at(Some(s.span()), "settle_s", format!("must be ≥ 0, got {}", s.get_ref())));
+        }
+    };
+    let (deadline_ms, hold_s) = match &raw.timing {
+        None => (defaults::DEADLINE_MS, defaults::HOLD_S),
+        Some(t) => (
+            finite_positive(cx, &t.deadline_ms, "timing.deadline_ms", defaults::DEADLINE_MS)?,
+            finite_positive(cx, &t.hold_s, "timing.hold_s", defaults::HOLD_S)?,
+        ),
+    };
+
+    // Gains and horizon first: agents take their defaults from them.
+    let gains = raw.gains.as_ref();
+    let k_r = negative_pair(cx, &gains.and_then(|g| g.k_r.clone()), "gains.k_r", defaults::K_R)?;
+    let k_c_default =
+        negative_pair(cx, &gains.and_then(|g| g.k_c.clone()), "gains.k_c", defaults::K_C)?;
+    let horizon: Option<f64> = match gains.and_then(|g| g.horizon_s.as_ref()) {
+        None => None,
+        Some(s) => match s.get_ref() {
+            toml::Value::String(a) if a == AUTO => None,
+            toml::Value::Float(h) if h.is_finite() && *h >= 0.0 => Some(*h),
+            toml::Value::Integer(h) if *h >= 0 => Some(*h as f64),
+            other => {
+                return Err(cx.at(
+                    Some(s.span()),
+                    "gains.horizon_s",
+                    format!("must be a number ≥ 0 or \"auto\", got {other}"),
+                ));
+            }
+        },
+    };
+
+    // Agents and edges: explicit, or from the swarm generator.
+    let (mut agents, edges, explicit_offsets, edges_span): (
+        Vec<AgentSpec>,
+        Vec<(usize, usize, Range<usize>)>,
+        Vec<Option<[f64; 2]>>,
+        Option<Range<usize>>,
+    ) = match (&raw.swarm, raw.agents.is_empty()) {
+        (Some(sw), true) => {
+            if let Some(e) = &raw.edges {
+                return Err(cx.at(Some(e.span()), "edges", "a [swarm] generates its own edges; remove `edges`"));
+            }
+            let (a, e, o) = generate_swarm(cx, sw, k_c_default, horizon)?;
+            let span = sw.span();
+            (a, e.into_iter().map(|(l, f)| (l, f, span.clone())).collect(), o, Some(span))
+        }
+        (Some(sw), false) => {
+            return Err(cx.at(Some(sw.span()), "swarm", "give either [swarm] or [[agents]], not both"));
+        }
+        (None, true) => {
+            return Err(cx.at(None, "agents", "no agents: add [[agents]] tables or a [swarm] generator"));
+        }
+        (None, false) => {
+            let mut agents = Vec::new();
+            let mut offsets = Vec::new();
+            for (idx, a) in raw.agents.iter().enumerate() {
+                let span = a.span();
+                let a = a.get_ref();
+                let field = format!("agents[{idx}]");
+                if a.id < 0 || a.id as usize >= raw.agents.len() {
+                    return Err(cx.at(
+                        Some(span),
+                        &format!("{field}.id"),
+                        format!("ids must be 0..{} (one per agent), got {}", raw.agents.len(), a.id),
+                    ));
+                }
+                if !a.start_m.iter().all(|v| v.is_finite()) {
+                    return Err(cx.at(Some(span), &format!("{field}.start_m"), "must be finite"));
+                }
+                let k_c = negative_pair(cx, &a.k_c, &format!("{field}.k_c"), k_c_default)?;
+                let models = a.model.as_ref();
+                let kind = a.kind.name();
+                agents.push(AgentSpec {
+                    id: a.id as usize,
+                    kind: a.kind,
+                    model_x: models.and_then(|m| m.x.clone()).unwrap_or(format!("{kind}-x-int")),
+                    model_y: models.and_then(|m| m.y.clone()).unwrap_or(format!("{kind}-y-int")),
+                    model_yaw: models.and_then(|m| m.yaw.clone()).unwrap_or("ugv-yaw".into()),
+                    start_m: a.start_m,
+                    start_yaw_rad: a.start_yaw_rad.unwrap_or(0.0),
+                    max_speed_mps: finite_positive(
+                        cx,
+                        &a.max_speed_mps,
+                        &format!("{field}.max_speed_mps"),
+                        defaults::MAX_SPEED_MPS,
+                    )?,
+                    radius_m: finite_positive(cx, &a.radius_m, &format!("{field}.radius_m"), defaults::RADIUS_M)?,
+                    k_c,
+                    horizon_s: horizon_for(k_c, horizon),
+                });
+                offsets.push(a.offset_m);
+                if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
+                    return Err(cx.at(Some(span), &format!("{field}.start_yaw_rad"), "must be finite"));
+                }
+            }
+            // Duplicate ids: sort by id, then adjacent equal ones.
+            let mut order: Vec<usize> = (0..agents.len()).collect();
+            order.sort_by_key(|&i| agents[i].id);
+            for w in order.windows(2) {
+                if agents[w[0]].id == agents[w[1]].id {
+                    return Err(cx.at(
+                        Some(raw.agents[w[1]].span()),
+                        &format!("agents[{}].id", w[1]),
+                        format!("duplicate agent id {}", agents[w[1]].id),
+                    ));
+                }
+            }
+            let sorted_agents: Vec<AgentSpec> = order.iter().map(|&i| agents[i].clone()).collect();
+            let sorted_offsets: Vec<Option<[f64; 2]>> = order.iter().map(|&i| offsets[i]).collect();
+            let n = sorted_agents.len() as i64;
+            let mut edges = Vec::new();
+            let mut edges_span = None;
+            if let Some(es) = &raw.edges {
+                edges_span = Some(es.span());
+                for (k, e) in es.get_ref().iter().enumerate() {
+                    let [l, f] = *e.get_ref();
+                    for (which, v) in [("leader", l), ("follower", f)] {
+                        if v < 0 || v >= n {
+                            return Err(cx.at(
+                                Some(e.span()),
+                                &format!("edges[{k}]"),
+                                format!("{which} {v} is not an agent (ids are 0..{n})"),
+                            ));
+                        }
+                    }
+                    if l == f {
+                        return Err(cx.at(Some(e.span()), &format!("edges[{k}]"), format!("agent {l} cannot follow itself")));
+                    }
+                    edges.push((l as usize, f as usize, e.span()));
+                }
+            }
+            (sorted_agents, edges, sorted_offsets, edges_span)
+        }
+    };
+    let n = agents.len();
+    if n > crate::wire::MAX_AGENTS {
+        return Err(cx.at(None, "agents", format!("{n} agents: at most {}", crate::wire::MAX_AGENTS)));
+    }
+
+    // The tree: one leader per follower, no cycle, exactly one root (the master).
+    let mut leader: Vec<Option<usize>> = vec![None; n];
+    for (k, (l, f, span)) in edges.iter().enumerate() {
+        if let Some(prev) = leader[*f] {
+            return Err(cx.at(
+                Some(span.clone()),
+                &format!("edges[{k}]"),
+                format!("agent {f} already follows {prev}: a follower has exactly one leader"),
+            ));
+        }
+        leader[*f] = Some(*l);
+    }
+    for start in 0..n {
+        let mut a = start;
+        let mut steps = 0;
+        while let Some(l) = leader[a] {
+            a = l;
+            steps += 1;
+            if steps > n {
+                return Err(cx.at(
+                    edges_span.clone(),
+                    "edges",
+                    format!("the edges form a cycle through agent {start}: the graph must be a leader–follower tree"),
+                ));
+            }
+        }
+    }
+    let roots: Vec<usize> = (0..n).filter(|&i| leader[i].is_none()).collect();
+    if roots.len() != 1 {
+        return Err(cx.at(
+            edges_span.clone(),
+            "edges",
+            format!(
+                "the graph must have exactly one master (an agent that follows nobody); found {}: {:?}",
+                roots.len(),
+                roots
+            ),
+        ));
+    }
+    let master = roots[0];
+    // The master keeps the consensus gain unused; its horizon too.
+    agents[master].horizon_s = [0.0, 0.0];
+
+    // Route.
+    let route = match (&raw.path, &raw.goal) {
+        (Some(p), None) => {
+            let span = p.span();
+            let p = p.get_ref();
+            if p.waypoints_m.is_empty() || !p.waypoints_m.iter().flatten().all(|v| v.is_finite()) {
+                return Err(cx.at(Some(span), "path.waypoints_m", "needs at least one finite waypoint"));
+            }
+            let tolerance_m = p.tolerance_m.unwrap_or(defaults::TOLERANCE_M);
+            if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
+                return Err(cx.at(Some(span), "path.tolerance_m", format!("must be positive, got {tolerance_m}")));
+            }
+            Route::Path {
+                waypoints_m: p.waypoints_m.clone(),
+                tolerance_m,
+                laps: p.laps.unwrap_or(1).max(1),
+            }
+        }
+        (None, Some(g)) => {
+            let span = g.span();
+            let g = g.get_ref();
+            let tolerance_m = g.tolerance_m.unwrap_or(defaults::TOLERANCE_M);
+            if !g.position_m.iter().all(|v| v.is_finite()) {
+                return Err(cx.at(Some(span), "goal.position_m", "must be finite"));
+            }
+            if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
+                return Err(cx.at(Some(span), "goal.tolerance_m", format!("must be positive, got {tolerance_m}")));
+            }
+            Route::Goal {
+                position_m: g.position_m,
+                tolerance_m,
+            }
+        }
+        (Some(p), Some(_)) => return Err(cx.at(Some(p.span()), "path", "give either [path] or [goal], not both")),
+        (None, None) => return Err(cx.at(None, "path", "no route: add a [path] with waypoints_m or a [goal]")),
+    };
+
+    // Yaw.
+    let y = raw.yaw.as_ref();
+    let yaw = YawSpec {
+        enabled: y.and_then(|y| y.enabled).unwrap_or(true),
+        k_r: negative(cx, &y.and_then(|y| y.k_r.clone()), "yaw.k_r", defaults::YAW_K_R)?,
+        k_c: negative(cx, &y.and_then(|y| y.k_c.clone()), "yaw.k_c", defaults::YAW_K_C)?,
+        turn_threshold_rad: finite_positive(
+            cx,
+            &y.and_then(|y| y.turn_threshold_rad.clone()),
+            "yaw.turn_threshold_rad",
+            defaults::TURN_THRESHOLD_RAD,
+        )?,
+        stop_to_turn: y.and_then(|y| y.stop_to_turn).unwrap_or(true),
+    };
+
+    // Formation phases. Phase 0: the agents' own offsets (or the generator's).
+    let f = raw.formation.as_ref();
+    let transition_s = match f.and_then(|f| f.transition_s.as_ref()) {
+        None => defaults::TRANSITION_S,
+        Some(s) if s.get_ref().is_finite() && *s.get_ref() >= 0.0 => *s.get_ref(),
+        Some(s) => {
+            return Err(cx.at(Some(s.span()), "formation.transition_s", format!("must be ≥ 0, got {}", s.get_ref())));
+        }
+    };
+    let formation_tolerance_m = finite_positive(
+        cx,
+        &f.and_then(|f| f.tolerance_m.clone()),
+        "formation.tolerance_m",
+        defaults::FORMATION_TOLERANCE_M,
+    )?;
+    let initial: Vec<[f64; 2]> = (0..n)
+        .map(|i| if i == master { [0.0, 0.0] } else { explicit_offsets[i].unwrap_or([0.0, 0.0]) })
+        .collect();
+    for (i, o) in initial.iter().enumerate() {
+        if !o.iter().all(|v| v.is_finite()) {
+            return Err(cx.at(None, &format!("agents[{i}].offset_m"), "must be finite"));
+        }
+    }
+    let mut phases = vec![Phase {
+        trigger: Trigger::Time(0.0),
+        offsets_m: initial,
+    }];
+    let waypoint_count = route.waypoints().len() as u32;
+    for (k, p) in f.map(|f| f.phases.as_slice()).unwrap_or(&[]).iter().enumerate() {
+        let span = p.span();
+        let p = p.get_ref();
+        let field = format!("formation.phases[{k}]");
+        let trigger = match (p.at_waypoint, p.at_s) {
+            (Some(w), None) if w < waypoint_count => Trigger::Waypoint(w),
+            (Some(w), None) => {
+                return Err(cx.at(
+                    Some(span),
+                    &format!("{field}.at_waypoint"),
+                    format!("waypoint {w} does not exist (the route has {waypoint_count})"),
+                ));
+            }
+            (None, Some(t)) if t.is_finite() && t >= 0.0 => Trigger::Time(t),
+            (None, Some(t)) => return Err(cx.at(Some(span), &format!("{field}.at_s"), format!("must be ≥ 0, got {t}"))),
+            _ => return Err(cx.at(Some(span), &field, "give exactly one of at_waypoint or at_s")),
+        };
+        let mut offsets = phases.last().map(|p| p.offsets_m.clone()).unwrap_or_default();
+        for (key, off) in &p.offsets_m {
+            let id: usize = key.parse().map_err(|_| {
+                cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "keys are agent ids")
+            })?;
+            if id >= n {
+                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), format!("agent {id} does not exist")));
+            }
+            if id == master {
+                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "the master has no offset"));
+            }
+            if !off.iter().all(|v| v.is_finite()) {
+                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "must be finite"));
+            }
+            offsets[id] = *off;
+        }
+        phases.push(Phase { trigger, offsets_m: offsets });
+    }
+
+    let scenario = Scenario {
+        name: raw.name.unwrap_or_else(|| "unnamed".into()),
+        description: raw.description.unwrap_or_default(),
+        dt_s,
+        duration_s,
+        clock: raw.clock.unwrap_or(Clock::Lockstep),
+        settle_s,
+        seed: raw.seed.unwrap_or(0),
+        deadline_ms,
+        hold_s,
+        agents,
+        leader,
+        master,
+        route,
+        k_r,
+        yaw,
+        transition_s,
+        formation_tolerance_m,
+        phases,
+    };
+
+    // Geometry: no phase may ask two robots to stand inside each other, and
+    // nobody may start inside another.
+    for (k, phase) in scenario.phases.iter().enumerate() {
+        let pos = scenario.formation_positions(phase);
+        if let Some((i, j, d)) = first_overlap(&scenario.agents, &pos) {
+            let field = if k == 0 { "agents.offset_m".to_string() } else { format!("formation.phases[{}]", k - 1) };
+            return Err(cx.at(
+                None,
+                &field,
+                format!(
+                    "offsets put agents {i} and {j} inside each other ({d:.3} m apart, their circles need {:.3} m)",
+                    scenario.agents[i].radius_m + scenario.agents[j].radius_m
+                ),
+            ));
+        }
+    }
+    let starts: Vec<[f64; 2]> = scenario.agents.iter().map(|a| a.start_m).collect();
+    if let Some((i, j, d)) = first_overlap(&scenario.agents, &starts) {
+        return Err(cx.at(None, &format!("agents[{j}].start_m"), format!("agents {i} and {j} start inside each other ({d:.3} m apart)")));
+    }
+    Ok(scenario)
+}
+
+fn horizon_for(k_c: [f64; 2], horizon: Option<f64>) -> [f64; 2] {
+    match horizon {
+        Some(h) => [h, h],
+        // 1/|K_c|: with the leader's commanded velocity this turns the
+        // prediction term into exact velocity feed-forward (−K_c·h = 1).
+        None => [1.0 / k_c[0].abs(), 1.0 / k_c[1].abs()],
+    }
+}
+
+fn first_overlap(agents: &[AgentSpec], pos: &[[f64; 2]]) -> Option<(usize, usize, f64)> {
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            let d = ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
+            if d < agents[i].radius_m + agents[j].radius_m {
+                return Some((i, j, d));
+            }
+        }
+    }
+    None
+}
+
+type Generated = (Vec<AgentSpec>, Vec<(usize, usize)>, Vec<Option<[f64; 2]>>);
+
+/// Expand `[swarm]`: agent 0 is the master; shapes are trees of chains so
+/// they exercise depth as well as breadth.
+/// - `line`: a single chain behind the master, each `spacing` further in −x;
+/// - `wedge`: two chains, left (−x, +y) and right (−x, −y) arms;
+/// - `grid`: `columns` chains; column heads follow the master's row.
+fn generate_swarm(
+    cx: &Ctx,
+    sw: &Spanned<raw::Swarm>,
+    k_c: [f64; 2],
+    horizon: Option<f64>,
+) -> Result<Generated, ScenarioError> {
+    let span = sw.span();
+    let s = sw.get_ref();
+    if s.count == 0 || s.count > crate::wire::MAX_AGENTS {
+        return Err(cx.at(Some(span), "swarm.count", format!("must be 1..={}, got {}", crate::wire::MAX_AGENTS, s.count)));
+    }
+    let spacing = s.spacing_m.unwrap_or(defaults::SPACING_M);
+    if !(spacing.is_finite() && spacing > 0.0) {
+        return Err(cx.at(Some(span), "swarm.spacing_m", format!("must be positive, got {spacing}")));
+    }
+    let kind = s.kind.unwrap_or(Kind::Ugv);
+    let start = s.start_m.unwrap_or([0.0, 0.0]);
+    let radius = s.radius_m.unwrap_or(defaults::RADIUS_M);
+    let speed = s.max_speed_mps.unwrap_or(defaults::MAX_SPEED_MPS);
+    if !(radius > 0.0 && radius.is_finite() && speed > 0.0 && speed.is_finite()) {
+        return Err(cx.at(Some(span), "swarm", "radius_m and max_speed_mps must be positive"));
+    }
+    let n = s.count;
+    let mut edges = Vec::new();
+    let mut offsets = vec![None; n];
+    match s.shape.as_str() {
+        "line" => {
+            for i in 1..n {
+                edges.push((i - 1, i));
+                offsets[i] = Some([-spacing, 0.0]);
+            }
+        }
+        "wedge" => {
+            for i in 1..n {
+                let leader = if i <= 2 { 0 } else { i - 2 };
+                edges.push((leader, i));
+                let side = if i % 2 == 1 { 1.0 } else { -1.0 };
+                offsets[i] = Some([-spacing * 0.7071, side * spacing * 0.7071]);
+            }
+        }
+        "grid" => {
+            let cols = s.columns.unwrap_or_else(|| (n as f64).sqrt().ceil() as usize).max(1);
+            for i in 1..n {
+                let (row, col) = (i / cols, i % cols);
+                if row == 0 {
+                    edges.push((i - 1, i));
+                    offsets[i] = Some([0.0, -spacing]);
+                } else {
+                    edges.push((i - cols, i));
+                    offsets[i] = Some([-spacing, 0.0]);
+                }
+                let _ = col;
+            }
+        }
+        other => {
+            return Err(cx.at(Some(span), "swarm.shape", format!("unknown shape {other:?}: use \"line\", \"wedge\" or \"grid\"")));
+        }
+    }
+    // Start every robot in its formation slot.
+    let mut pos = vec![start; n];
+    for &(l, f) in &edges {
+        let o = offsets[f].unwrap_or([0.0, 0.0]);
+        pos[f] = [pos[l][0] + o[0], pos[l][1] + o[1]];
+    }
+    let k = kind.name();
+    let agents = (0..n)
+        .map(|i| AgentSpec {
+            id: i,
+            kind,
+            model_x: format!("{k}-x-int"),
+            model_y: format!("{k}-y-int"),
+            model_yaw: "ugv-yaw".into(),
+            start_m: pos[i],
+            start_yaw_rad: 0.0,
+            max_speed_mps: speed,
+            radius_m: radius,
+            k_c,
+            horizon_s: horizon_for(k_c, horizon),
+        })
+        .collect();
+    Ok((agents, edges, offsets))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+name = "t"
+dt_s = 0.01
+duration_s = 10
+edges = [[0, 1], [0, 2]]
+
+[[agents]]
+id = 0
+kind = "ugv"
+start_m = [0.0, 0.0]
+
+[[agents]]
+id = 1
+kind = "uav"
+start_m = [-1.0, 1.0]
+offset_m = [-1.0, 1.0]
+
+[[agents]]
+id = 2
+kind = "ugv"
+start_m = [-1.0, -1.0]
+offset_m = [-1.0, -1.0]
+
+[path]
+waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
+"#;
+
+    fn err(text: &str) -> ScenarioError {
+        Scenario::parse("s.toml", text).expect_err("should fail")
+    }
+
+    #[test]
+    fn good_scenario_resolves_defaults_and_tree() {
+        let s = Scenario::parse("s.toml", GOOD).unwrap();
+        assert_eq!(s.n_agents(), 3);
+        assert_eq!(s.master, 0);
+        assert_eq!(s.leader, vec![None, Some(0), Some(0)]);
+        assert_eq!(s.agents[1].model_x, "uav-x-int");
+        assert_eq!(s.agents[1].horizon_s, [1.0 / 0.7, 1.0 / 0.7]);
+        assert_eq!(s.ticks(), 1000);
+        let g = s.graph_matrices();
+        assert_eq!(g.incidence, vec![vec![1, 1], vec![-1, 0], vec![0, -1]]);
+        assert_eq!(g.consensus, vec![vec![0, 0], vec![-1, 0], vec![0, -1]]);
+        assert_eq!(g.reference, vec![1, 0, 0]);
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_column() {
+        let e = err(&GOOD.replace("duration_s = 10", "duration_s = 10\nspeeed = 3"));
+        assert_eq!(e.line, 5, "{e}");
+        assert!(e.message.contains("speeed"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_reported() {
+        let e = err(&GOOD.replace("dt_s = 0.01", "dt_s = \"fast\""));
+        assert_eq!(e.line, 3, "{e}");
+    }
+
+    #[test]
+    fn edge_to_missing_agent() {
+        let e = err(&GOOD.replace("[0, 2]]", "[0, 7]]"));
+        assert!(e.field.starts_with("edges[1]"), "{e}");
+        assert!(e.message.contains("7"), "{e}");
+    }
+
+    #[test]
+    fn cycle_is_rejected() {
+        let e = err(&GOOD.replace("edges = [[0, 1], [0, 2]]", "edges = [[2, 1], [1, 2]]"));
+        assert!(e.message.contains("cycle"), "{e}");
+    }
+
+    #[test]
+    fn dt_must_be_positive() {
+        let e = err(&GOOD.replace("dt_s = 0.01", "dt_s = 0.0"));
+        assert_eq!(e.field, "dt_s");
+        assert_eq!(e.line, 3);
+    }
+
+    #[test]
+    fn positive_gain_is_rejected() {
+        let e = err(&format!("{GOOD}\n[gains]\nk_r = [0.28, -0.28]\n"));
+        assert_eq!(e.field, "gains.k_r");
+    }
+
+    #[test]
+    fn overlapping_offsets_are_rejected() {
+        let e = err(&GOOD.replace("offset_m = [-1.0, -1.0]", "offset_m = [-1.0, 0.9]"));
+        assert!(e.message.contains("inside each other"), "{e}");
+    }
+
+    #[test]
+    fn phases_inherit_and_override() {
+        let text = format!(
+            "{GOOD}\n[formation]\ntransition_s = 2\n[[formation.phases]]\nat_waypoint = 1\noffsets_m = {{ 1 = [-0.5, 0.5] }}\n"
+        );
+        let s = Scenario::parse("s.toml", &text).unwrap();
+        assert_eq!(s.phases.len(), 2);
+        assert_eq!(s.phases[1].trigger, Trigger::Waypoint(1));
+        assert_eq!(s.phases[1].offsets_m[1], [-0.5, 0.5]);
+        assert_eq!(s.phases[1].offsets_m[2], [-1.0, -1.0]);
+    }
+
+    #[test]
+    fn swarm_generator_builds_trees() {
+        for shape in ["line", "wedge", "grid"] {
+            let text = format!(
+                "dt_s = 0.01\n[swarm]\ncount = 20\nshape = \"{shape}\"\n[path]\nwaypoints_m = [[5.0, 0.0]]\n"
+            );
+            let s = Scenario::parse("s.toml", &text).unwrap();
+            assert_eq!(s.n_agents(), 20);
+            assert_eq!(s.master, 0);
+            assert!((1..20).all(|i| s.leader[i].is_some()));
+        }
+    }
+
+    #[test]
+    fn line_col_counts_from_one() {
+        assert_eq!(line_col("ab\ncd", 0), (1, 1));
+        assert_eq!(line_col("ab\ncd", 4), (2, 2));
+    }
+}

@@ -1,0 +1,321 @@
+//! Service names, limits and QoS: one builder per service, used by both ends,
+//! so that a publisher and its subscribers can never disagree.
+//!
+//! Every run has its own id. It scopes the service names
+//! (`formica/<run>/agent/3/setpoint`) and the iceoryx2 file prefix
+//! (`fm_<run>_`), so two runs, or two tests in parallel, never see each other,
+//! and everything a run left in `/dev/shm` can be found and removed by prefix.
+//!
+//! Limits are sized for the swarm: iceoryx2's defaults (8 subscribers,
+//! 2 publishers, 20 nodes, 16 notifiers) break at swarm sizes, and an opener
+//! must not ask for more than the creator made, so both ends compute the
+//! limits here from the same [`RunSpec`].
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::wire::{AgentState, Measurement, Obstacles, Setpoint, WorldState};
+
+/// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
+pub type Ipc = ipc::Service;
+pub type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
+pub type Event = event::PortFactory<Ipc>;
+
+/// Prefix of every file iceoryx2 creates for formica (in `/dev/shm` and under
+/// its runtime directory). `formica clean` looks for exactly this.
+pub const FILE_PREFIX: &str = "fm_";
+
+/// Event ids on an agent's wake-up event.
+pub const WAKE_MEASUREMENT: usize = 1;
+pub const WAKE_OBSTACLES: usize = 2;
+/// Sent to every agent when the run ends (in addition to SIGTERM).
+pub const WAKE_STOP: usize = 3;
+
+/// Headroom for restarts: a dead port's slot is only freed once its node is
+/// cleaned up, so a restarted process briefly needs a second one.
+const RESTART_SLACK: usize = 2;
+
+/// Errors opening a service: the message names the service.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error("invalid run id {0:?}: use 1-24 characters from [A-Za-z0-9_-]")]
+    RunId(String),
+    #[error("open {name}: {reason}")]
+    Open { name: String, reason: String },
+}
+
+fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
+    ServiceError::Open {
+        name: name.to_string(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// What both ends of every service need to agree on: the run id and the
+/// swarm's shape.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    run_id: String,
+    /// Number of agents.
+    agents: usize,
+    /// Followers of each agent (the subscribers of its broadcast).
+    followers: Vec<usize>,
+    config: Config,
+}
+
+impl RunSpec {
+    /// `followers[i]` is how many agents follow agent `i`.
+    pub fn new(run_id: &str, followers: Vec<usize>) -> Result<Self, ServiceError> {
+        let valid = !run_id.is_empty()
+            && run_id.len() <= 24
+            && run_id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !valid {
+            return Err(ServiceError::RunId(run_id.to_string()));
+        }
+        let mut config = Config::default();
+        let prefix = format!("{FILE_PREFIX}{run_id}_");
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|_| ServiceError::RunId(run_id.to_string()))?;
+        Ok(Self {
+            run_id: run_id.to_string(),
+            agents: followers.len(),
+            followers,
+            config,
+        })
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    pub fn agents(&self) -> usize {
+        self.agents
+    }
+
+    /// The iceoryx2 configuration of this run (its file prefix).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// A node of this run. Signals are left to [`crate::signals`].
+    pub fn node(&self, name: &str) -> Result<Node<Ipc>, ServiceError> {
+        let node_name = NodeName::new(name).map_err(|e| open_err(name, e))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            // formica's own handler (crate::signals) decides when to stop.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| open_err(&format!("node {name}"), e))
+    }
+
+    pub fn service_name(&self, suffix: &str) -> String {
+        format!("formica/{}/{}", self.run_id, suffix)
+    }
+
+    fn pubsub<T: core::fmt::Debug + ZeroCopySend + 'static>(
+        &self,
+        node: &Node<Ipc>,
+        suffix: &str,
+        q: Qos,
+    ) -> Result<PubSub<T>, ServiceError> {
+        let name = self.service_name(suffix);
+        let service_name = ServiceName::new(&name).map_err(|e| open_err(&name, e))?;
+        node.service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .max_publishers(q.publishers + RESTART_SLACK)
+            .max_subscribers(q.subscribers + RESTART_SLACK)
+            .max_nodes(q.publishers + q.subscribers + 2 * RESTART_SLACK + 1)
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.buffer)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| open_err(&name, e))
+    }
+
+    fn event(
+        &self,
+        node: &Node<Ipc>,
+        suffix: &str,
+        notifiers: usize,
+        listeners: usize,
+    ) -> Result<Event, ServiceError> {
+        let name = self.service_name(suffix);
+        let service_name = ServiceName::new(&name).map_err(|e| open_err(&name, e))?;
+        node.service_builder(&service_name)
+            .event()
+            .max_notifiers(notifiers + RESTART_SLACK)
+            .max_listeners(listeners + RESTART_SLACK)
+            .max_nodes(notifiers + listeners + 2 * RESTART_SLACK + 1)
+            .event_id_max_value(16)
+            .open_or_create()
+            .map_err(|e| open_err(&name, e))
+    }
+
+    /// True poses of every robot, per tick. Plant → detector, recorder, and the
+    /// plant itself after a restart (history 1: the latest value).
+    pub fn world(&self, node: &Node<Ipc>) -> Result<PubSub<WorldState>, ServiceError> {
+        self.pubsub(
+            node,
+            "world",
+            Qos {
+                publishers: 1,
+                subscribers: 4,
+                history: 1,
+                buffer: 4,
+            },
+        )
+    }
+
+    /// Plant → agent `i`: its own measurement of tick k.
+    pub fn measurement(
+        &self,
+        node: &Node<Ipc>,
+        agent: usize,
+    ) -> Result<PubSub<Measurement>, ServiceError> {
+        self.pubsub(
+            node,
+            &format!("agent/{agent}/measurement"),
+            Qos {
+                publishers: 1,
+                subscribers: 2,
+                history: 1,
+                buffer: 4,
+            },
+        )
+    }
+
+    /// Agent `i` → plant: its velocity set point for tick k.
+    pub fn setpoint(&self, node: &Node<Ipc>, agent: usize) -> Result<PubSub<Setpoint>, ServiceError> {
+        self.pubsub(
+            node,
+            &format!("agent/{agent}/setpoint"),
+            Qos {
+                publishers: 1,
+                subscribers: 2,
+                history: 0,
+                buffer: 8,
+            },
+        )
+    }
+
+    /// Agent `i` → its followers (and itself after a restart): its commanded
+    /// velocity, waypoint, phase and mode. History 1 is the latest value a
+    /// restarted agent recovers its slot from.
+    pub fn agent_state(
+        &self,
+        node: &Node<Ipc>,
+        agent: usize,
+    ) -> Result<PubSub<AgentState>, ServiceError> {
+        let followers = self.followers.get(agent).copied().unwrap_or(0);
+        self.pubsub(
+            node,
+            &format!("agent/{agent}/state"),
+            Qos {
+                publishers: 1,
+                subscribers: followers + 2,
+                history: 1,
+                buffer: 4,
+            },
+        )
+    }
+
+    /// Detector → agent `i`: the virtual circles its camera sees.
+    pub fn obstacles(
+        &self,
+        node: &Node<Ipc>,
+        agent: usize,
+    ) -> Result<PubSub<Obstacles>, ServiceError> {
+        self.pubsub(
+            node,
+            &format!("agent/{agent}/obstacles"),
+            Qos {
+                publishers: 1,
+                subscribers: 2,
+                history: 1,
+                buffer: 4,
+            },
+        )
+    }
+
+    /// Wakes agent `i`: plant (measurement ready), detector (obstacles ready),
+    /// orchestrator (stop).
+    pub fn agent_wake(&self, node: &Node<Ipc>, agent: usize) -> Result<Event, ServiceError> {
+        self.event(node, &format!("agent/{agent}/wake"), 3, 1)
+    }
+
+    /// Wakes the plant: an agent published a set point.
+    pub fn plant_wake(&self, node: &Node<Ipc>) -> Result<Event, ServiceError> {
+        self.event(node, "plant/wake", self.agents + 2, 1)
+    }
+
+    /// Wakes the detector: the plant published a world state.
+    pub fn sense_wake(&self, node: &Node<Ipc>) -> Result<Event, ServiceError> {
+        self.event(node, "sense/wake", 2, 1)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Qos {
+    publishers: usize,
+    subscribers: usize,
+    history: usize,
+    buffer: usize,
+}
+
+/// Silence iceoryx2's own logging below errors: its "no config file" and
+/// similar warnings are not for formica's users. Call first thing in every
+/// process.
+pub fn quiet_iceoryx2() {
+    set_log_level(LogLevel::Error);
+}
+
+/// A WaitSet that leaves signals to [`crate::signals`].
+pub fn waitset() -> Result<WaitSet<Ipc>, ServiceError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| open_err("waitset", e))
+}
+
+/// A fresh run id: time and pid based, short, valid as a file prefix.
+pub fn new_run_id() -> String {
+    let ns = crate::clock::monotonic_ns();
+    let pid = std::process::id() as u64;
+    let mut rng = crate::rng::Rng::new(ns ^ (pid << 32));
+    format!("r{:08x}", rng.next_u64() as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_validated() {
+        assert!(RunSpec::new("r1234abcd", vec![0, 0]).is_ok());
+        assert!(RunSpec::new("", vec![]).is_err());
+        assert!(RunSpec::new("bad/id", vec![]).is_err());
+        assert!(RunSpec::new(&"x".repeat(25), vec![]).is_err());
+    }
+
+    #[test]
+    fn names_are_scoped_by_run() {
+        let spec = RunSpec::new("rtest", vec![1, 0]).unwrap();
+        assert_eq!(
+            spec.service_name("agent/1/setpoint"),
+            "formica/rtest/agent/1/setpoint"
+        );
+        assert_eq!(spec.config().global.prefix.as_bytes(), b"fm_rtest_");
+    }
+
+    #[test]
+    fn new_run_ids_are_valid_and_differ() {
+        let a = new_run_id();
+        let b = new_run_id();
+        assert!(RunSpec::new(&a, vec![]).is_ok());
+        assert_ne!(a, b);
+    }
+}

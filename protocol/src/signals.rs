@@ -1,0 +1,64 @@
+//! Termination requests for formica's processes.
+//!
+//! iceoryx2 can install its own SIGINT/SIGTERM handlers, but then a WaitSet
+//! reports both as the end of the loop, and any EINTR as an interrupt. formica
+//! creates its nodes and WaitSets with signal handling disabled and installs
+//! this handler instead: SIGTERM and SIGINT set a flag (without SA_RESTART, so
+//! a blocking wait returns), and every loop asks [`terminated`]. An
+//! interrupted wait is never, by itself, a reason to exit.
+
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
+
+static TERMINATED: AtomicBool = AtomicBool::new(false);
+static SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+extern "C" fn on_signal(sig: libc::c_int) {
+    // Only async-signal-safe work here: two atomic stores.
+    SIGNAL.store(sig, Ordering::SeqCst);
+    TERMINATED.store(true, Ordering::SeqCst);
+}
+
+/// Install the handler for SIGTERM and SIGINT (idempotent).
+pub fn install() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        // SAFETY: a zeroed sigaction with a valid handler and an empty mask is
+        // a valid argument; `on_signal` only touches atomics.
+        unsafe {
+            let mut sa: libc::sigaction = core::mem::zeroed();
+            sa.sa_sigaction = on_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            sa.sa_flags = 0;
+            libc::sigaction(sig, &sa, core::ptr::null_mut());
+        }
+    }
+}
+
+/// Whether SIGTERM or SIGINT arrived.
+pub fn terminated() -> bool {
+    TERMINATED.load(Ordering::SeqCst)
+}
+
+/// The signal that requested termination, if any.
+pub fn signal() -> Option<i32> {
+    match SIGNAL.load(Ordering::SeqCst) {
+        0 => None,
+        s => Some(s),
+    }
+}
+
+/// Ask this process to terminate (as if SIGTERM arrived): for tests and for
+/// loops that decide to stop themselves.
+pub fn request_termination() {
+    TERMINATED.store(true, Ordering::SeqCst);
+}
+
+/// Make this process receive SIGKILL when its parent dies, so a SIGKILLed
+/// orchestrator never leaves children behind. Returns false if the parent is
+/// already gone (the caller should exit).
+pub fn die_with_parent(expected_parent: i32) -> bool {
+    // SAFETY: prctl with PR_SET_PDEATHSIG and a signal number has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) };
+    // The parent may have died before prctl took effect.
+    // SAFETY: getppid has no preconditions.
+    unsafe { libc::getppid() == expected_parent }
+}

@@ -1,0 +1,368 @@
+//! Wire types: the fixed-size `#[repr(C)]` samples formica's processes
+//! exchange over iceoryx2 shared memory.
+//!
+//! Rules every type here follows (they are what makes a sample zero-copy and
+//! safe to read from another process, and later from another host):
+//! - plain values only: no pointers, no heap, no glam types (the orphan rule
+//!   blocks `ZeroCopySend` for them); arrays with `From` conversions at the edge;
+//! - fixed capacities with an explicit length and an `as_slice()`;
+//! - integer codes instead of enums, decoded with `TryFrom`;
+//! - units in field names (`_m`, `_rad`, `_mps`, `_ns`);
+//! - the size of each type is asserted at compile time: it is part of the
+//!   contract between two binaries.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Largest swarm a world-state sample can carry.
+pub const MAX_AGENTS: usize = 1024;
+/// Neighbours carried in one measurement (the leader first, then followers).
+pub const MAX_NEIGHBOURS: usize = 8;
+/// Virtual obstacle circles carried in one obstacle sample.
+pub const MAX_CIRCLES: usize = 16;
+
+/// Common header on every sample.
+///
+/// `publish_ns` is CLOCK_MONOTONIC of the publishing host. Two stamps are only
+/// comparable when `host` matches; across hosts measure by round trip.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Header {
+    /// Plant tick the sample belongs to.
+    pub tick: u64,
+    /// Per-publisher sequence number, +1 per sample.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publish, in ns.
+    pub publish_ns: u64,
+    /// Publisher: an agent id, or one of [`PUBLISHER_PLANT`], [`PUBLISHER_SENSE`].
+    pub publisher: u32,
+    /// Host id of the publisher (0 on a single machine).
+    pub host: u32,
+}
+const _: () = assert!(core::mem::size_of::<Header>() == 32);
+
+/// Publisher id of the plant process.
+pub const PUBLISHER_PLANT: u32 = u32::MAX;
+/// Publisher id of the detector process.
+pub const PUBLISHER_SENSE: u32 = u32::MAX - 1;
+
+impl Header {
+    pub fn new(tick: u64, seq: u64, publisher: u32, publish_ns: u64) -> Self {
+        Self {
+            tick,
+            seq,
+            publish_ns,
+            publisher,
+            host: 0,
+        }
+    }
+}
+
+/// True state of one robot.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct RobotState {
+    pub position_m: [f64; 2],
+    pub velocity_mps: [f64; 2],
+    pub yaw_rad: f64,
+    pub yaw_rate_radps: f64,
+}
+const _: () = assert!(core::mem::size_of::<RobotState>() == 48);
+
+impl RobotState {
+    pub fn is_finite(&self) -> bool {
+        self.position_m.iter().all(|v| v.is_finite())
+            && self.velocity_mps.iter().all(|v| v.is_finite())
+            && self.yaw_rad.is_finite()
+            && self.yaw_rate_radps.is_finite()
+    }
+}
+
+/// Every robot's true pose at one tick: published by the plant, read by the
+/// detector and the recorder. The plant also reads its own last sample back
+/// (history) to resume after a restart without teleporting robots.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct WorldState {
+    pub header: Header,
+    pub sim_time_s: f64,
+    pub len: u32,
+    pub _pad: u32,
+    pub robots: [RobotState; MAX_AGENTS],
+}
+const _: () = assert!(core::mem::size_of::<WorldState>() == 48 + 48 * MAX_AGENTS);
+
+impl Default for WorldState {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            sim_time_s: 0.0,
+            len: 0,
+            _pad: 0,
+            robots: [RobotState::default(); MAX_AGENTS],
+        }
+    }
+}
+
+impl WorldState {
+    pub fn as_slice(&self) -> &[RobotState] {
+        &self.robots[..(self.len as usize).min(MAX_AGENTS)]
+    }
+}
+
+/// What one robot's sensors tell it about one graph neighbour.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Neighbour {
+    pub agent: u32,
+    pub _pad: u32,
+    /// Neighbour position minus own position, world axes.
+    pub rel_position_m: [f64; 2],
+    /// Neighbour yaw minus own yaw, wrapped to (−π, π].
+    pub rel_yaw_rad: f64,
+}
+const _: () = assert!(core::mem::size_of::<Neighbour>() == 32);
+
+/// Measurement flag: `absolute_position_m` is valid (the agent is on Q_r).
+pub const MEAS_HAS_ABSOLUTE: u32 = 1 << 0;
+/// Measurement flag: `neighbours[0]` is this agent's leader.
+pub const MEAS_HAS_LEADER: u32 = 1 << 1;
+
+/// What agent `agent` measures at one tick. Slaves get only relative
+/// positions; the absolute position is filled only for agents on the
+/// reference matrix, as in the paper.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Measurement {
+    pub header: Header,
+    pub agent: u32,
+    pub flags: u32,
+    pub velocity_mps: [f64; 2],
+    pub yaw_rad: f64,
+    pub yaw_rate_radps: f64,
+    /// Valid only with [`MEAS_HAS_ABSOLUTE`]; zero otherwise.
+    pub absolute_position_m: [f64; 2],
+    pub neighbours_len: u32,
+    pub _pad: u32,
+    pub neighbours: [Neighbour; MAX_NEIGHBOURS],
+}
+const _: () = assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8);
+
+impl Measurement {
+    pub fn neighbours(&self) -> &[Neighbour] {
+        &self.neighbours[..(self.neighbours_len as usize).min(MAX_NEIGHBOURS)]
+    }
+
+    pub fn absolute_position(&self) -> Option<[f64; 2]> {
+        (self.flags & MEAS_HAS_ABSOLUTE != 0).then_some(self.absolute_position_m)
+    }
+
+    pub fn leader(&self) -> Option<&Neighbour> {
+        (self.flags & MEAS_HAS_LEADER != 0 && self.neighbours_len > 0).then(|| &self.neighbours[0])
+    }
+
+    /// Every float finite: a receiver rejects (and counts) anything else.
+    pub fn is_finite(&self) -> bool {
+        self.velocity_mps.iter().all(|v| v.is_finite())
+            && self.yaw_rad.is_finite()
+            && self.yaw_rate_radps.is_finite()
+            && self.absolute_position_m.iter().all(|v| v.is_finite())
+            && self
+                .neighbours()
+                .iter()
+                .all(|n| n.rel_position_m.iter().all(|v| v.is_finite()) && n.rel_yaw_rad.is_finite())
+    }
+}
+
+/// Velocity set point of one robot, answering one measurement, plus what the
+/// agent was trying to do (for the recording and the formation-error metric).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Setpoint {
+    pub header: Header,
+    /// `publish_ns` of the measurement this answers: the plant measures the
+    /// whole loop from it.
+    pub answers_ns: u64,
+    pub velocity_mps: [f64; 2],
+    pub yaw_rate_radps: f64,
+    /// Desired offset from the leader the agent is holding this tick.
+    pub formation_offset_m: [f64; 2],
+    /// [`Mode`] code.
+    pub mode: u32,
+    /// Master: index of the waypoint it heads for; slave: its leader's.
+    pub waypoint: u32,
+}
+const _: () = assert!(core::mem::size_of::<Setpoint>() == 88);
+
+impl Setpoint {
+    pub fn is_finite(&self) -> bool {
+        self.velocity_mps.iter().all(|v| v.is_finite())
+            && self.yaw_rate_radps.is_finite()
+            && self.formation_offset_m.iter().all(|v| v.is_finite())
+    }
+}
+
+/// What an agent broadcasts to its followers every tick (and what a restarted
+/// agent reads back from its own service's history to recover its slot).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct AgentState {
+    pub header: Header,
+    /// The velocity the agent commanded this tick: followers predict its next
+    /// position from it (`v_leader·h`).
+    pub velocity_mps: [f64; 2],
+    pub yaw_rate_radps: f64,
+    /// Index of the waypoint the formation's master heads for (propagated
+    /// down the tree, so offsets per path segment work at any depth).
+    pub waypoint: u32,
+    /// Completed laps of the master.
+    pub lap: u32,
+    /// Formation phase index (which offset set is in force).
+    pub phase: u32,
+    /// [`Mode`] code.
+    pub mode: u32,
+    /// Nonzero while the master turns in place: followers pause position consensus.
+    pub turning: u32,
+    /// Nonzero once the master has reached its goal or finished its laps.
+    pub done: u32,
+    /// Desired offset from this agent's leader this tick.
+    pub formation_offset_m: [f64; 2],
+}
+const _: () = assert!(core::mem::size_of::<AgentState>() == 32 + 24 + 24 + 16);
+
+impl AgentState {
+    pub fn is_finite(&self) -> bool {
+        self.velocity_mps.iter().all(|v| v.is_finite())
+            && self.yaw_rate_radps.is_finite()
+            && self.formation_offset_m.iter().all(|v| v.is_finite())
+    }
+}
+
+/// One virtual obstacle circle, in the receiving robot's own frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ObstacleCircle {
+    /// Circle centre relative to the robot, robot frame (x ahead, y left).
+    pub center_m: [f64; 2],
+    pub radius_m: f64,
+    /// How many visible obstacles were grouped into this circle.
+    pub members: u32,
+    pub _pad: u32,
+}
+const _: () = assert!(core::mem::size_of::<ObstacleCircle>() == 32);
+
+/// What one robot's depth camera sees at one tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Obstacles {
+    pub header: Header,
+    pub len: u32,
+    pub _pad: u32,
+    pub circles: [ObstacleCircle; MAX_CIRCLES],
+}
+const _: () = assert!(core::mem::size_of::<Obstacles>() == 40 + 32 * MAX_CIRCLES);
+
+impl Obstacles {
+    pub fn as_slice(&self) -> &[ObstacleCircle] {
+        &self.circles[..(self.len as usize).min(MAX_CIRCLES)]
+    }
+}
+
+/// What an agent is doing. Integer codes on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Mode {
+    /// Holding the formation (or tracking waypoints, for a master).
+    Formation = 0,
+    /// Master turning in place at a sharp corner; followers pause consensus.
+    Turning = 1,
+    /// Goal reached or laps done: holding position.
+    Done = 2,
+    /// One obstacle, strategy 1: a slave moves to the safe point.
+    AvoidSlave = 3,
+    /// One obstacle, strategy 2: the master re-plans through the safe point.
+    AvoidMaster = 4,
+    /// Two facing obstacles, formation passes as it is.
+    Pass = 5,
+    /// Two facing obstacles, narrower formation.
+    Squeeze = 6,
+    /// Two facing obstacles, single file.
+    Queue = 7,
+    /// Leader lost: holding position until it is back.
+    HoldNoLeader = 8,
+}
+
+impl Mode {
+    pub const ALL: [Mode; 9] = [
+        Mode::Formation,
+        Mode::Turning,
+        Mode::Done,
+        Mode::AvoidSlave,
+        Mode::AvoidMaster,
+        Mode::Pass,
+        Mode::Squeeze,
+        Mode::Queue,
+        Mode::HoldNoLeader,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Formation => "formation",
+            Mode::Turning => "turning",
+            Mode::Done => "done",
+            Mode::AvoidSlave => "avoid-slave",
+            Mode::AvoidMaster => "avoid-master",
+            Mode::Pass => "pass",
+            Mode::Squeeze => "squeeze",
+            Mode::Queue => "queue",
+            Mode::HoldNoLeader => "hold-no-leader",
+        }
+    }
+}
+
+/// A mode code that no [`Mode`] has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("unknown mode code {0}")]
+pub struct UnknownMode(pub u32);
+
+impl TryFrom<u32> for Mode {
+    type Error = UnknownMode;
+    fn try_from(code: u32) -> Result<Self, Self::Error> {
+        Mode::ALL
+            .into_iter()
+            .find(|m| *m as u32 == code)
+            .ok_or(UnknownMode(code))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mode_codes_round_trip() {
+        for m in Mode::ALL {
+            assert_eq!(Mode::try_from(m as u32), Ok(m));
+        }
+        assert_eq!(Mode::try_from(99), Err(UnknownMode(99)));
+    }
+
+    #[test]
+    fn slices_clamp_to_capacity() {
+        let mut o = Obstacles {
+            len: 1000,
+            ..Default::default()
+        };
+        assert_eq!(o.as_slice().len(), MAX_CIRCLES);
+        o.len = 2;
+        assert_eq!(o.as_slice().len(), 2);
+    }
+
+    #[test]
+    fn non_finite_measurement_is_detected() {
+        let mut m = Measurement::default();
+        assert!(m.is_finite());
+        m.neighbours_len = 1;
+        m.neighbours[0].rel_position_m[1] = f64::NAN;
+        assert!(!m.is_finite());
+    }
+}
