@@ -1,1 +1,9 @@
+//! formica's multi-process integration tests: one test binary, modules by
+//! subject (ripgrep's layout). Every test uses its own run directory and run
+//! id, cleans up on drop, and is guarded by a watchdog instead of a timing
+//! assertion.
 
+mod util;
+
+mod run;
+mod scenarios;

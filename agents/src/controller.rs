@@ -7,7 +7,10 @@
 //!   waypoint, saturated to the vehicle's speed;
 //! - slave following leader l: `u = K_c ∘ (y − y_l − f(t) − v_l·h)`, where
 //!   `y − y_l` comes from the measured relative position, `f(t)` is the
-//!   scheduled offset and `v_l` the leader's broadcast velocity. formica
+//!   scheduled offset and `v_l` the leader's broadcast velocity. During an
+//!   offset transition the prediction also looks ahead along the offset,
+//!   `f(t + h)` in place of `f(t)`: its rate is the paper's eq. 15 velocity
+//!   (distance / transition time), fed forward. formica
 //!   broadcasts the leader's *commanded* velocity: it is what the leader's
 //!   vehicle is about to do, so with the default horizon `h = 1/|K_c|` the
 //!   prediction term becomes exact velocity feed-forward (`−K_c·h = 1`) and
@@ -124,8 +127,15 @@ impl Command {
 
 #[derive(Debug, Clone, PartialEq)]
 enum Role {
-    Master { route: RouteTracker, k_r: DVec2 },
-    Slave { schedule: FormationSchedule, k_c: DVec2, horizon_s: DVec2 },
+    Master {
+        route: RouteTracker,
+        k_r: DVec2,
+    },
+    Slave {
+        schedule: FormationSchedule,
+        k_c: DVec2,
+        horizon_s: DVec2,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,7 +165,11 @@ pub struct Controller {
 pub fn wrap_angle(a: f64) -> f64 {
     let t = core::f64::consts::TAU;
     let w = a - t * (a / t).round();
-    if w <= -core::f64::consts::PI { w + t } else { w }
+    if w <= -core::f64::consts::PI {
+        w + t
+    } else {
+        w
+    }
 }
 
 /// Scale `v` down to `max` length, keeping its direction.
@@ -171,7 +185,11 @@ impl Controller {
         let role = if s.leader[id].is_none() {
             Role::Master {
                 route: RouteTracker::new(
-                    s.route.waypoints().into_iter().map(DVec2::from_array).collect(),
+                    s.route
+                        .waypoints()
+                        .into_iter()
+                        .map(DVec2::from_array)
+                        .collect(),
                     s.route.tolerance_m(),
                     s.route.laps(),
                     s.route.closes_loop(),
@@ -303,18 +321,33 @@ impl Controller {
             } => {
                 let l = obs.leader;
                 let f = schedule.offset(obs.t_s, l.waypoint);
-                let prediction = l.velocity_mps * *horizon_s;
+                // Next-position prediction: where the leader will be after h
+                // (v_l·h) and where the offset will be by then; during a
+                // transition the latter feeds forward the eq. 15 velocity.
+                let f_ahead = DVec2::new(
+                    schedule.predicted(obs.t_s + horizon_s.x).x,
+                    schedule.predicted(obs.t_s + horizon_s.y).y,
+                );
+                let prediction = l.velocity_mps * *horizon_s + (f_ahead - f);
                 let (u, yaw_rate, mode) = match obs.leader_rel {
                     Some((rel, rel_yaw)) => {
                         // y − y_l is minus the measured (leader − self).
                         let paused = l.turning && self.yaw.pause_in_turns;
-                        let e = if paused { -prediction } else { -rel - f - prediction };
+                        let e = if paused {
+                            -prediction
+                        } else {
+                            -rel - f - prediction
+                        };
                         let yaw_rate = if self.yaw.enabled {
                             self.yaw.k_c * (-rel_yaw - l.yaw_rate_radps * self.yaw.horizon_s)
                         } else {
                             0.0
                         };
-                        (*k_c * e, yaw_rate, if l.done { Mode::Done } else { Mode::Formation })
+                        (
+                            *k_c * e,
+                            yaw_rate,
+                            if l.done { Mode::Done } else { Mode::Formation },
+                        )
                     }
                     None => (DVec2::ZERO, 0.0, Mode::HoldNoLeader),
                 };
@@ -420,7 +453,10 @@ enabled = false
         let mut c = Controller::from_scenario(&s, 1);
         // 0.5 m too far behind in x: leader − self = (1.5, −1).
         let cmd = c.step(&slave_obs(DVec2::new(1.5, -1.0), DVec2::ZERO));
-        assert!((cmd.velocity_mps - DVec2::new(0.35, 0.0)).length() < 1e-12, "{cmd:?}");
+        assert!(
+            (cmd.velocity_mps - DVec2::new(0.35, 0.0)).length() < 1e-12,
+            "{cmd:?}"
+        );
     }
 
     #[test]
@@ -436,10 +472,22 @@ enabled = false
 
     #[test]
     fn wrap_angle_stays_in_range() {
-        for a in [-10.0, -3.2, -1.0, 0.0, 1.0, 3.2, 10.0, core::f64::consts::PI] {
+        for a in [
+            -10.0,
+            -3.2,
+            -1.0,
+            0.0,
+            1.0,
+            3.2,
+            10.0,
+            core::f64::consts::PI,
+        ] {
             let w = wrap_angle(a);
             assert!(w > -core::f64::consts::PI - 1e-15 && w <= core::f64::consts::PI + 1e-15);
-            assert!(((a - w) / core::f64::consts::TAU).fract().abs() < 1e-9 || ((a - w) / core::f64::consts::TAU).fract().abs() > 1.0 - 1e-9);
+            assert!(
+                ((a - w) / core::f64::consts::TAU).fract().abs() < 1e-9
+                    || ((a - w) / core::f64::consts::TAU).fract().abs() > 1.0 - 1e-9
+            );
         }
     }
 

@@ -104,6 +104,13 @@ impl FormationSchedule {
         self.from + (self.to - self.from) * a
     }
 
+    /// The offset the current transition will have reached at `t_s` (no new
+    /// trigger is considered): the prediction a slave steers toward, whose
+    /// rate is the paper's eq. 15 velocity `distance / time`.
+    pub fn predicted(&self, t_s: f64) -> DVec2 {
+        self.current(t_s)
+    }
+
     /// Whether an offset change is still under way.
     pub fn in_transition(&self, t_s: f64) -> bool {
         self.transition_s > 0.0 && t_s - self.started_s < self.transition_s && self.from != self.to

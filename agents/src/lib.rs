@@ -8,5 +8,5 @@
 //!   the WaitSet, converts wire ⇄ domain and calls the controller.
 pub mod controller;
 pub mod formation;
-pub mod route;
 pub mod process;
+pub mod route;

@@ -63,25 +63,60 @@ impl LeaderBuffer {
 pub fn run(cfg: AgentConfig) -> Result<()> {
     let s = &cfg.scenario;
     let id = cfg.id;
-    anyhow::ensure!(id < s.n_agents(), "agent {id}: no such agent (the scenario has {})", s.n_agents());
+    anyhow::ensure!(
+        id < s.n_agents(),
+        "agent {id}: no such agent (the scenario has {})",
+        s.n_agents()
+    );
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node(&format!("agent-{id}"))?;
     let ctx = |what: &str| format!("agent {id}: {what}");
 
-    let measurements = spec.measurement(&node, id)?.subscriber_builder().create().with_context(|| ctx("measurement subscriber"))?;
-    let setpoints = spec.setpoint(&node, id)?.publisher_builder().create().with_context(|| ctx("setpoint publisher"))?;
+    let measurements = spec
+        .measurement(&node, id)?
+        .subscriber_builder()
+        .create()
+        .with_context(|| ctx("measurement subscriber"))?;
+    let setpoints = spec
+        .setpoint(&node, id)?
+        .publisher_builder()
+        .create()
+        .with_context(|| ctx("setpoint publisher"))?;
     let state_service = spec.agent_state(&node, id)?;
     // Read our own last broadcast (history) before publishing anew.
-    let mut own_history = Some(state_service.subscriber_builder().create().with_context(|| ctx("own state subscriber"))?);
-    let state_pub = state_service.publisher_builder().create().with_context(|| ctx("state publisher"))?;
+    let mut own_history = Some(
+        state_service
+            .subscriber_builder()
+            .create()
+            .with_context(|| ctx("own state subscriber"))?,
+    );
+    let state_pub = state_service
+        .publisher_builder()
+        .create()
+        .with_context(|| ctx("state publisher"))?;
     let leader_sub: Option<Subscriber<Ipc, AgentState, ()>> = match s.leader[id] {
-        Some(l) => Some(spec.agent_state(&node, l)?.subscriber_builder().create().with_context(|| ctx("leader state subscriber"))?),
+        Some(l) => Some(
+            spec.agent_state(&node, l)?
+                .subscriber_builder()
+                .create()
+                .with_context(|| ctx("leader state subscriber"))?,
+        ),
         None => None,
     };
-    let wake_plant = spec.plant_wake(&node)?.notifier_builder().create().with_context(|| ctx("plant/wake notifier"))?;
-    let wake_me = spec.agent_wake(&node, id)?.listener_builder().create().with_context(|| ctx("wake listener"))?;
+    let wake_plant = spec
+        .plant_wake(&node)?
+        .notifier_builder()
+        .create()
+        .with_context(|| ctx("plant/wake notifier"))?;
+    let wake_me = spec
+        .agent_wake(&node, id)?
+        .listener_builder()
+        .create()
+        .with_context(|| ctx("wake listener"))?;
     let waitset = services::waitset()?;
-    let _guard = waitset.attach_notification(&wake_me).with_context(|| ctx("attach wake listener"))?;
+    let _guard = waitset
+        .attach_notification(&wake_me)
+        .with_context(|| ctx("attach wake listener"))?;
 
     let mut controller = Controller::from_scenario(s, id);
     let mut leader = LeaderBuffer::default();
@@ -91,7 +126,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     while !signals::terminated() {
         // Newest measurement only: an older one is already answered too late.
         let mut newest: Option<Measurement> = None;
-        while let Some(sample) = measurements.receive().with_context(|| ctx("receive measurement"))? {
+        while let Some(sample) = measurements
+            .receive()
+            .with_context(|| ctx("receive measurement"))?
+        {
             let m = *sample.payload();
             if m.is_finite() && last_tick.is_none_or(|t| m.header.tick > t) {
                 newest = Some(m);
@@ -108,7 +146,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             let k = m.header.tick;
             let t_s = k as f64 * s.dt_s;
             if let Some(history) = own_history.take() {
-                while let Some(sample) = history.receive().with_context(|| ctx("receive own state"))? {
+                while let Some(sample) = history
+                    .receive()
+                    .with_context(|| ctx("receive own state"))?
+                {
                     let last = *sample.payload();
                     if last.header.tick < k && last.is_finite() {
                         controller.resume(&last, t_s);
@@ -123,7 +164,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 .send_copy(cmd.state(Header::new(k, seq, id as u32, now)))
                 .with_context(|| ctx("publish state"))?;
             setpoints
-                .send_copy(cmd.setpoint(Header::new(k, seq, id as u32, monotonic_ns()), m.header.publish_ns))
+                .send_copy(cmd.setpoint(
+                    Header::new(k, seq, id as u32, monotonic_ns()),
+                    m.header.publish_ns,
+                ))
                 .with_context(|| ctx("publish setpoint"))?;
             let _ = wake_plant.notify();
             last_tick = Some(k);

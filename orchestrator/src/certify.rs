@@ -72,12 +72,16 @@ pub fn certify(s: &Scenario) -> Verdict {
                 .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
                 .clone();
             let continuous_stable = ni::closed_loop_stable(&tf, k);
-            let rho = dss.as_ref().and_then(|d| ni::discrete_spectral_radius(d, k));
+            let rho = dss
+                .as_ref()
+                .and_then(|d| ni::discrete_spectral_radius(d, k));
             let discrete_stable = dss.as_ref().is_some_and(|d| ni::discrete_stable(d, k));
             if !continuous_stable || !discrete_stable {
                 problems.push(format!(
                     "agent {i} {axis} ({model}, K = {k}) is unstable{}",
-                    rho.map_or(String::new(), |r| format!(" (discrete spectral radius {r:.6})"))
+                    rho.map_or(String::new(), |r| format!(
+                        " (discrete spectral radius {r:.6})"
+                    ))
                 ));
             }
             if let Some(d) = &dss
@@ -105,12 +109,18 @@ pub fn certify(s: &Scenario) -> Verdict {
     if let Some(r) = network_spectral_radius
         && r >= 1.0
     {
-        problems.push(format!("the network's discrete closed loop has spectral radius {r:.6} ≥ 1"));
+        problems.push(format!(
+            "the network's discrete closed loop has spectral radius {r:.6} ≥ 1"
+        ));
     }
     let stable = problems.is_empty();
     Verdict {
         stable,
-        summary: if stable { "every loop is stable".into() } else { problems.join("; ") },
+        summary: if stable {
+            "every loop is stable".into()
+        } else {
+            problems.join("; ")
+        },
         loops,
         network_spectral_radius,
         network_states,
@@ -121,7 +131,10 @@ pub fn certify(s: &Scenario) -> Verdict {
 /// block row has its leader's same-axis coupling) and its spectral radius.
 /// Skipped (None) above 1200 states, where the eigen-solve would dominate
 /// and the block-triangular structure already gives the answer.
-fn network_radius(s: &Scenario, blocks: &[(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)]) -> (Option<f64>, usize) {
+fn network_radius(
+    s: &Scenario,
+    blocks: &[(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)],
+) -> (Option<f64>, usize) {
     let total: usize = blocks.iter().map(|b| b.2.nrows()).sum();
     if total == 0 || total > 1200 {
         return (None, total);
@@ -148,6 +161,23 @@ fn network_radius(s: &Scenario, blocks: &[(usize, Option<usize>, DMatrix<f64>, D
         }
         let _ = agent;
     }
-    let rho = m.complex_eigenvalues().iter().map(|z| z.norm()).fold(0.0, f64::max);
+    let rho = m
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
     (Some(rho), total)
+}
+
+/// Every model a scenario names must exist (the schema cannot know the
+/// plant library's names): a one-line error naming the field otherwise.
+pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), String> {
+    for (i, a) in s.agents.iter().enumerate() {
+        for (axis, name) in [("x", &a.model_x), ("y", &a.model_y), ("yaw", &a.model_yaw)] {
+            if let Err(e) = models::named(name) {
+                return Err(format!("{}: agents[{i}].model.{axis}: {e}", file.display()));
+            }
+        }
+    }
+    Ok(())
 }

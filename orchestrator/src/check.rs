@@ -117,28 +117,26 @@ pub struct Plan {
 /// Validates the arguments into a [`Plan`]; scenario files are not handled
 /// here.
 pub fn plan(args: &CheckArgs) -> Result<Plan, InputError> {
-    let (name, tf, defaults): (String, TransferFunction, &[f64]) =
-        match (&args.tf, &args.plant) {
-            (Some(tf), _) => {
-                let [num, den] = tf.as_slice() else {
-                    return Err(InputError::new("--tf", "needs two values: NUM DEN"));
-                };
-                let tf = TransferFunction::parse(num, den).map_err(tf_error)?;
-                ("custom".to_string(), tf, &[])
-            }
-            (None, Some(name)) => {
-                let tf = models::named(name)
-                    .map_err(|e| InputError::new("--plant", e.to_string()))?;
-                let defaults = models::info(name).map_or(&[][..], |m| m.paper_gains);
-                (name.clone(), tf, defaults)
-            }
-            (None, None) => {
-                return Err(InputError::new(
-                    "formica check",
-                    "nothing to check: give --plant NAME, --tf NUM DEN or a scenario file (see formica check --help)",
-                ));
-            }
-        };
+    let (name, tf, defaults): (String, TransferFunction, &[f64]) = match (&args.tf, &args.plant) {
+        (Some(tf), _) => {
+            let [num, den] = tf.as_slice() else {
+                return Err(InputError::new("--tf", "needs two values: NUM DEN"));
+            };
+            let tf = TransferFunction::parse(num, den).map_err(tf_error)?;
+            ("custom".to_string(), tf, &[])
+        }
+        (None, Some(name)) => {
+            let tf = models::named(name).map_err(|e| InputError::new("--plant", e.to_string()))?;
+            let defaults = models::info(name).map_or(&[][..], |m| m.paper_gains);
+            (name.clone(), tf, defaults)
+        }
+        (None, None) => {
+            return Err(InputError::new(
+                "formica check",
+                "nothing to check: give --plant NAME, --tf NUM DEN or a scenario file (see formica check --help)",
+            ));
+        }
+    };
     let gains = if args.gains.is_empty() {
         if defaults.is_empty() {
             return Err(InputError::new(
@@ -260,8 +258,21 @@ mod tests {
 
     #[test]
     fn hyphen_values_parse() {
-        let a = args(&["--tf", "-0.043 5.16", "1 2 3", "--gain", "-0.7", "--gain", "-inf", "--dt", "-1"]);
-        assert_eq!(a.tf.as_deref(), Some(&["-0.043 5.16".to_string(), "1 2 3".to_string()][..]));
+        let a = args(&[
+            "--tf",
+            "-0.043 5.16",
+            "1 2 3",
+            "--gain",
+            "-0.7",
+            "--gain",
+            "-inf",
+            "--dt",
+            "-1",
+        ]);
+        assert_eq!(
+            a.tf.as_deref(),
+            Some(&["-0.043 5.16".to_string(), "1 2 3".to_string()][..])
+        );
         assert_eq!(a.gains, ["-0.7", "-inf"]);
         assert_eq!(a.dt.as_deref(), Some("-1"));
     }
@@ -292,7 +303,10 @@ mod tests {
     fn named_models_default_to_the_paper_gains() {
         let p = plan(&args(&["--plant", "uav-x"])).unwrap();
         assert_eq!(p.gains, [-0.7]);
-        let p = plan(&args(&["--plant", "ugv-y", "--gain", "-1", "--gain", "0.5", "--dt", "0.01"])).unwrap();
+        let p = plan(&args(&[
+            "--plant", "ugv-y", "--gain", "-1", "--gain", "0.5", "--dt", "0.01",
+        ]))
+        .unwrap();
         assert_eq!(p.gains, [-1.0, 0.5]);
         assert_eq!(p.dt, Some(0.01));
     }

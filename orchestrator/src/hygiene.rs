@@ -41,7 +41,9 @@ pub fn files_of(run_id: Option<&str>) -> Vec<PathBuf> {
 }
 
 fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in entries.flatten() {
         let path = e.path();
         let name = e.file_name();

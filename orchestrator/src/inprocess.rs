@@ -18,9 +18,11 @@ use crate::metrics::Counters;
 pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
     let n = s.n_agents();
     let mut world = World::new(s)?;
-    let mut controllers: Vec<Controller> = (0..n).map(|i| Controller::from_scenario(s, i)).collect();
+    let mut controllers: Vec<Controller> =
+        (0..n).map(|i| Controller::from_scenario(s, i)).collect();
     let path = out_dir.join("trajectory.bin");
-    let mut recorder = Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
+    let mut recorder =
+        Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
     let mut next: Vec<Option<AgentState>> = vec![None; n];
@@ -49,7 +51,9 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
                 flags: 0,
             };
         }
-        recorder.write(k, &states, &applied).context("write trajectory")?;
+        recorder
+            .write(k, &states, &applied)
+            .context("write trajectory")?;
         world.step(&commands);
         std::mem::swap(&mut broadcast, &mut next);
     }

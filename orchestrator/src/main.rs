@@ -20,7 +20,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "formica", version, about = "Zero-copy multiprocess runtime for NI consensus formation control")]
+#[command(
+    name = "formica",
+    version,
+    about = "Zero-copy multiprocess runtime for NI consensus formation control"
+)]
 struct Cli {
     /// Print less.
     #[arg(short, long, global = true)]

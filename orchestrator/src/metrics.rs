@@ -30,6 +30,8 @@ pub struct AgentMetrics {
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
     pub scenario: String,
+    /// The run's id: its services are `formica/<run_id>/…`, its files `fm_<run_id>_…`.
+    pub run_id: Option<String>,
     pub clock: &'static str,
     pub in_process: bool,
     pub ticks: u64,
@@ -75,7 +77,13 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-pub fn compute(s: &Scenario, rec: &Recording, clock: &'static str, in_process: bool, c: &Counters) -> Metrics {
+pub fn compute(
+    s: &Scenario,
+    rec: &Recording,
+    clock: &'static str,
+    in_process: bool,
+    c: &Counters,
+) -> Metrics {
     let n = s.n_agents();
     let settle_ticks = (s.settle_s / s.dt_s).round() as u64;
     let mut err_max = vec![0.0f64; n];
@@ -133,9 +141,11 @@ pub fn compute(s: &Scenario, rec: &Recording, clock: &'static str, in_process: b
                 role: if i == s.master { "master" } else { "slave" },
                 leader: s.leader[i],
                 restarts: 0,
-                formation_error_m: (s.leader[i].is_some() && err_count[i] > 0).then(|| ErrorStats {
-                    max: err_max[i],
-                    rms: (err_sq[i] / err_count[i] as f64).sqrt(),
+                formation_error_m: (s.leader[i].is_some() && err_count[i] > 0).then(|| {
+                    ErrorStats {
+                        max: err_max[i],
+                        rms: (err_sq[i] / err_count[i] as f64).sqrt(),
+                    }
                 }),
                 distance_m: distance[i],
             }
@@ -146,17 +156,26 @@ pub fn compute(s: &Scenario, rec: &Recording, clock: &'static str, in_process: b
     let sim_s = ticks as f64 * s.dt_s;
     Metrics {
         scenario: s.name.clone(),
+        run_id: None,
         clock,
         in_process,
         ticks,
         dt_s: s.dt_s,
         sim_s,
         wall_s: c.wall_s,
-        realtime_factor: if c.wall_s > 0.0 { sim_s / c.wall_s } else { 0.0 },
+        realtime_factor: if c.wall_s > 0.0 {
+            sim_s / c.wall_s
+        } else {
+            0.0
+        },
         trajectory_sha256: sha256_hex(&rec.state_bytes()),
         agents,
-        lap_time_s: matches!(s.route, Route::Path { .. }).then_some(done_s).flatten(),
-        goal_time_s: matches!(s.route, Route::Goal { .. }).then_some(done_s).flatten(),
+        lap_time_s: matches!(s.route, Route::Path { .. })
+            .then_some(done_s)
+            .flatten(),
+        goal_time_s: matches!(s.route, Route::Goal { .. })
+            .then_some(done_s)
+            .flatten(),
         goal_reached: done_s.is_some(),
         min_separation_m: min_sep,
         deadline_misses: c.deadline_misses,
@@ -176,7 +195,9 @@ fn min_separation(s: &Scenario, states: &[protocol::wire::RobotState]) -> f64 {
     }
     let gap = |i: usize, j: usize| {
         let (p, q) = (states[i].position_m, states[j].position_m);
-        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() - s.agents[i].radius_m - s.agents[j].radius_m
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+            - s.agents[i].radius_m
+            - s.agents[j].radius_m
     };
     let brute = || {
         let mut best = f64::INFINITY;
@@ -194,9 +215,13 @@ fn min_separation(s: &Scenario, states: &[protocol::wire::RobotState]) -> f64 {
     // than `cell − 2·r_max` is in the same or an adjacent cell.
     let r_max = s.agents.iter().map(|a| a.radius_m).fold(0.0, f64::max);
     let cell = (4.0 * r_max).max(0.5);
-    let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> = std::collections::HashMap::new();
+    let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> =
+        std::collections::HashMap::new();
     for (i, st) in states.iter().enumerate() {
-        let key = ((st.position_m[0] / cell).floor() as i64, (st.position_m[1] / cell).floor() as i64);
+        let key = (
+            (st.position_m[0] / cell).floor() as i64,
+            (st.position_m[1] / cell).floor() as i64,
+        );
         cells.entry(key).or_default().push(i);
     }
     let mut best = f64::INFINITY;
@@ -217,5 +242,9 @@ fn min_separation(s: &Scenario, states: &[protocol::wire::RobotState]) -> f64 {
     }
     // Pairs in non-adjacent cells are at least `cell` apart, so a gap found
     // below `cell − 2·r_max` is the minimum; otherwise take the exact answer.
-    if best < cell - 2.0 * r_max { best } else { brute() }
+    if best < cell - 2.0 * r_max {
+        best
+    } else {
+        brute()
+    }
 }

@@ -75,6 +75,9 @@ pub fn clean() -> Result<ExitCode> {
         }
         std::fs::remove_file(crate::run::live_dir().join(run)).ok();
     }
-    println!("formica clean: removed {total} files of {} dead runs", dead.len());
+    println!(
+        "formica clean: removed {total} files of {} dead runs",
+        dead.len()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -50,18 +50,24 @@ pub fn live_dir() -> PathBuf {
 }
 
 pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
-    let mut scenario = Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
+    let mut scenario =
+        Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
+    crate::certify::validate_models(&scenario, &args.scenario).map_err(crate::exit::bad_input)?;
     if let Some(c) = args.clock {
         scenario.clock = c;
     }
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(crate::exit::bad_input(format!("--duration: must be a positive number of seconds, got {d}")));
+            return Err(crate::exit::bad_input(format!(
+                "--duration: must be a positive number of seconds, got {d}"
+            )));
         }
         scenario.duration_s = d;
     }
     if !(args.startup_timeout.is_finite() && args.startup_timeout > 0.0) {
-        return Err(crate::exit::bad_input("--startup-timeout: must be positive".to_string()));
+        return Err(crate::exit::bad_input(
+            "--startup-timeout: must be positive".to_string(),
+        ));
     }
     if !args.force {
         let verdict = crate::certify::certify(&scenario);
@@ -78,7 +84,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         Some(d) => d.clone(),
         None => PathBuf::from("runs").join(format!("{}-{}", scenario.name, run_id)),
     };
-    std::fs::create_dir_all(&out).with_context(|| format!("create run directory {}", out.display()))?;
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("create run directory {}", out.display()))?;
     let scenario_copy = out.join("scenario.toml");
     std::fs::copy(&args.scenario, &scenario_copy)
         .with_context(|| format!("copy the scenario into {}", out.display()))?;
@@ -91,15 +98,20 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         run_processes(&scenario, &scenario_copy, &run_id, ticks, &out, args)?
     };
 
-    let rec = Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
-    let m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    let rec =
+        Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
+    let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    m.run_id = (!args.in_process).then(|| run_id.clone());
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
     if !quiet {
         print_summary(&m, &out);
     }
     if signals::terminated() {
-        bail!("interrupted: the run was stopped early; {} holds what was recorded", out.display());
+        bail!(
+            "interrupted: the run was stopped early; {} holds what was recorded",
+            out.display()
+        );
     }
     Ok(m)
 }
@@ -157,7 +169,9 @@ fn run_processes(
         let outcome = supervise(&mut procs, ticks);
         let killed = spawn::stop_all(&mut procs, Duration::from_secs(2));
         if !killed.is_empty() {
-            tracing_warn(&format!("stopped with SIGKILL after the grace period: {killed:?}"));
+            tracing_warn(&format!(
+                "stopped with SIGKILL after the grace period: {killed:?}"
+            ));
         }
         outcome?;
         let stats: serde_json::Value = serde_json::from_str(

@@ -100,13 +100,22 @@ fn signal_name(s: i32) -> &'static str {
 pub fn spawn(role: Role, exe: &Path, args: &[String]) -> Result<Proc> {
     let parent = std::process::id() as i32;
     let mut cmd = Command::new(exe);
-    cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit());
     // SAFETY: only async-signal-safe calls (syscall, fcntl, prctl, setpgid, getppid)
     // between fork and exec; no allocation.
     unsafe {
         cmd.pre_exec(move || {
             mark_fds_cloexec();
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0);
+            libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGKILL as libc::c_ulong,
+                0,
+                0,
+                0,
+            );
             if libc::getppid() != parent {
                 // The orchestrator died between fork and prctl.
                 libc::_exit(1);
@@ -115,9 +124,12 @@ pub fn spawn(role: Role, exe: &Path, args: &[String]) -> Result<Proc> {
             Ok(())
         });
     }
-    let child = cmd
-        .spawn()
-        .with_context(|| format!("cannot start {role}: {} could not be executed", exe.display()))?;
+    let child = cmd.spawn().with_context(|| {
+        format!(
+            "cannot start {role}: {} could not be executed",
+            exe.display()
+        )
+    })?;
     Ok(Proc {
         role,
         child,

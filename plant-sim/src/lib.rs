@@ -14,9 +14,9 @@
 pub mod models;
 pub mod ni;
 pub mod poly;
+pub mod process;
+pub mod record;
 pub mod report;
 pub mod ss;
 pub mod tf;
-pub mod process;
-pub mod record;
 pub mod world;

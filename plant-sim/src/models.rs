@@ -163,9 +163,8 @@ pub fn named(name: &str) -> Result<TransferFunction, UnknownModel> {
     let base = |(n, d): (&[f64], &[f64])| {
         TransferFunction::new(n, d).expect("the paper's tables are valid transfer functions")
     };
-    let integrating = |nd| {
-        with_integrator(&base(nd)).expect("the paper's plants have real poles and P(0) != 0")
-    };
+    let integrating =
+        |nd| with_integrator(&base(nd)).expect("the paper's plants have real poles and P(0) != 0");
     Ok(match name {
         "ugv-x" => base(UGV_X),
         "ugv-y" => base(UGV_Y),
@@ -223,14 +222,20 @@ mod tests {
         }
         assert_eq!(MODELS.map(|m| m.name), MODEL_NAMES);
         let err = named("ugv-z").unwrap_err().to_string();
-        assert!(err.contains("'ugv-z'") && err.contains("uav-y-int"), "{err}");
+        assert!(
+            err.contains("'ugv-z'") && err.contains("uav-y-int"),
+            "{err}"
+        );
     }
 
     #[test]
     fn paper_tables_are_verbatim() {
         let p = named("uav-y").unwrap();
         assert_eq!(p.given_num().coeffs(), &[-0.05, -0.52, -1144.04, 29990.15]);
-        assert_eq!(p.given_den().coeffs(), &[1.0, 101.06, 52978.06, 23472.45, 2291.96]);
+        assert_eq!(
+            p.given_den().coeffs(),
+            &[1.0, 101.06, 52978.06, 23472.45, 2291.96]
+        );
     }
 
     #[test]
@@ -239,13 +244,22 @@ mod tests {
             let p = named(base).unwrap();
             let q = named(&format!("{base}-int")).unwrap();
             let poles = q.poles();
-            assert_eq!(poles.iter().filter(|z| **z == Complex64::new(0.0, 0.0)).count(), 1);
+            assert_eq!(
+                poles
+                    .iter()
+                    .filter(|z| **z == Complex64::new(0.0, 0.0))
+                    .count(),
+                1
+            );
             assert_eq!(q.dc_gain(), None);
             // lim s P(s) = N(0) / (D(s)/s at 0).
             let (r, rem) = q.den().deflate(0.0);
             assert_eq!(rem, 0.0);
             let velocity_gain = q.num().constant_term() / r.constant_term();
-            assert!((velocity_gain - 1.0).abs() < 1e-12, "{base}: {velocity_gain}");
+            assert!(
+                (velocity_gain - 1.0).abs() < 1e-12,
+                "{base}: {velocity_gain}"
+            );
             // The other poles are the base model's.
             let base_poles = p.poles();
             let slowest = base_poles
@@ -254,7 +268,10 @@ mod tests {
                 .min_by(|a, b| a.re.abs().total_cmp(&b.re.abs()))
                 .unwrap();
             for z in base_poles.iter().filter(|z| *z != slowest) {
-                assert!(poles.iter().any(|w| (w - z).norm() < 1e-9 * z.norm()), "{base}: {z}");
+                assert!(
+                    poles.iter().any(|w| (w - z).norm() < 1e-9 * z.norm()),
+                    "{base}: {z}"
+                );
             }
             // Same shape at high frequency up to the gain factor.
             let s = Complex64::new(0.0, 1e3);
@@ -267,7 +284,10 @@ mod tests {
     fn yaw_model_is_an_integrator_with_a_lag() {
         let p = named("ugv-yaw").unwrap();
         let poles = p.poles();
-        assert_eq!(poles, vec![Complex64::new(-10.0, 0.0), Complex64::new(0.0, 0.0)]);
+        assert_eq!(
+            poles,
+            vec![Complex64::new(-10.0, 0.0), Complex64::new(0.0, 0.0)]
+        );
         assert_eq!(p.num().coeffs(), &[10.0]);
     }
 }

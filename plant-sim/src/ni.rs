@@ -350,8 +350,7 @@ pub fn closed_loop_stable(tf: &TransferFunction, k: f64) -> bool {
 fn closed_loop_clearly_stable(tf: &TransferFunction, k: f64) -> bool {
     let p = closed_loop_polynomial(tf, k);
     p.degree() == tf.order()
-        && p
-            .roots()
+        && p.roots()
             .iter()
             .all(|z| z.re < -CLEARLY_STABLE_REL * z.norm())
 }
@@ -456,10 +455,7 @@ fn interval_around_zero(
     while hi < m && clearly_stable(cands[hi]) && stable(probe(hi + 1)) {
         hi += 1;
     }
-    Some((
-        (lo > 0).then(|| cands[lo - 1]),
-        (hi < m).then(|| cands[hi]),
-    ))
+    Some(((lo > 0).then(|| cands[lo - 1]), (hi < m).then(|| cands[hi])))
 }
 
 /// The closed-loop matrix `Ad + K·Bd·C/(1 − K·D)` of `u = K·y` around a
@@ -510,7 +506,10 @@ fn discrete_interval(plant: &DiscreteStateSpace, dtf: &DiscreteTf) -> Option<Gai
     for z in points {
         let nv = dtf.num.eval_complex(z);
         let dv = dtf.den_at(z);
-        match (nv.norm() <= 1e-12 * num_scale, dv.norm() <= 1e-12 * den_scale) {
+        match (
+            nv.norm() <= 1e-12 * num_scale,
+            dv.norm() <= 1e-12 * den_scale,
+        ) {
             (true, true) => return None,
             (true, false) => {}
             _ => cands.push((dv / nv).re),
@@ -762,12 +761,27 @@ mod tests {
             let tf = models::named(name).unwrap();
             let sign = im_sign(&tf);
             eprintln!("{name}: P0 {:?} poles {:?}", tf.dc_gain(), tf.poles());
-            eprintln!("  cross {:?} touches {:?} bands {:?}", sign.crossings_w, sign.touches_w, sign.bands);
-            eprintln!("  ni {} sni {} maxim {:?}", is_ni(&tf), is_sni(&tf), max_im(&tf));
+            eprintln!(
+                "  cross {:?} touches {:?} bands {:?}",
+                sign.crossings_w, sign.touches_w, sign.bands
+            );
+            eprintln!(
+                "  ni {} sni {} maxim {:?}",
+                is_ni(&tf),
+                is_sni(&tf),
+                max_im(&tf)
+            );
             eprintln!("  interval {:?}", stable_gain_interval(&tf));
-            eprintln!("  discrete 0.01 {:?}", discrete_stable_gain_interval(&tf, 0.01));
+            eprintln!(
+                "  discrete 0.01 {:?}",
+                discrete_stable_gain_interval(&tf, 0.01)
+            );
             for k in [-0.7, -0.0028] {
-                eprintln!("  K {k}: step {:?} ssf {:?}", step_response(&tf, k), steady_state_fraction(&tf, k));
+                eprintln!(
+                    "  K {k}: step {:?} ssf {:?}",
+                    step_response(&tf, k),
+                    steady_state_fraction(&tf, k)
+                );
             }
         }
     }

@@ -582,7 +582,12 @@ fn aberth_start(p: &Poly) -> Vec<Complex64> {
         .fold(0.0, f64::max)
         .max(1e-3);
     let mut z: Vec<Complex64> = (0..n)
-        .map(|k| Complex64::from_polar(radius, 0.4 + 2.0 * core::f64::consts::PI * k as f64 / n as f64))
+        .map(|k| {
+            Complex64::from_polar(
+                radius,
+                0.4 + 2.0 * core::f64::consts::PI * k as f64 / n as f64,
+            )
+        })
         .collect();
     for _ in 0..500 {
         let mut moved = 0.0f64;
@@ -636,8 +641,14 @@ mod tests {
         assert_eq!((&a * &b).coeffs(), &[1.0, 0.0, -4.0]);
         assert_eq!((&a + &b).coeffs(), &[2.0, 0.0]);
         assert_eq!((&a - &a).coeffs(), &[0.0]);
-        assert_eq!(Poly::new(vec![3.0, 2.0, 1.0]).derivative().coeffs(), &[6.0, 2.0]);
-        assert_eq!(Poly::new(vec![1.0, 2.0, 3.0, 4.0]).compose_neg().coeffs(), &[-1.0, 2.0, -3.0, 4.0]);
+        assert_eq!(
+            Poly::new(vec![3.0, 2.0, 1.0]).derivative().coeffs(),
+            &[6.0, 2.0]
+        );
+        assert_eq!(
+            Poly::new(vec![1.0, 2.0, 3.0, 4.0]).compose_neg().coeffs(),
+            &[-1.0, 2.0, -3.0, 4.0]
+        );
         let z = c(0.5, 2.0);
         let p = Poly::new(vec![1.0, 2.0, 3.0]);
         let (v, d) = p.eval_with_derivative(z);
@@ -654,12 +665,20 @@ mod tests {
 
     #[test]
     fn roots_of_a_lightly_damped_quartic() {
-        let want = [c(-43.0, 229.0), c(-43.0, -229.0), c(-0.55, 0.0), c(-0.05, 0.0)];
+        let want = [
+            c(-43.0, 229.0),
+            c(-43.0, -229.0),
+            c(-0.55, 0.0),
+            c(-0.05, 0.0),
+        ];
         let p = Poly::from_roots(&want);
         let got = p.roots();
         assert_eq!(got.len(), 4);
         for w in want {
-            assert!(got.iter().any(|g| (g - w).norm() < 1e-10 * w.norm()), "{w} not in {got:?}");
+            assert!(
+                got.iter().any(|g| (g - w).norm() < 1e-10 * w.norm()),
+                "{w} not in {got:?}"
+            );
         }
         // Conjugates are exact.
         let upper: Vec<_> = got.iter().filter(|z| z.im > 0.0).collect();
@@ -676,12 +695,21 @@ mod tests {
     #[test]
     fn sign_pattern_reports_only_crossings() {
         // (x-1)(x-2)^2 and a pair 5 ± 1e-7 j that never crosses.
-        let p = Poly::from_roots(&[c(1.0, 0.0), c(2.0, 0.0), c(2.0, 0.0), c(5.0, 1e-7), c(5.0, -1e-7)]);
+        let p = Poly::from_roots(&[
+            c(1.0, 0.0),
+            c(2.0, 0.0),
+            c(2.0, 0.0),
+            c(5.0, 1e-7),
+            c(5.0, -1e-7),
+        ]);
         let pattern = p.positive_sign_pattern();
         assert_eq!(pattern.crossings().len(), 1);
         assert!((pattern.crossings()[0] - 1.0).abs() < 1e-9);
         let touches = pattern.touches(&p);
-        assert!(touches.iter().any(|t| (t - 2.0).abs() < 1e-6), "{touches:?}");
+        assert!(
+            touches.iter().any(|t| (t - 2.0).abs() < 1e-6),
+            "{touches:?}"
+        );
     }
 
     #[test]

@@ -85,7 +85,12 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let ports = open_ports(&spec, &node, n)?;
     let mut world = World::new(s)?;
     let mut recorder = Recorder::create(&cfg.out_dir.join("trajectory.bin"), n, s.dt_s)
-        .with_context(|| format!("plant: create {}", cfg.out_dir.join("trajectory.bin").display()))?;
+        .with_context(|| {
+            format!(
+                "plant: create {}",
+                cfg.out_dir.join("trajectory.bin").display()
+            )
+        })?;
 
     let mut stats = PlantStats::default();
     let mut latest = vec![Latest::default(); n];
@@ -121,7 +126,11 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         // Collect set points answering tick k.
         let wait_until = match cfg.clock {
             Clock::Lockstep => {
-                let d = if k == 0 { cfg.startup_timeout } else { deadline };
+                let d = if k == 0 {
+                    cfg.startup_timeout
+                } else {
+                    deadline
+                };
                 monotonic_ns() + d.as_nanos() as u64
             }
             Clock::Realtime => tick_start + dt_ns,
@@ -167,7 +176,9 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
                 flags,
             };
         }
-        recorder.write(k, &states, &applied).context("plant: write trajectory")?;
+        recorder
+            .write(k, &states, &applied)
+            .context("plant: write trajectory")?;
         world.step(&commands);
         stats.ticks = k + 1;
     }
@@ -179,7 +190,11 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
 }
 
 fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Result<Ports> {
-    let world = spec.world(node)?.publisher_builder().create().context("plant: world publisher")?;
+    let world = spec
+        .world(node)?
+        .publisher_builder()
+        .create()
+        .context("plant: world publisher")?;
     let mut measurements = Vec::with_capacity(n);
     let mut setpoints = Vec::with_capacity(n);
     let mut wake_agents = Vec::with_capacity(n);
@@ -203,8 +218,16 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
                 .with_context(|| format!("plant: agent/{i}/wake notifier"))?,
         );
     }
-    let wake_sense = spec.sense_wake(node)?.notifier_builder().create().context("plant: sense/wake notifier")?;
-    let wake_me = spec.plant_wake(node)?.listener_builder().create().context("plant: plant/wake listener")?;
+    let wake_sense = spec
+        .sense_wake(node)?
+        .notifier_builder()
+        .create()
+        .context("plant: sense/wake notifier")?;
+    let wake_me = spec
+        .plant_wake(node)?
+        .listener_builder()
+        .create()
+        .context("plant: plant/wake listener")?;
     Ok(Ports {
         world,
         measurements,
@@ -215,11 +238,19 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
     })
 }
 
-fn publish_tick(ports: &Ports, world: &World, states: &[RobotState], k: u64, seq: &mut u64) -> Result<()> {
+fn publish_tick(
+    ports: &Ports,
+    world: &World,
+    states: &[RobotState],
+    k: u64,
+    seq: &mut u64,
+) -> Result<()> {
     for (i, publisher) in ports.measurements.iter().enumerate() {
         *seq += 1;
         let m = world.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
-        publisher.send_copy(m).with_context(|| format!("plant: publish agent/{i}/measurement"))?;
+        publisher
+            .send_copy(m)
+            .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
         // A wake-up lost to a dead agent is not an error: it is restarted.
         let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
     }
@@ -244,7 +275,10 @@ fn collect(
     until_ns: u64,
     stats: &mut PlantStats,
 ) -> bool {
-    let mut answered = latest.iter().filter(|l| l.tick == k && l.setpoint.is_some()).count();
+    let mut answered = latest
+        .iter()
+        .filter(|l| l.tick == k && l.setpoint.is_some())
+        .count();
     loop {
         for (i, sub) in ports.setpoints.iter().enumerate() {
             while let Ok(Some(sample)) = sub.receive() {

@@ -67,7 +67,12 @@ impl Recorder {
     }
 
     /// Append one tick. `states` and `applied` have one entry per robot.
-    pub fn write(&mut self, tick: u64, states: &[RobotState], applied: &[Applied]) -> io::Result<()> {
+    pub fn write(
+        &mut self,
+        tick: u64,
+        states: &[RobotState],
+        applied: &[Applied],
+    ) -> io::Result<()> {
         debug_assert_eq!(states.len(), self.agents);
         self.buf.clear();
         self.buf.extend_from_slice(&tick.to_le_bytes());
@@ -122,7 +127,12 @@ impl Recording {
     pub fn read(path: &Path) -> io::Result<Self> {
         let mut bytes = Vec::new();
         std::fs::File::open(path)?.read_to_end(&mut bytes)?;
-        let bad = |m: &str| io::Error::new(io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+        let bad = |m: &str| {
+            io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: {m}", path.display()),
+            )
+        };
         if bytes.len() < 24 || &bytes[..4] != MAGIC {
             return Err(bad("not a formica trajectory recording"));
         }
@@ -158,10 +168,18 @@ impl Recording {
                         flags: u(2),
                     });
                 }
-                Frame { tick, states, applied }
+                Frame {
+                    tick,
+                    states,
+                    applied,
+                }
             })
             .collect();
-        Ok(Self { agents, dt_s, frames })
+        Ok(Self {
+            agents,
+            dt_s,
+            frames,
+        })
     }
 
     /// The bytes of every true state in tick order, for hashing.

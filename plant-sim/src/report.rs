@@ -309,7 +309,8 @@ pub fn render_text(r: &LoopReport) -> String {
     row(
         &mut out,
         "P(0)",
-        r.dc_gain.map_or("infinite (pole at the origin)".to_string(), sig),
+        r.dc_gain
+            .map_or("infinite (pole at the origin)".to_string(), sig),
     );
     row(&mut out, "poles", fmt_roots(&r.poles));
     row(&mut out, "zeros", fmt_roots(&r.zeros));
@@ -326,7 +327,11 @@ pub fn render_text(r: &LoopReport) -> String {
             }
         ),
     );
-    row(&mut out, "NI / SNI", format!("{} / {}", yes(r.ni.ni), yes(r.ni.sni)));
+    row(
+        &mut out,
+        "NI / SNI",
+        format!("{} / {}", yes(r.ni.ni), yes(r.ni.sni)),
+    );
     row(
         &mut out,
         "Im P(jω) = 0 at ω",
@@ -350,7 +355,11 @@ pub fn render_text(r: &LoopReport) -> String {
         "K·P(0) < 1",
         format!(
             "{dc_value}: {}{}",
-            if r.dc_condition.holds { "holds" } else { "fails" },
+            if r.dc_condition.holds {
+                "holds"
+            } else {
+                "fails"
+            },
             if r.dc_condition.lemma_applies {
                 ", and the NI lemma applies"
             } else {
@@ -358,13 +367,21 @@ pub fn render_text(r: &LoopReport) -> String {
             }
         ),
     );
-    row(&mut out, "closed-loop poles", fmt_roots(&r.closed_loop.poles));
+    row(
+        &mut out,
+        "closed-loop poles",
+        fmt_roots(&r.closed_loop.poles),
+    );
     row(
         &mut out,
         "closed loop",
         format!(
             "{}; stable for K in {}",
-            if r.closed_loop.stable { "stable" } else { "unstable" },
+            if r.closed_loop.stable {
+                "stable"
+            } else {
+                "unstable"
+            },
             r.closed_loop
                 .stable_gain_interval
                 .as_ref()
@@ -383,7 +400,9 @@ pub fn render_text(r: &LoopReport) -> String {
             .closed_loop
             .step
             .settling_2pct_s
-            .map_or("beyond the horizon".to_string(), |s| format!("{} s", sig(s)));
+            .map_or("beyond the horizon".to_string(), |s| {
+                format!("{} s", sig(s))
+            });
         row(
             &mut out,
             "unit step",
@@ -424,7 +443,11 @@ fn sentences(r: &LoopReport) -> Vec<String> {
     let mut out = Vec::new();
     let name = &r.plant;
     let claims_sni = models::info(name).is_some_and(|m| m.paper_claims_sni);
-    let claim = if claims_sni { " (the paper claims SNI)" } else { "" };
+    let claim = if claims_sni {
+        " (the paper claims SNI)"
+    } else {
+        ""
+    };
     if !r.stable {
         let bad: Vec<[f64; 2]> = r.poles.iter().copied().filter(|p| p[0] >= 0.0).collect();
         out.push(format!(
@@ -463,7 +486,9 @@ fn sentences(r: &LoopReport) -> Vec<String> {
         out.push(if r.dc_condition.holds {
             format!("The DC-gain lemma applies (plant SNI, K ≥ 0): {dc} < 1 certifies stability.")
         } else {
-            format!("The DC-gain lemma applies (plant SNI, K ≥ 0): {dc} ≥ 1, so the loop is not stable.")
+            format!(
+                "The DC-gain lemma applies (plant SNI, K ≥ 0): {dc} ≥ 1, so the loop is not stable."
+            )
         });
     } else if k < 0.0 {
         out.push(format!(
@@ -510,7 +535,10 @@ fn stability_sentence(
     let radius = radius.map_or(String::new(), |r| format!(" (spectral radius {r})"));
     match (stable, interval) {
         (true, Some(i)) if contains(i, k) => {
-            format!("{subject} is stable{radius}: it lies inside {}.", fmt_interval(i))
+            format!(
+                "{subject} is stable{radius}: it lies inside {}.",
+                fmt_interval(i)
+            )
         }
         (true, Some(i)) => format!(
             "{subject} is stable{radius}, in a separate stable range outside {} around 0.",
@@ -552,7 +580,10 @@ mod tests {
             text.contains("ugv-x is not negative imaginary: Im P(jω) > 0 on (3.8957, 181.06) rad/s and above 274.39 rad/s (the paper claims SNI)."),
             "{text}"
         );
-        assert!(text.contains("K = -0.7 is stable: it lies inside (-15.167, 0.027191)."), "{text}");
+        assert!(
+            text.contains("K = -0.7 is stable: it lies inside (-15.167, 0.027191)."),
+            "{text}"
+        );
         assert!(text.contains("N(∞) = K = -0.7 < 0"), "{text}");
     }
 
@@ -564,7 +595,12 @@ mod tests {
         assert_eq!(r.closed_loop.steady_state_fraction, None);
         assert_eq!(r.closed_loop.step.overshoot_pct, None);
         let text = render_text(&r);
-        assert!(text.contains("K = 0.1 is not stable: the stable gains around 0 are (-15.167, 0.027191)."), "{text}");
+        assert!(
+            text.contains(
+                "K = 0.1 is not stable: the stable gains around 0 are (-15.167, 0.027191)."
+            ),
+            "{text}"
+        );
     }
 
     #[test]
@@ -578,13 +614,22 @@ mod tests {
         assert_eq!(r.closed_loop.steady_state_fraction, Some(1.0));
         assert!(r.ni.ni && !r.ni.sni);
         let text = render_text(&r);
-        assert!(text.contains("negative imaginary but not strictly: it has poles on the imaginary axis."), "{text}");
+        assert!(
+            text.contains(
+                "negative imaginary but not strictly: it has poles on the imaginary axis."
+            ),
+            "{text}"
+        );
     }
 
     #[test]
     fn positive_bands_in_words() {
         assert_eq!(
-            bands_in_words(&[[Some(1.0), Some(2.0)], [Some(3.0), Some(4.0)], [Some(5.0), None]]),
+            bands_in_words(&[
+                [Some(1.0), Some(2.0)],
+                [Some(3.0), Some(4.0)],
+                [Some(5.0), None]
+            ]),
             "on (1, 2) rad/s, on (3, 4) rad/s and above 5 rad/s"
         );
         assert_eq!(bands_in_words(&[[Some(0.0), None]]), "at every frequency");

@@ -124,13 +124,20 @@ impl StateSpace {
 }
 
 /// `(e^{A h}, ∫₀^h e^{Aτ} dτ B)` from one exponential of `[[A, B], [0, 0]]·h`.
-pub(crate) fn zoh_matrices(a: &DMatrix<f64>, b: &DVector<f64>, h: f64) -> (DMatrix<f64>, DVector<f64>) {
+pub(crate) fn zoh_matrices(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    h: f64,
+) -> (DMatrix<f64>, DVector<f64>) {
     let n = a.nrows();
     let mut m = DMatrix::zeros(n + 1, n + 1);
     m.view_mut((0, 0), (n, n)).copy_from(&(a * h));
     m.view_mut((0, n), (n, 1)).copy_from(&(b * h));
     let e = m.exp();
-    (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, 1)).column(0).into_owned())
+    (
+        e.view((0, 0), (n, n)).into_owned(),
+        e.view((0, n), (n, 1)).column(0).into_owned(),
+    )
 }
 
 fn resolvent_gain(
@@ -370,7 +377,10 @@ mod tests {
                 for s in [Complex64::new(0.3, 2.0), Complex64::new(-1.0, 150.0)] {
                     let want = tf.eval(s);
                     let got = ss.eval(s).unwrap();
-                    assert!((got - want).norm() <= 1e-9 * want.norm(), "{name} at {s}: {got} vs {want}");
+                    assert!(
+                        (got - want).norm() <= 1e-9 * want.norm(),
+                        "{name} at {s}: {got} vs {want}"
+                    );
                 }
             }
         }
@@ -389,7 +399,11 @@ mod tests {
         assert!((d.ad()[(0, 0)] - (-0.1f64).exp()).abs() < 1e-15);
         assert!((d.bd()[0] - (1.0 - (-0.1f64).exp())).abs() < 1e-15);
         assert!(StateSpace::controllable(&tf).discretize_zoh(0.0).is_err());
-        assert!(StateSpace::controllable(&tf).discretize_zoh(f64::NAN).is_err());
+        assert!(
+            StateSpace::controllable(&tf)
+                .discretize_zoh(f64::NAN)
+                .is_err()
+        );
     }
 
     #[test]
@@ -425,7 +439,11 @@ mod tests {
             for dt in [0.001, 0.01, 0.05] {
                 let dtf = zoh_transfer_function(&tf, dt).unwrap();
                 let d = StateSpace::controllable(&tf).discretize_zoh(dt).unwrap();
-                for z in [Complex64::new(0.3, 0.7), Complex64::new(-1.2, 0.1), Complex64::new(2.0, 0.0)] {
+                for z in [
+                    Complex64::new(0.3, 0.7),
+                    Complex64::new(-1.2, 0.1),
+                    Complex64::new(2.0, 0.0),
+                ] {
                     let want = d.eval(z).unwrap();
                     let got = dtf.num.eval_complex(z) / dtf.den.eval_complex(z);
                     assert!(

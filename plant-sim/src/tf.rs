@@ -52,7 +52,9 @@ pub enum TfError {
         value: f64,
     },
     /// No coefficients at all.
-    #[error("{part} has no coefficients (write them highest power first, e.g. \"1 2 3\" for s^2 + 2s + 3)")]
+    #[error(
+        "{part} has no coefficients (write them highest power first, e.g. \"1 2 3\" for s^2 + 2s + 3)"
+    )]
     Empty {
         /// Numerator or denominator.
         part: Part,
@@ -139,7 +141,11 @@ impl TransferFunction {
         }
         if den[0] == 0.0 {
             return Err(TfError::ZeroLeadingDenominator {
-                written: den.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" "),
+                written: den
+                    .iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" "),
             });
         }
         Self::from_polys(Poly::new(num.to_vec()), Poly::new(den.to_vec()))
@@ -375,8 +381,11 @@ mod tests {
 
     #[test]
     fn parses_signs_commas_and_spaces() {
-        let p = TransferFunction::parse("-0.043 5.16 -1860.11 54489.05", "1,86.155, 54490.53 ,29510.63 1481.6")
-            .unwrap();
+        let p = TransferFunction::parse(
+            "-0.043 5.16 -1860.11 54489.05",
+            "1,86.155, 54490.53 ,29510.63 1481.6",
+        )
+        .unwrap();
         assert_eq!(p.given_num().coeffs(), &[-0.043, 5.16, -1860.11, 54489.05]);
         assert_eq!(p.den().coeffs()[0], 1.0);
         assert_eq!(p.relative_degree(), 1);
@@ -389,19 +398,42 @@ mod tests {
         assert_eq!(e.part(), Part::Numerator);
         assert!(e.to_string().contains("'x'"), "{e}");
         let e = TransferFunction::parse("1", "1 inf").unwrap_err();
-        assert!(matches!(e, TfError::NonFinite { part: Part::Denominator, index: 2, .. }));
+        assert!(matches!(
+            e,
+            TfError::NonFinite {
+                part: Part::Denominator,
+                index: 2,
+                ..
+            }
+        ));
         let e = TransferFunction::parse("1", "NaN").unwrap_err();
         assert!(e.to_string().starts_with("denominator"), "{e}");
-        assert!(matches!(TransferFunction::parse("", "1"), Err(TfError::Empty { part: Part::Numerator })));
-        assert!(matches!(TransferFunction::parse("1", " , "), Err(TfError::Empty { part: Part::Denominator })));
-        assert!(matches!(TransferFunction::parse("1", "0 0"), Err(TfError::ZeroDenominator)));
+        assert!(matches!(
+            TransferFunction::parse("", "1"),
+            Err(TfError::Empty {
+                part: Part::Numerator
+            })
+        ));
+        assert!(matches!(
+            TransferFunction::parse("1", " , "),
+            Err(TfError::Empty {
+                part: Part::Denominator
+            })
+        ));
+        assert!(matches!(
+            TransferFunction::parse("1", "0 0"),
+            Err(TfError::ZeroDenominator)
+        ));
         assert!(matches!(
             TransferFunction::parse("1", "0 1 2"),
             Err(TfError::ZeroLeadingDenominator { .. })
         ));
         assert!(matches!(
             TransferFunction::parse("1 2 3", "1 2"),
-            Err(TfError::Improper { num_degree: 2, den_degree: 1 })
+            Err(TfError::Improper {
+                num_degree: 2,
+                den_degree: 1
+            })
         ));
         assert!(TransferFunction::parse("1e400", "1").is_err());
     }
@@ -432,11 +464,16 @@ mod tests {
         assert!(!biproper.is_strictly_proper());
         assert_eq!(biproper.direct_term(), 2.0);
         assert_eq!(
-            format!("{}", TransferFunction::parse("-0.043 5.16 0 -1", "1 -1").unwrap_err()),
+            format!(
+                "{}",
+                TransferFunction::parse("-0.043 5.16 0 -1", "1 -1").unwrap_err()
+            ),
             "improper transfer function: numerator degree 3 exceeds denominator degree 1 (a physical plant has deg N <= deg D)"
         );
         assert_eq!(
-            TransferFunction::parse("-1 0 2", "1 -2 0 1").unwrap().to_string(),
+            TransferFunction::parse("-1 0 2", "1 -2 0 1")
+                .unwrap()
+                .to_string(),
             "(-s^2 + 2) / (s^3 - 2 s^2 + 1)"
         );
     }

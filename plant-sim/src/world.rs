@@ -56,7 +56,9 @@ impl AxisModel {
         let a = ss.a();
         let b = ss.b();
         let c = ss.c();
-        let ca: Vec<f64> = (0..n).map(|j| (0..n).map(|i| c[i] * a[(i, j)]).sum()).collect();
+        let ca: Vec<f64> = (0..n)
+            .map(|j| (0..n).map(|i| c[i] * a[(i, j)]).sum())
+            .collect();
         let cb: f64 = (0..n).map(|i| c[i] * b[i]).sum();
         Ok(Self {
             n,
@@ -127,8 +129,15 @@ impl World {
                     reason,
                 })
             };
-            let axes = [build("x", &a.model_x)?, build("y", &a.model_y)?, build("yaw", &a.model_yaw)?];
-            max_order = axes.iter().map(AxisModel::order).fold(max_order, usize::max);
+            let axes = [
+                build("x", &a.model_x)?,
+                build("y", &a.model_y)?,
+                build("yaw", &a.model_yaw)?,
+            ];
+            max_order = axes
+                .iter()
+                .map(AxisModel::order)
+                .fold(max_order, usize::max);
             let states = [
                 vec![0.0; axes[0].order()],
                 vec![0.0; axes[1].order()],
@@ -193,7 +202,11 @@ impl World {
         for (r, cmd) in self.robots.iter_mut().zip(commands) {
             let (vx, vy) = (cmd[0], cmd[1]);
             let speed = (vx * vx + vy * vy).sqrt();
-            let scale = if speed > r.max_speed_mps { r.max_speed_mps / speed } else { 1.0 };
+            let scale = if speed > r.max_speed_mps {
+                r.max_speed_mps / speed
+            } else {
+                1.0
+            };
             let u = [
                 vx * scale,
                 vy * scale,
@@ -270,7 +283,11 @@ impl World {
 fn wrap(a: f64) -> f64 {
     let t = core::f64::consts::TAU;
     let w = a - t * (a / t).round();
-    if w <= -core::f64::consts::PI { w + t } else { w }
+    if w <= -core::f64::consts::PI {
+        w + t
+    } else {
+        w
+    }
 }
 
 #[cfg(test)]

@@ -31,7 +31,11 @@ pub struct ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.field.is_empty() {
-            write!(f, "{}:{}:{}: {}", self.file, self.line, self.column, self.message)
+            write!(
+                f,
+                "{}:{}:{}: {}",
+                self.file, self.line, self.column, self.message
+            )
         } else {
             write!(
                 f,
@@ -359,7 +363,12 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    fn at(&self, span: Option<Range<usize>>, field: &str, message: impl Into<String>) -> ScenarioError {
+    fn at(
+        &self,
+        span: Option<Range<usize>>,
+        field: &str,
+        message: impl Into<String>,
+    ) -> ScenarioError {
         let (line, column) = match span {
             Some(r) => line_col(self.text, r.start),
             None => (1, 1),
@@ -505,7 +514,11 @@ fn finite_positive(
             if x.is_finite() && x > 0.0 {
                 Ok(x)
             } else {
-                Err(cx.at(Some(s.span()), field, format!("must be a positive number, got {x}")))
+                Err(cx.at(
+                    Some(s.span()),
+                    field,
+                    format!("must be a positive number, got {x}"),
+                ))
             }
         }
     }
@@ -537,7 +550,12 @@ fn negative_pair(
     }
 }
 
-fn negative(cx: &Ctx, v: &Option<Spanned<f64>>, field: &str, default: f64) -> Result<f64, ScenarioError> {
+fn negative(
+    cx: &Ctx,
+    v: &Option<Spanned<f64>>,
+    field: &str,
+    default: f64,
+) -> Result<f64, ScenarioError> {
     match v {
         None => Ok(default),
         Some(s) => {
@@ -559,28 +577,50 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     let dt_s = finite_positive(cx, &raw.dt_s, "dt_s", defaults::DT_S)?;
     let duration_s = finite_positive(cx, &raw.duration_s, "duration_s", defaults::DURATION_S)?;
     if duration_s / dt_s > 1e9 {
-        return Err(cx.at(raw.duration_s.as_ref().map(|s| s.span()), "duration_s", "more than 1e9 ticks"));
+        return Err(cx.at(
+            raw.duration_s.as_ref().map(|s| s.span()),
+            "duration_s",
+            "more than 1e9 ticks",
+        ));
     }
     let settle_s = match &raw.settle_s {
         None => defaults::SETTLE_S,
         Some(s) if s.get_ref().is_finite() && *s.get_ref() >= 0.0 => *s.get_ref(),
         Some(s) => {
-            return Err(cx.at(Some(s.span()), "settle_s", format!("must be ≥ 0, got {}", s.get_ref())));
+            return Err(cx.at(
+                Some(s.span()),
+                "settle_s",
+                format!("must be ≥ 0, got {}", s.get_ref()),
+            ));
         }
     };
     let (deadline_ms, hold_s) = match &raw.timing {
         None => (defaults::DEADLINE_MS, defaults::HOLD_S),
         Some(t) => (
-            finite_positive(cx, &t.deadline_ms, "timing.deadline_ms", defaults::DEADLINE_MS)?,
+            finite_positive(
+                cx,
+                &t.deadline_ms,
+                "timing.deadline_ms",
+                defaults::DEADLINE_MS,
+            )?,
             finite_positive(cx, &t.hold_s, "timing.hold_s", defaults::HOLD_S)?,
         ),
     };
 
     // Gains and horizon first: agents take their defaults from them.
     let gains = raw.gains.as_ref();
-    let k_r = negative_pair(cx, &gains.and_then(|g| g.k_r.clone()), "gains.k_r", defaults::K_R)?;
-    let k_c_default =
-        negative_pair(cx, &gains.and_then(|g| g.k_c.clone()), "gains.k_c", defaults::K_C)?;
+    let k_r = negative_pair(
+        cx,
+        &gains.and_then(|g| g.k_r.clone()),
+        "gains.k_r",
+        defaults::K_R,
+    )?;
+    let k_c_default = negative_pair(
+        cx,
+        &gains.and_then(|g| g.k_c.clone()),
+        "gains.k_c",
+        defaults::K_C,
+    )?;
     let horizon: Option<f64> = match gains.and_then(|g| g.horizon_s.as_ref()) {
         None => None,
         Some(s) => match s.get_ref() {
@@ -606,17 +646,34 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     ) = match (&raw.swarm, raw.agents.is_empty()) {
         (Some(sw), true) => {
             if let Some(e) = &raw.edges {
-                return Err(cx.at(Some(e.span()), "edges", "a [swarm] generates its own edges; remove `edges`"));
+                return Err(cx.at(
+                    Some(e.span()),
+                    "edges",
+                    "a [swarm] generates its own edges; remove `edges`",
+                ));
             }
             let (a, e, o) = generate_swarm(cx, sw, k_c_default, horizon)?;
             let span = sw.span();
-            (a, e.into_iter().map(|(l, f)| (l, f, span.clone())).collect(), o, Some(span))
+            (
+                a,
+                e.into_iter().map(|(l, f)| (l, f, span.clone())).collect(),
+                o,
+                Some(span),
+            )
         }
         (Some(sw), false) => {
-            return Err(cx.at(Some(sw.span()), "swarm", "give either [swarm] or [[agents]], not both"));
+            return Err(cx.at(
+                Some(sw.span()),
+                "swarm",
+                "give either [swarm] or [[agents]], not both",
+            ));
         }
         (None, true) => {
-            return Err(cx.at(None, "agents", "no agents: add [[agents]] tables or a [swarm] generator"));
+            return Err(cx.at(
+                None,
+                "agents",
+                "no agents: add [[agents]] tables or a [swarm] generator",
+            ));
         }
         (None, false) => {
             let mut agents = Vec::new();
@@ -629,7 +686,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                     return Err(cx.at(
                         Some(span),
                         &format!("{field}.id"),
-                        format!("ids must be 0..{} (one per agent), got {}", raw.agents.len(), a.id),
+                        format!(
+                            "ids must be 0..{} (one per agent), got {}",
+                            raw.agents.len(),
+                            a.id
+                        ),
                     ));
                 }
                 if !a.start_m.iter().all(|v| v.is_finite()) {
@@ -641,9 +702,15 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                 agents.push(AgentSpec {
                     id: a.id as usize,
                     kind: a.kind,
-                    model_x: models.and_then(|m| m.x.clone()).unwrap_or(format!("{kind}-x-int")),
-                    model_y: models.and_then(|m| m.y.clone()).unwrap_or(format!("{kind}-y-int")),
-                    model_yaw: models.and_then(|m| m.yaw.clone()).unwrap_or("ugv-yaw".into()),
+                    model_x: models
+                        .and_then(|m| m.x.clone())
+                        .unwrap_or(format!("{kind}-x-int")),
+                    model_y: models
+                        .and_then(|m| m.y.clone())
+                        .unwrap_or(format!("{kind}-y-int")),
+                    model_yaw: models
+                        .and_then(|m| m.yaw.clone())
+                        .unwrap_or("ugv-yaw".into()),
                     start_m: a.start_m,
                     start_yaw_rad: a.start_yaw_rad.unwrap_or(0.0),
                     max_speed_mps: finite_positive(
@@ -652,13 +719,22 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                         &format!("{field}.max_speed_mps"),
                         defaults::MAX_SPEED_MPS,
                     )?,
-                    radius_m: finite_positive(cx, &a.radius_m, &format!("{field}.radius_m"), defaults::RADIUS_M)?,
+                    radius_m: finite_positive(
+                        cx,
+                        &a.radius_m,
+                        &format!("{field}.radius_m"),
+                        defaults::RADIUS_M,
+                    )?,
                     k_c,
                     horizon_s: horizon_for(k_c, horizon),
                 });
                 offsets.push(a.offset_m);
                 if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
-                    return Err(cx.at(Some(span), &format!("{field}.start_yaw_rad"), "must be finite"));
+                    return Err(cx.at(
+                        Some(span),
+                        &format!("{field}.start_yaw_rad"),
+                        "must be finite",
+                    ));
                 }
             }
             // Duplicate ids: sort by id, then adjacent equal ones.
@@ -692,7 +768,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                         }
                     }
                     if l == f {
-                        return Err(cx.at(Some(e.span()), &format!("edges[{k}]"), format!("agent {l} cannot follow itself")));
+                        return Err(cx.at(
+                            Some(e.span()),
+                            &format!("edges[{k}]"),
+                            format!("agent {l} cannot follow itself"),
+                        ));
                     }
                     edges.push((l as usize, f as usize, e.span()));
                 }
@@ -702,7 +782,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     };
     let n = agents.len();
     if n > crate::wire::MAX_AGENTS {
-        return Err(cx.at(None, "agents", format!("{n} agents: at most {}", crate::wire::MAX_AGENTS)));
+        return Err(cx.at(
+            None,
+            "agents",
+            format!("{n} agents: at most {}", crate::wire::MAX_AGENTS),
+        ));
     }
 
     // The tree: one leader per follower, no cycle, exactly one root (the master).
@@ -754,11 +838,19 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
             let span = p.span();
             let p = p.get_ref();
             if p.waypoints_m.is_empty() || !p.waypoints_m.iter().flatten().all(|v| v.is_finite()) {
-                return Err(cx.at(Some(span), "path.waypoints_m", "needs at least one finite waypoint"));
+                return Err(cx.at(
+                    Some(span),
+                    "path.waypoints_m",
+                    "needs at least one finite waypoint",
+                ));
             }
             let tolerance_m = p.tolerance_m.unwrap_or(defaults::TOLERANCE_M);
             if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
-                return Err(cx.at(Some(span), "path.tolerance_m", format!("must be positive, got {tolerance_m}")));
+                return Err(cx.at(
+                    Some(span),
+                    "path.tolerance_m",
+                    format!("must be positive, got {tolerance_m}"),
+                ));
             }
             Route::Path {
                 waypoints_m: p.waypoints_m.clone(),
@@ -774,23 +866,49 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                 return Err(cx.at(Some(span), "goal.position_m", "must be finite"));
             }
             if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
-                return Err(cx.at(Some(span), "goal.tolerance_m", format!("must be positive, got {tolerance_m}")));
+                return Err(cx.at(
+                    Some(span),
+                    "goal.tolerance_m",
+                    format!("must be positive, got {tolerance_m}"),
+                ));
             }
             Route::Goal {
                 position_m: g.position_m,
                 tolerance_m,
             }
         }
-        (Some(p), Some(_)) => return Err(cx.at(Some(p.span()), "path", "give either [path] or [goal], not both")),
-        (None, None) => return Err(cx.at(None, "path", "no route: add a [path] with waypoints_m or a [goal]")),
+        (Some(p), Some(_)) => {
+            return Err(cx.at(
+                Some(p.span()),
+                "path",
+                "give either [path] or [goal], not both",
+            ));
+        }
+        (None, None) => {
+            return Err(cx.at(
+                None,
+                "path",
+                "no route: add a [path] with waypoints_m or a [goal]",
+            ));
+        }
     };
 
     // Yaw.
     let y = raw.yaw.as_ref();
     let yaw = YawSpec {
         enabled: y.and_then(|y| y.enabled).unwrap_or(true),
-        k_r: negative(cx, &y.and_then(|y| y.k_r.clone()), "yaw.k_r", defaults::YAW_K_R)?,
-        k_c: negative(cx, &y.and_then(|y| y.k_c.clone()), "yaw.k_c", defaults::YAW_K_C)?,
+        k_r: negative(
+            cx,
+            &y.and_then(|y| y.k_r.clone()),
+            "yaw.k_r",
+            defaults::YAW_K_R,
+        )?,
+        k_c: negative(
+            cx,
+            &y.and_then(|y| y.k_c.clone()),
+            "yaw.k_c",
+            defaults::YAW_K_C,
+        )?,
         turn_threshold_rad: finite_positive(
             cx,
             &y.and_then(|y| y.turn_threshold_rad.clone()),
@@ -806,7 +924,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         None => defaults::TRANSITION_S,
         Some(s) if s.get_ref().is_finite() && *s.get_ref() >= 0.0 => *s.get_ref(),
         Some(s) => {
-            return Err(cx.at(Some(s.span()), "formation.transition_s", format!("must be ≥ 0, got {}", s.get_ref())));
+            return Err(cx.at(
+                Some(s.span()),
+                "formation.transition_s",
+                format!("must be ≥ 0, got {}", s.get_ref()),
+            ));
         }
     };
     let formation_tolerance_m = finite_positive(
@@ -816,7 +938,13 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         defaults::FORMATION_TOLERANCE_M,
     )?;
     let initial: Vec<[f64; 2]> = (0..n)
-        .map(|i| if i == master { [0.0, 0.0] } else { explicit_offsets[i].unwrap_or([0.0, 0.0]) })
+        .map(|i| {
+            if i == master {
+                [0.0, 0.0]
+            } else {
+                explicit_offsets[i].unwrap_or([0.0, 0.0])
+            }
+        })
         .collect();
     for (i, o) in initial.iter().enumerate() {
         if !o.iter().all(|v| v.is_finite()) {
@@ -828,7 +956,12 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         offsets_m: initial,
     }];
     let waypoint_count = route.waypoints().len() as u32;
-    for (k, p) in f.map(|f| f.phases.as_slice()).unwrap_or(&[]).iter().enumerate() {
+    for (k, p) in f
+        .map(|f| f.phases.as_slice())
+        .unwrap_or(&[])
+        .iter()
+        .enumerate()
+    {
         let span = p.span();
         let p = p.get_ref();
         let field = format!("formation.phases[{k}]");
@@ -842,26 +975,60 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                 ));
             }
             (None, Some(t)) if t.is_finite() && t >= 0.0 => Trigger::Time(t),
-            (None, Some(t)) => return Err(cx.at(Some(span), &format!("{field}.at_s"), format!("must be ≥ 0, got {t}"))),
-            _ => return Err(cx.at(Some(span), &field, "give exactly one of at_waypoint or at_s")),
+            (None, Some(t)) => {
+                return Err(cx.at(
+                    Some(span),
+                    &format!("{field}.at_s"),
+                    format!("must be ≥ 0, got {t}"),
+                ));
+            }
+            _ => {
+                return Err(cx.at(
+                    Some(span),
+                    &field,
+                    "give exactly one of at_waypoint or at_s",
+                ));
+            }
         };
-        let mut offsets = phases.last().map(|p| p.offsets_m.clone()).unwrap_or_default();
+        let mut offsets = phases
+            .last()
+            .map(|p| p.offsets_m.clone())
+            .unwrap_or_default();
         for (key, off) in &p.offsets_m {
             let id: usize = key.parse().map_err(|_| {
-                cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "keys are agent ids")
+                cx.at(
+                    Some(span.clone()),
+                    &format!("{field}.offsets_m.{key}"),
+                    "keys are agent ids",
+                )
             })?;
             if id >= n {
-                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), format!("agent {id} does not exist")));
+                return Err(cx.at(
+                    Some(span.clone()),
+                    &format!("{field}.offsets_m.{key}"),
+                    format!("agent {id} does not exist"),
+                ));
             }
             if id == master {
-                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "the master has no offset"));
+                return Err(cx.at(
+                    Some(span.clone()),
+                    &format!("{field}.offsets_m.{key}"),
+                    "the master has no offset",
+                ));
             }
             if !off.iter().all(|v| v.is_finite()) {
-                return Err(cx.at(Some(span.clone()), &format!("{field}.offsets_m.{key}"), "must be finite"));
+                return Err(cx.at(
+                    Some(span.clone()),
+                    &format!("{field}.offsets_m.{key}"),
+                    "must be finite",
+                ));
             }
             offsets[id] = *off;
         }
-        phases.push(Phase { trigger, offsets_m: offsets });
+        phases.push(Phase {
+            trigger,
+            offsets_m: offsets,
+        });
     }
 
     let scenario = Scenario {
@@ -890,7 +1057,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     for (k, phase) in scenario.phases.iter().enumerate() {
         let pos = scenario.formation_positions(phase);
         if let Some((i, j, d)) = first_overlap(&scenario.agents, &pos) {
-            let field = if k == 0 { "agents.offset_m".to_string() } else { format!("formation.phases[{}]", k - 1) };
+            let field = if k == 0 {
+                "agents.offset_m".to_string()
+            } else {
+                format!("formation.phases[{}]", k - 1)
+            };
             return Err(cx.at(
                 None,
                 &field,
@@ -903,7 +1074,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     }
     let starts: Vec<[f64; 2]> = scenario.agents.iter().map(|a| a.start_m).collect();
     if let Some((i, j, d)) = first_overlap(&scenario.agents, &starts) {
-        return Err(cx.at(None, &format!("agents[{j}].start_m"), format!("agents {i} and {j} start inside each other ({d:.3} m apart)")));
+        return Err(cx.at(
+            None,
+            &format!("agents[{j}].start_m"),
+            format!("agents {i} and {j} start inside each other ({d:.3} m apart)"),
+        ));
     }
     Ok(scenario)
 }
@@ -945,18 +1120,30 @@ fn generate_swarm(
     let span = sw.span();
     let s = sw.get_ref();
     if s.count == 0 || s.count > crate::wire::MAX_AGENTS {
-        return Err(cx.at(Some(span), "swarm.count", format!("must be 1..={}, got {}", crate::wire::MAX_AGENTS, s.count)));
+        return Err(cx.at(
+            Some(span),
+            "swarm.count",
+            format!("must be 1..={}, got {}", crate::wire::MAX_AGENTS, s.count),
+        ));
     }
     let spacing = s.spacing_m.unwrap_or(defaults::SPACING_M);
     if !(spacing.is_finite() && spacing > 0.0) {
-        return Err(cx.at(Some(span), "swarm.spacing_m", format!("must be positive, got {spacing}")));
+        return Err(cx.at(
+            Some(span),
+            "swarm.spacing_m",
+            format!("must be positive, got {spacing}"),
+        ));
     }
     let kind = s.kind.unwrap_or(Kind::Ugv);
     let start = s.start_m.unwrap_or([0.0, 0.0]);
     let radius = s.radius_m.unwrap_or(defaults::RADIUS_M);
     let speed = s.max_speed_mps.unwrap_or(defaults::MAX_SPEED_MPS);
     if !(radius > 0.0 && radius.is_finite() && speed > 0.0 && speed.is_finite()) {
-        return Err(cx.at(Some(span), "swarm", "radius_m and max_speed_mps must be positive"));
+        return Err(cx.at(
+            Some(span),
+            "swarm",
+            "radius_m and max_speed_mps must be positive",
+        ));
     }
     let n = s.count;
     let mut edges = Vec::new();
@@ -977,7 +1164,10 @@ fn generate_swarm(
             }
         }
         "grid" => {
-            let cols = s.columns.unwrap_or_else(|| (n as f64).sqrt().ceil() as usize).max(1);
+            let cols = s
+                .columns
+                .unwrap_or_else(|| (n as f64).sqrt().ceil() as usize)
+                .max(1);
             for i in 1..n {
                 let (row, col) = (i / cols, i % cols);
                 if row == 0 {
@@ -991,7 +1181,11 @@ fn generate_swarm(
             }
         }
         other => {
-            return Err(cx.at(Some(span), "swarm.shape", format!("unknown shape {other:?}: use \"line\", \"wedge\" or \"grid\"")));
+            return Err(cx.at(
+                Some(span),
+                "swarm.shape",
+                format!("unknown shape {other:?}: use \"line\", \"wedge\" or \"grid\""),
+            ));
         }
     }
     // Start every robot in its formation slot.

@@ -189,7 +189,11 @@ impl RunSpec {
     }
 
     /// Agent `i` → plant: its velocity set point for tick k.
-    pub fn setpoint(&self, node: &Node<Ipc>, agent: usize) -> Result<PubSub<Setpoint>, ServiceError> {
+    pub fn setpoint(
+        &self,
+        node: &Node<Ipc>,
+        agent: usize,
+    ) -> Result<PubSub<Setpoint>, ServiceError> {
         self.pubsub(
             node,
             &format!("agent/{agent}/setpoint"),

@@ -57,7 +57,15 @@ pub fn request_termination() {
 /// already gone (the caller should exit).
 pub fn die_with_parent(expected_parent: i32) -> bool {
     // SAFETY: prctl with PR_SET_PDEATHSIG and a signal number has no memory effects.
-    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) };
+    unsafe {
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGKILL as libc::c_ulong,
+            0,
+            0,
+            0,
+        )
+    };
     // The parent may have died before prctl took effect.
     // SAFETY: getppid has no preconditions.
     unsafe { libc::getppid() == expected_parent }

@@ -166,10 +166,9 @@ impl Measurement {
             && self.yaw_rad.is_finite()
             && self.yaw_rate_radps.is_finite()
             && self.absolute_position_m.iter().all(|v| v.is_finite())
-            && self
-                .neighbours()
-                .iter()
-                .all(|n| n.rel_position_m.iter().all(|v| v.is_finite()) && n.rel_yaw_rad.is_finite())
+            && self.neighbours().iter().all(|n| {
+                n.rel_position_m.iter().all(|v| v.is_finite()) && n.rel_yaw_rad.is_finite()
+            })
     }
 }
 

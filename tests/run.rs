@@ -1,0 +1,189 @@
+//! `formica run` end to end: separate processes over iceoryx2.
+
+use std::time::Duration;
+
+use crate::util::{self, TempDir};
+
+const WATCHDOG: Duration = Duration::from_secs(240);
+
+fn run_scenario(scenario: &str, dir: &TempDir, extra: &[&str]) -> serde_json::Value {
+    let out = dir.path().display().to_string();
+    let mut args = vec!["run", scenario, "--out", &out, "-q"];
+    args.extend_from_slice(extra);
+    let o = util::formica_run(&args, WATCHDOG);
+    assert!(
+        o.status.success(),
+        "formica {args:?} failed: {}",
+        util::stderr(&o)
+    );
+    let m = util::metrics(dir.path());
+    if let Some(run_id) = m["run_id"].as_str() {
+        assert!(
+            util::leftovers(run_id).is_empty(),
+            "leftovers: {:?}",
+            util::leftovers(run_id)
+        );
+        assert!(
+            util::processes_with(run_id).is_empty(),
+            "processes left: {:?}",
+            util::processes_with(run_id)
+        );
+    }
+    m
+}
+
+#[test]
+fn paper_test1_flies_the_lap_in_formation() {
+    let dir = TempDir::new("test1");
+    let m = run_scenario("scenarios/paper-test1.toml", &dir, &["--clock", "lockstep"]);
+    assert_eq!(m["ticks"], 10000);
+    let lap = m["lap_time_s"]
+        .as_f64()
+        .expect("the master completes its lap");
+    assert!(lap <= 100.0, "lap {lap}");
+    let err = |i: usize| m["agents"][i]["formation_error_m"]["max"].as_f64().unwrap();
+    assert!(err(1) <= 0.15, "UAV formation error {}", err(1));
+    assert!(err(2) <= 0.07, "UGV formation error {}", err(2));
+    assert!(m["min_separation_m"].as_f64().unwrap() > 0.0);
+    assert_eq!(m["rejected_samples"], 0);
+}
+
+#[test]
+fn lockstep_is_deterministic_and_matches_in_process() {
+    for scenario in [
+        "scenarios/paper-test1.toml",
+        "scenarios/paper-case1.toml",
+        "scenarios/paper-case2-yaw.toml",
+        "scenarios/swarm-64.toml",
+    ] {
+        let duration = if scenario.contains("swarm") {
+            "6"
+        } else {
+            "20"
+        };
+        let a = TempDir::new("det-a");
+        let b = TempDir::new("det-b");
+        let c = TempDir::new("det-ip");
+        let ma = run_scenario(
+            scenario,
+            &a,
+            &["--clock", "lockstep", "--duration", duration],
+        );
+        let mb = run_scenario(
+            scenario,
+            &b,
+            &["--clock", "lockstep", "--duration", duration],
+        );
+        let mc = run_scenario(scenario, &c, &["--in-process", "--duration", duration]);
+        assert_eq!(
+            ma["trajectory_sha256"], mb["trajectory_sha256"],
+            "{scenario}: two lockstep runs differ"
+        );
+        assert_eq!(
+            ma["trajectory_sha256"], mc["trajectory_sha256"],
+            "{scenario}: lockstep differs from in-process"
+        );
+        assert_eq!(ma["deadline_misses"], 0, "{scenario}");
+    }
+}
+
+#[test]
+fn realtime_run_completes_and_counts() {
+    let dir = TempDir::new("rt");
+    let m = run_scenario(
+        "scenarios/paper-test1.toml",
+        &dir,
+        &["--clock", "realtime", "--duration", "2"],
+    );
+    assert_eq!(m["clock"], "realtime");
+    assert_eq!(m["ticks"], 200);
+    assert!(m["deadline_misses"].as_u64().is_some());
+    assert!(m["stale_setpoints"].as_u64().is_some());
+}
+
+#[test]
+fn an_agent_that_cannot_start_is_a_clear_error() {
+    let dir = TempDir::new("noexe");
+    let out = dir.path().display().to_string();
+    let o = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "--out",
+            &out,
+            "--agent-exe",
+            "/nonexistent/formica-agent",
+        ],
+        WATCHDOG,
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", util::stderr(&o));
+    let err = util::stderr(&o);
+    assert!(err.contains("cannot start agent 0"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
+fn an_agent_that_dies_at_once_stops_the_run() {
+    let dir = TempDir::new("false");
+    let out = dir.path().display().to_string();
+    let o = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "--out",
+            &out,
+            "--agent-exe",
+            "/bin/false",
+        ],
+        WATCHDOG,
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = util::stderr(&o);
+    assert!(err.contains("exited with status 1"), "{err}");
+}
+
+#[test]
+fn children_do_not_inherit_descriptors() {
+    // A child started like an agent reports its own open descriptors.
+    let dir = TempDir::new("fds");
+    let script = dir.join("count-fds.sh");
+    let report = dir.join("fds.txt");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\nls /proc/$$/fd > {}\nsleep 30\n",
+            report.display()
+        ),
+    )
+    .unwrap();
+    std::process::Command::new("chmod")
+        .arg("+x")
+        .arg(&script)
+        .status()
+        .unwrap();
+    let out = dir.join("run").display().to_string();
+    let _ = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-case2-yaw.toml",
+            "--out",
+            &out,
+            "--agent-exe",
+            script.to_str().unwrap(),
+            "--startup-timeout",
+            "1",
+        ],
+        WATCHDOG,
+    );
+    let fds = std::fs::read_to_string(&report).expect("the fake agent ran");
+    let mut fds: Vec<i32> = fds
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    fds.sort();
+    // stdin, stdout, stderr and the one `ls` opens for /proc/self/fd.
+    assert!(
+        fds.iter().all(|&fd| fd <= 3),
+        "inherited descriptors: {fds:?}"
+    );
+}

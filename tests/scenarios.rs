@@ -1,0 +1,130 @@
+//! Bad scenario files: exit 2, one line with file, line, column and field;
+//! nothing is spawned.
+
+use std::time::Duration;
+
+use crate::util::{self, TempDir};
+
+const GOOD: &str = r#"name = "t"
+dt_s = 0.01
+duration_s = 1.0
+edges = [[0, 1]]
+
+[[agents]]
+id = 0
+kind = "ugv"
+start_m = [0.0, 0.0]
+
+[[agents]]
+id = 1
+kind = "ugv"
+start_m = [-1.0, 0.0]
+offset_m = [-1.0, 0.0]
+
+[path]
+waypoints_m = [[1.0, 0.0]]
+"#;
+
+fn check_bad(text: &str, expect: &[&str]) {
+    let dir = TempDir::new("bad");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = dir.join("run");
+    let o = util::formica_run(
+        &[
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", util::stderr(&o));
+    let err = util::stderr(&o);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml:"), "{err}");
+    for e in expect {
+        assert!(err.contains(e), "expected {e:?} in {err}");
+    }
+    assert!(
+        !out.exists(),
+        "nothing may be spawned or written for a bad file"
+    );
+}
+
+#[test]
+fn good_file_is_accepted() {
+    let dir = TempDir::new("good");
+    let path = dir.join("good.toml");
+    std::fs::write(&path, GOOD).unwrap();
+    let out = dir.join("run");
+    let o = util::formica_run(
+        &[
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", util::stderr(&o));
+}
+
+#[test]
+fn unknown_key() {
+    check_bad(
+        &GOOD.replace("duration_s = 1.0", "duration_s = 1.0\nspeeed = 2"),
+        &[":4:", "speeed"],
+    );
+}
+
+#[test]
+fn wrong_type() {
+    check_bad(&GOOD.replace("dt_s = 0.01", "dt_s = \"fast\""), &[":2:"]);
+}
+
+#[test]
+fn edge_names_a_missing_agent() {
+    check_bad(&GOOD.replace("[[0, 1]]", "[[0, 5]]"), &["edges[0]", "5"]);
+}
+
+#[test]
+fn cycle() {
+    check_bad(&GOOD.replace("[[0, 1]]", "[[0, 1], [1, 0]]"), &["edges"]);
+}
+
+#[test]
+fn dt_not_positive() {
+    check_bad(
+        &GOOD.replace("dt_s = 0.01", "dt_s = -0.01"),
+        &[":2:", "dt_s"],
+    );
+}
+
+#[test]
+fn positive_gain() {
+    check_bad(
+        &format!("{GOOD}\n[gains]\nk_c = [0.5, -0.5]\n"),
+        &["gains.k_c", "negative"],
+    );
+}
+
+#[test]
+fn robots_inside_each_other() {
+    check_bad(
+        &GOOD.replace("offset_m = [-1.0, 0.0]", "offset_m = [-0.1, 0.0]"),
+        &["inside each other"],
+    );
+}
+
+#[test]
+fn unknown_model() {
+    check_bad(
+        &GOOD.replace(
+            "kind = \"ugv\"\nstart_m = [-1.0, 0.0]",
+            "kind = \"ugv\"\nmodel = { x = \"ugv-z\" }\nstart_m = [-1.0, 0.0]",
+        ),
+        &["ugv-z"],
+    );
+}
