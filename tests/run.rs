@@ -144,46 +144,29 @@ fn an_agent_that_dies_at_once_stops_the_run() {
 
 #[test]
 fn children_do_not_inherit_descriptors() {
-    // A child started like an agent reports its own open descriptors.
+    // A fake agent reports the descriptors it was started with, then exits
+    // (which ends the run with an error; that part is not under test here).
     let dir = TempDir::new("fds");
-    let script = dir.join("count-fds.sh");
+    let script = dir.join("count-fds.py");
     let report = dir.join("fds.txt");
     std::fs::write(
         &script,
         format!(
-            "#!/bin/sh\nls /proc/$$/fd > {}\nsleep 30\n",
-            report.display()
+            "#!/usr/bin/env python3\nimport os\nopen({:?}, 'w').write(' '.join(os.listdir('/proc/self/fd')))\n",
+            report.display().to_string()
         ),
     )
     .unwrap();
-    std::process::Command::new("chmod")
-        .arg("+x")
-        .arg(&script)
-        .status()
-        .unwrap();
+    std::process::Command::new("chmod").arg("+x").arg(&script).status().unwrap();
     let out = dir.join("run").display().to_string();
     let _ = util::formica_run(
-        &[
-            "run",
-            "scenarios/paper-case2-yaw.toml",
-            "--out",
-            &out,
-            "--agent-exe",
-            script.to_str().unwrap(),
-            "--startup-timeout",
-            "1",
-        ],
+        &["run", "scenarios/paper-case2-yaw.toml", "--out", &out, "--agent-exe", script.to_str().unwrap()],
         WATCHDOG,
     );
     let fds = std::fs::read_to_string(&report).expect("the fake agent ran");
-    let mut fds: Vec<i32> = fds
-        .split_whitespace()
-        .filter_map(|s| s.parse().ok())
-        .collect();
+    let mut fds: Vec<i32> = fds.split_whitespace().filter_map(|s| s.parse().ok()).collect();
     fds.sort();
-    // stdin, stdout, stderr and the one `ls` opens for /proc/self/fd.
-    assert!(
-        fds.iter().all(|&fd| fd <= 3),
-        "inherited descriptors: {fds:?}"
-    );
+    // stdin, stdout, stderr, the report file being written and the directory
+    // listdir opens: nothing of the orchestrator's.
+    assert!(fds.iter().all(|&fd| fd <= 4), "inherited descriptors: {fds:?}");
 }

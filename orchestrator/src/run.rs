@@ -125,6 +125,10 @@ fn run_processes(
     args: &RunArgs,
 ) -> Result<Counters> {
     let spec = RunSpec::new(run_id, s.follower_counts())?;
+    // The orchestrator's own node: it registers the run with iceoryx2 and
+    // holds descriptors without close-on-exec — the reason children mark
+    // every inherited descriptor close-on-exec before they exec.
+    let node = spec.node("orchestrator")?;
     std::fs::create_dir_all(live_dir()).ok();
     let live_file = live_dir().join(run_id);
     std::fs::write(&live_file, std::process::id().to_string()).ok();
@@ -188,6 +192,8 @@ fn run_processes(
     })();
 
     // Whatever happened, leave nothing behind.
+    node.try_cleanup_dead_nodes();
+    drop(node);
     hygiene::cleanup_dead_nodes(&spec);
     hygiene::sweep(Some(run_id));
     std::fs::remove_file(&live_file).ok();

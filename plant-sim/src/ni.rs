@@ -754,35 +754,513 @@ pub fn step_response(tf: &TransferFunction, k: f64) -> Option<StepFigures> {
 mod tests {
     use super::*;
     use crate::models;
+    use proptest::prelude::*;
+
+    /// `x` agrees with a value quoted to some decimals, as a decimal string:
+    /// the quoted digits are all correct (half a unit in the last place).
+    fn agrees(x: f64, quoted: &str) {
+        let want: f64 = quoted.parse().unwrap();
+        let decimals = quoted.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+        let half_ulp = 0.5 * 10f64.powi(-decimals) * (1.0 + 1e-9);
+        assert!(
+            (x - want).abs() <= half_ulp,
+            "{x} does not round to {quoted}"
+        );
+    }
+
+    fn tf(num: &str, den: &str) -> TransferFunction {
+        TransferFunction::parse(num, den).unwrap()
+    }
+
+    /// CONVENTIONS.md known answers: plant, P(0), crossings, stable interval.
+    const KNOWN: [(&str, &str, [&str; 3], [&str; 2]); 4] = [
+        (
+            "ugv-x",
+            "36.7772",
+            ["3.8957", "181.063", "274.387"],
+            ["-15.1674", "0.0271908"],
+        ),
+        (
+            "ugv-y",
+            "38.1819",
+            ["5.251", "170.14", "263.51"],
+            ["-31.329", "0.026190"],
+        ),
+        (
+            "uav-x",
+            "28.5805",
+            ["8.568", "62.23", "260.44"],
+            ["-122.08", "0.034989"],
+        ),
+        (
+            "uav-y",
+            "13.085",
+            ["3.333", "161.66", "220.60"],
+            ["-19.545", "0.076424"],
+        ),
+    ];
 
     #[test]
-    fn scratch() {
-        for name in models::MODEL_NAMES {
-            let tf = models::named(name).unwrap();
-            let sign = im_sign(&tf);
-            eprintln!("{name}: P0 {:?} poles {:?}", tf.dc_gain(), tf.poles());
-            eprintln!(
-                "  cross {:?} touches {:?} bands {:?}",
-                sign.crossings_w, sign.touches_w, sign.bands
+    fn known_answers_of_the_paper_plants() {
+        for (name, p0, crossings, interval) in KNOWN {
+            let p = models::named(name).unwrap();
+            agrees(p.dc_gain().unwrap(), p0);
+            assert!(p.is_stable() && p.is_strictly_proper(), "{name}");
+            let w = im_zero_crossings_w(&p);
+            assert_eq!(w.len(), 3, "{name}: {w:?}");
+            for (got, want) in w.iter().zip(crossings) {
+                agrees(*got, want);
+            }
+            let (lo, hi) = stable_gain_interval(&p).unwrap();
+            agrees(lo.unwrap(), interval[0]);
+            agrees(hi.unwrap(), interval[1]);
+            // The upper end is exactly where the root at s = 0 appears.
+            let exact_hi = p.given_den().constant_term() / p.given_num().constant_term();
+            assert!((hi.unwrap() - exact_hi).abs() <= 1e-14 * exact_hi, "{name}");
+            // None is NI; Im P > 0 between the first two crossings and above the third.
+            assert!(!is_ni(&p) && !is_sni(&p), "{name}");
+            let bands = im_sign(&p).positive_bands();
+            assert_eq!(bands, vec![(w[0], Some(w[1])), (w[2], None)], "{name}");
+            // The paper's gains are inside the true intervals.
+            for k in [-0.7, -0.0028, -0.0069, -0.28, -0.69] {
+                assert!(closed_loop_stable(&p, k), "{name} at {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn ugv_x_crossings_and_interval_to_1e_6() {
+        let p = models::named("ugv-x").unwrap();
+        let w = im_zero_crossings_w(&p);
+        for (got, want) in w.iter().zip([3.8957, 181.063, 274.387]) {
+            assert!((got - want).abs() <= 1e-4 * want, "{got} vs {want}");
+        }
+        // Im P really vanishes there.
+        for &wc in &w {
+            let v = p.eval(Complex64::new(0.0, wc));
+            assert!(v.im.abs() <= 1e-10 * v.norm(), "{wc}: {v}");
+        }
+        let (lo, hi) = stable_gain_interval(&p).unwrap();
+        assert!((lo.unwrap() + 15.1674).abs() <= 1e-5 * 15.1674);
+        assert!((hi.unwrap() - 0.0271908).abs() <= 1e-5 * 0.0271908);
+    }
+
+    /// The first `K` from 0 along `dir` where `stable` fails, by bisection
+    /// after a fine geometric march (so a narrow unstable band is not
+    /// jumped over); `None` when still stable at `|K| = 1e7`.
+    fn boundary_by_bisection(stable: impl Fn(f64) -> bool, dir: f64) -> Option<f64> {
+        let mut good = 0.0;
+        let mut k = 1e-5 * dir;
+        while stable(k) {
+            good = k;
+            k *= 1.1;
+            if k.abs() > 1e7 {
+                return None;
+            }
+        }
+        let mut bad = k;
+        for _ in 0..200 {
+            let mid = 0.5 * (good + bad);
+            if stable(mid) {
+                good = mid;
+            } else {
+                bad = mid;
+            }
+        }
+        Some(0.5 * (good + bad))
+    }
+
+    fn spectral_abscissa_stable(tf: &TransferFunction, k: f64) -> bool {
+        // Independent of the polynomial path: eigenvalues of A + K B C.
+        let ss = StateSpace::controllable(tf);
+        let g = k / (1.0 - k * ss.d());
+        let a = ss.a() + ss.b() * ss.c() * g;
+        poly::eigenvalues(a)
+            .unwrap()
+            .iter()
+            .all(|z| z.re < -1e-12 * z.norm().max(1e-300))
+    }
+
+    fn close(a: Option<f64>, b: Option<f64>, rel: f64) -> bool {
+        match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-9),
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn exact_intervals_agree_with_bisection_for_the_paper_plants() {
+        for name in ["ugv-x", "ugv-y", "uav-x", "uav-y"] {
+            let p = models::named(name).unwrap();
+            let (lo, hi) = stable_gain_interval(&p).unwrap();
+            let blo = boundary_by_bisection(|k| spectral_abscissa_stable(&p, k), -1.0);
+            let bhi = boundary_by_bisection(|k| spectral_abscissa_stable(&p, k), 1.0);
+            assert!(
+                close(lo, blo, 1e-7) && close(hi, bhi, 1e-7),
+                "{name}: {lo:?} {hi:?} vs {blo:?} {bhi:?}"
             );
-            eprintln!(
-                "  ni {} sni {} maxim {:?}",
-                is_ni(&tf),
-                is_sni(&tf),
-                max_im(&tf)
-            );
-            eprintln!("  interval {:?}", stable_gain_interval(&tf));
-            eprintln!(
-                "  discrete 0.01 {:?}",
-                discrete_stable_gain_interval(&tf, 0.01)
-            );
-            for k in [-0.7, -0.0028] {
-                eprintln!(
-                    "  K {k}: step {:?} ssf {:?}",
-                    step_response(&tf, k),
-                    steady_state_fraction(&tf, k)
+            for dt in [0.005, 0.01, 0.02, 0.05] {
+                let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
+                let (dlo, dhi) = discrete_stable_gain_interval(&p, dt).unwrap().unwrap();
+                let stable = |k: f64| discrete_spectral_radius(&plant, k).unwrap() < 1.0;
+                let blo = boundary_by_bisection(stable, -1.0);
+                let bhi = boundary_by_bisection(stable, 1.0);
+                assert!(
+                    close(dlo, blo, 1e-7) && close(dhi, bhi, 1e-7),
+                    "{name} dt {dt}: {dlo:?} {dhi:?} vs {blo:?} {bhi:?}"
+                );
+                // A faster sampler is closer to the continuous loop.
+                assert!(
+                    dlo.unwrap() > lo.unwrap() && dlo.unwrap() < 0.0,
+                    "{name} dt {dt}"
                 );
             }
         }
+    }
+
+    #[test]
+    fn integrating_plants_have_zero_as_an_end() {
+        for name in [
+            "ugv-x-int",
+            "ugv-y-int",
+            "uav-x-int",
+            "uav-y-int",
+            "ugv-yaw",
+        ] {
+            let p = models::named(name).unwrap();
+            let (lo, hi) = stable_gain_interval(&p).unwrap();
+            assert_eq!(hi, Some(0.0), "{name}");
+            assert!(
+                !closed_loop_stable(&p, 0.0) && !closed_loop_stable(&p, 1e-3),
+                "{name}"
+            );
+            let (dlo, dhi) = discrete_stable_gain_interval(&p, 0.01).unwrap().unwrap();
+            assert_eq!(dhi, Some(0.0), "{name}");
+            if let Some(lo) = lo {
+                let blo = boundary_by_bisection(|k| spectral_abscissa_stable(&p, k), -1.0);
+                assert!(close(Some(lo), blo, 1e-7), "{name}: {lo} vs {blo:?}");
+            }
+            let plant = StateSpace::controllable(&p).discretize_zoh(0.01).unwrap();
+            let blo =
+                boundary_by_bisection(|k| discrete_spectral_radius(&plant, k).unwrap() < 1.0, -1.0);
+            assert!(close(dlo, blo, 1e-7), "{name}: {dlo:?} vs {blo:?}");
+            assert_eq!(steady_state_fraction(&p, -0.5), Some(1.0), "{name}");
+        }
+        // The yaw loop 0.1 s² + s − K is stable for every K < 0.
+        assert_eq!(
+            stable_gain_interval(&models::named("ugv-yaw").unwrap()),
+            Some((None, Some(0.0)))
+        );
+    }
+
+    #[test]
+    fn ni_definitions_on_textbook_cases() {
+        // (num, den, NI, SNI)
+        let cases = [
+            ("1", "1 1", true, true),
+            ("1", "1 1 1", true, true),
+            ("1", "1 0", true, false),      // 1/s: Im = -1/ω
+            ("-1", "1 0", false, false),    // -1/s: Im = +1/ω
+            ("1", "1 0 1", true, false),    // 1/(s²+1): residue 1/2 at j
+            ("-1", "1 0 1", false, false),  // residue -1/2
+            ("1", "1 0 0", true, false),    // 1/s²: lim s²P = 1
+            ("-1", "1 0 0", false, false),  // lim s²P = -1
+            ("1", "1 0 0 0", false, false), // triple pole at 0
+            ("1", "1 -1", false, false),    // unstable
+            ("1 0", "1 1", false, false),   // s/(s+1): Im > 0
+            ("0", "1 1", true, false),      // P ≡ 0: Im ≡ 0
+        ];
+        for (n, d, ni, sni) in cases {
+            let p = tf(n, d);
+            assert_eq!(is_ni(&p), ni, "{n} / {d}: NI");
+            assert_eq!(is_sni(&p), sni, "{n} / {d}: SNI");
+        }
+    }
+
+    #[test]
+    fn touching_zero_is_not_sni() {
+        // Im P(jω) = ω r(ω²)/|D|² with r(x) = -(x - 4)²: touches 0 at ω = 2.
+        // Build N/D with D = (s+1)^3 and N chosen so that r = o_N e_D − e_N o_D:
+        // easier: check the sign machinery on the polynomial directly.
+        let r = Poly::new(vec![-1.0, 8.0, -16.0]);
+        let pattern = r.positive_sign_pattern();
+        assert!(pattern.crossings().is_empty());
+        assert_eq!(pattern.touches(&r).len(), 1);
+    }
+
+    #[test]
+    fn max_im_is_the_true_maximum() {
+        let p = models::named("ugv-x").unwrap();
+        let m = max_im(&p).unwrap();
+        assert!((m.value - 0.0035177).abs() < 1e-7, "{m:?}");
+        // Dense check around and across the whole range.
+        for i in 0..=200_000 {
+            let w = 10f64.powf(-3.0 + 7.0 * i as f64 / 200_000.0);
+            let v = p.eval(Complex64::new(0.0, w)).im;
+            assert!(v <= m.value * (1.0 + 1e-9), "{w}: {v} > {m:?}");
+        }
+        let lag = max_im(&tf("1", "1 1")).unwrap();
+        assert!(
+            (lag.w - 1e4).abs() < 1e-6 && (lag.value + 1e-4).abs() < 1e-9,
+            "{lag:?}"
+        );
+    }
+
+    #[test]
+    fn dc_condition_rules() {
+        let p = models::named("ugv-x").unwrap();
+        let c = dc_condition(&p, -0.7);
+        assert!((c.value.unwrap() + 0.7 * 54489.05 / 1481.6).abs() < 1e-12);
+        assert!(c.holds && !c.lemma_applies);
+        let c = dc_condition(&p, 0.03);
+        assert!(!c.holds && !c.lemma_applies);
+        let lag = tf("1", "1 1");
+        let c = dc_condition(&lag, 0.5);
+        assert!(c.holds && c.lemma_applies);
+        let c = dc_condition(&lag, 2.0);
+        assert!(!c.holds && c.lemma_applies);
+        assert!(!closed_loop_stable(&lag, 2.0) && closed_loop_stable(&lag, 0.5));
+        // Pole at the origin: the limit along the positive real axis.
+        let yaw = models::named("ugv-yaw").unwrap();
+        let c = dc_condition(&yaw, -0.5);
+        assert_eq!(c.value, None);
+        assert!(c.holds);
+        let c = dc_condition(&yaw, 0.5);
+        assert_eq!(c.value, None);
+        assert!(!c.holds);
+        assert_eq!(dc_condition(&yaw, 0.0).value, Some(0.0));
+    }
+
+    #[test]
+    fn closed_loop_poles_are_roots_of_d_minus_kn() {
+        let p = models::named("uav-x").unwrap();
+        for k in [-0.7, -50.0, 0.01] {
+            for z in closed_loop_poles(&p, k) {
+                let v = p.den().eval_complex(z) - p.num().eval_complex(z) * k;
+                let scale =
+                    p.den().magnitude_at(z.norm()) + k.abs() * p.num().magnitude_at(z.norm());
+                assert!(v.norm() <= 1e-12 * scale, "{k}: {z} gives {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn steady_state_fraction_of_the_paper_master() {
+        // CONVENTIONS.md: at K = -0.0028 the UGV master stops short by
+        // 1/(1 - K P(0)) ≈ 91 % of its reference.
+        let p = models::named("ugv-x").unwrap();
+        let k = -0.0028;
+        let f = steady_state_fraction(&p, k).unwrap();
+        let short = 1.0 / (1.0 - k * p.dc_gain().unwrap());
+        assert!((f + short - 1.0).abs() < 1e-14);
+        assert!((short - 0.9066).abs() < 1e-3, "{short}");
+        assert_eq!(steady_state_fraction(&p, 0.1), None);
+    }
+
+    #[test]
+    fn step_figures_of_a_first_order_loop() {
+        // 1/(s+1), K = -1: y/r = 1/(s+2), y = (1 - e^{-2t})/2.
+        let s = step_response(&tf("1", "1 1"), -1.0).unwrap();
+        assert!((s.final_value - 0.5).abs() < 1e-15);
+        assert_eq!(s.overshoot_pct, 0.0);
+        assert_eq!(s.peak_time_s, None);
+        let want = 50f64.ln() / 2.0;
+        assert!(
+            (s.settling_2pct_s.unwrap() - want).abs() < 1e-9 * want,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn step_figures_of_a_second_order_loop() {
+        // ωn²/(s(s + 2ζωn)) with K = -1: the standard second-order step.
+        let (wn, zeta) = (3.0f64, 0.2f64);
+        let p = tf(&format!("{}", wn * wn), &format!("1 {} 0", 2.0 * zeta * wn));
+        let s = step_response(&p, -1.0).unwrap();
+        let wd = wn * (1.0 - zeta * zeta).sqrt();
+        let overshoot = 100.0 * (-zeta * core::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
+        assert!(
+            (s.overshoot_pct - overshoot).abs() < 1e-6 * overshoot,
+            "{s:?} vs {overshoot}"
+        );
+        let tp = core::f64::consts::PI / wd;
+        assert!(
+            (s.peak_time_s.unwrap() - tp).abs() < 1e-5 * tp,
+            "{s:?} vs {tp}"
+        );
+        // Settling: the last time |e^{-ζωn t} cos(ωd t − φ)/√(1−ζ²)| > 0.02,
+        // found here by brute force on a fine grid.
+        let phi = (zeta / (1.0 - zeta * zeta).sqrt()).atan();
+        let err =
+            |t: f64| (-zeta * wn * t).exp() * (wd * t - phi).cos() / (1.0 - zeta * zeta).sqrt();
+        let mut last = 0.0;
+        let mut t = 0.0;
+        while t < 20.0 {
+            if err(t).abs() > 0.02 {
+                last = t;
+            }
+            t += 1e-6;
+        }
+        let ts = s.settling_2pct_s.unwrap();
+        assert!((ts - last).abs() < 1e-5, "{ts} vs {last}");
+    }
+
+    #[test]
+    fn step_figures_of_ugv_x_match_a_fine_simulation() {
+        let p = models::named("ugv-x").unwrap();
+        let k = -0.7;
+        let s = step_response(&p, k).unwrap();
+        // Independent: the discrete plant at 1 ms inside the loop u = K (y - r).
+        let plant = StateSpace::controllable(&p).discretize_zoh(1e-4).unwrap();
+        let (mut x, mut scratch) = (vec![0.0; 4], vec![0.0; 4]);
+        let (mut peak, mut last_out) = (f64::NEG_INFINITY, 0.0);
+        let band = 0.02 * s.final_value;
+        for i in 0..400_000 {
+            let t = i as f64 * 1e-4;
+            let y = p_output(&plant, &x);
+            peak = peak.max(y);
+            if (y - s.final_value).abs() > band {
+                last_out = t;
+            }
+            let u = k * (y - 1.0);
+            plant.step(&mut x, u, &mut scratch);
+        }
+        // The sampled loop at 0.1 ms differs from the continuous one by O(dt).
+        let overshoot = 100.0 * (peak - s.final_value) / s.final_value;
+        assert!(
+            (overshoot - s.overshoot_pct).abs() < 1e-2 * s.overshoot_pct,
+            "{overshoot} vs {s:?}"
+        );
+        assert!(
+            (last_out - s.settling_2pct_s.unwrap()).abs() < 1e-2,
+            "{last_out} vs {s:?}"
+        );
+    }
+
+    fn p_output(plant: &DiscreteStateSpace, x: &[f64]) -> f64 {
+        (0..x.len()).map(|i| plant.c()[i] * x[i]).sum()
+    }
+
+    #[test]
+    fn unstable_loops_have_no_step_figures() {
+        let p = models::named("ugv-x").unwrap();
+        assert_eq!(step_response(&p, 0.1), None);
+        assert_eq!(step_response(&p, -20.0), None);
+    }
+
+    // ---- property tests -------------------------------------------------
+
+    /// A random stable plant: real poles, lightly to well damped pairs,
+    /// zeros anywhere (RHP zeros make the loops interesting), any sign.
+    fn stable_plant() -> impl Strategy<Value = TransferFunction> {
+        let real = prop::collection::vec(-20.0..-0.2f64, 0..3);
+        let pairs = prop::collection::vec((-10.0..-0.1f64, 0.2..30.0f64), 0..3);
+        let zeros = prop::collection::vec(-20.0..20.0f64, 0..3);
+        (real, pairs, zeros, 0.1..10.0f64, any::<bool>()).prop_filter_map(
+            "needs a pole and a proper numerator",
+            |(real, pairs, zeros, g, neg)| {
+                let mut poles: Vec<Complex64> =
+                    real.iter().map(|&r| Complex64::new(r, 0.0)).collect();
+                for (re, im) in pairs {
+                    poles.push(Complex64::new(re, im));
+                    poles.push(Complex64::new(re, -im));
+                }
+                if poles.is_empty() || zeros.len() >= poles.len() {
+                    return None;
+                }
+                let zeros: Vec<Complex64> = zeros.iter().map(|&z| Complex64::new(z, 0.0)).collect();
+                let num = Poly::from_roots(&zeros).scale(if neg { -g } else { g });
+                TransferFunction::from_polys(num, Poly::from_roots(&poles)).ok()
+            },
+        )
+    }
+
+    fn config() -> ProptestConfig {
+        ProptestConfig {
+            cases: 64,
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        }
+    }
+
+    proptest! {
+        #![proptest_config(config())]
+
+        #[test]
+        fn exact_interval_agrees_with_bisection(p in stable_plant()) {
+            let (lo, hi) = stable_gain_interval(&p).unwrap();
+            let blo = boundary_by_bisection(|k| spectral_abscissa_stable(&p, k), -1.0);
+            let bhi = boundary_by_bisection(|k| spectral_abscissa_stable(&p, k), 1.0);
+            prop_assert!(close(lo, blo, 1e-6), "lo {:?} vs {:?} for {}", lo, blo, p);
+            prop_assert!(close(hi, bhi, 1e-6), "hi {:?} vs {:?} for {}", hi, bhi, p);
+        }
+
+        #[test]
+        fn exact_discrete_interval_agrees_with_bisection(p in stable_plant(), dt in 0.005..0.2f64) {
+            let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
+            let (lo, hi) = discrete_stable_gain_interval(&p, dt).unwrap().unwrap();
+            let stable = |k: f64| discrete_spectral_radius(&plant, k).unwrap() < 1.0;
+            let blo = boundary_by_bisection(stable, -1.0);
+            let bhi = boundary_by_bisection(stable, 1.0);
+            prop_assert!(close(lo, blo, 1e-6), "lo {:?} vs {:?} for {} at {}", lo, blo, p, dt);
+            prop_assert!(close(hi, bhi, 1e-6), "hi {:?} vs {:?} for {} at {}", hi, bhi, p, dt);
+        }
+
+        #[test]
+        fn a_loop_reported_stable_is_stable(p in stable_plant(), k in -50.0..50.0f64, dt in 0.005..0.1f64) {
+            let r = crate::report::loop_report("custom", &p, k, Some(dt));
+            let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
+            if r.loop_stable() {
+                prop_assert!(r.closed_loop.poles.iter().all(|z| z[0] < 0.0));
+                prop_assert!(spectral_abscissa_stable(&p, k));
+                let rho = discrete_closed_loop_matrix(&plant, k)
+                    .and_then(|m| poly::spectral_radius(&m))
+                    .unwrap();
+                prop_assert!(rho < 1.0);
+            }
+            // The interval's claim: every gain strictly inside is stable.
+            if let Some([lo, hi]) = r.closed_loop.stable_gain_interval {
+                let inside = lo.is_none_or(|lo| k > lo + 1e-6 * lo.abs())
+                    && hi.is_none_or(|hi| k < hi - 1e-6 * hi.abs());
+                if inside {
+                    prop_assert!(r.closed_loop.stable, "K {} inside {:?} {:?}", k, lo, hi);
+                }
+            }
+        }
+
+        #[test]
+        fn discrete_step_settles_at_the_continuous_dc_gain(p in stable_plant(), dt in 0.01..0.1f64) {
+            let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
+            let slowest = p.poles().iter().map(|z| -z.re).fold(f64::INFINITY, f64::min);
+            let steps = (40.0 / slowest / dt).ceil() as usize;
+            let (mut x, mut scratch) = (vec![0.0; p.order()], vec![0.0; p.order()]);
+            let mut y = 0.0;
+            for _ in 0..steps {
+                y = plant.step(&mut x, 1.0, &mut scratch);
+            }
+            let p0 = p.dc_gain().unwrap();
+            let scale = p.num().magnitude_at(0.0) / p.den().constant_term().abs();
+            prop_assert!((y - p0).abs() <= 1e-6 * scale.max(p0.abs()), "{} vs {}", y, p0);
+        }
+    }
+}
+#[cfg(test)]
+mod scratch {
+    use super::*;
+    #[test]
+    fn scratch_dbg() {
+        let p = TransferFunction::new(&[0.1], &[1.0, 6.184186248901703, 662.2800822096633, 264.20193053399714, 26.397056308404114]).unwrap();
+        let dt = 0.005;
+        let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
+        let dtf = ss::zoh_transfer_function(&p, dt).unwrap();
+        eprintln!("num {:?} den {:?} poles {:?}", dtf.num, dtf.den, dtf.poles);
+        let q = unit_circle_polynomial(&dtf.den, &dtf.num);
+        eprintln!("q {:?} roots {:?}", q, q.roots());
+        for z in [Complex64::new(1.0,0.0), Complex64::new(-1.0,0.0)] {
+            eprintln!("z {z}: num {} den {}", dtf.num.eval_complex(z), dtf.den_at(z));
+        }
+        eprintln!("rho(0) {:?}", discrete_spectral_radius(&plant, 0.0));
+        eprintln!("{:?}", discrete_interval(&plant, &dtf));
     }
 }

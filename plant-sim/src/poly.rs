@@ -726,4 +726,45 @@ mod tests {
             assert!(z.iter().any(|g| (g - w).norm() < 1e-9), "{w} not in {z:?}");
         }
     }
+
+    mod properties {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
+
+            #[test]
+            fn chosen_stable_roots_come_back(
+                real in prop::collection::vec(-50.0..-0.01f64, 0..4),
+                pairs in prop::collection::vec((-30.0..-0.01f64, 0.05..300.0f64), 0..3),
+            ) {
+                let mut want: Vec<Complex64> = real.iter().map(|&r| c(r, 0.0)).collect();
+                for (re, im) in pairs {
+                    want.push(c(re, im));
+                    want.push(c(re, -im));
+                }
+                // Well separated roots only: the accuracy of clustered roots is
+                // limited by the polynomial itself, not by the solver.
+                for (i, a) in want.iter().enumerate() {
+                    for b in &want[i + 1..] {
+                        prop_assume!((a - b).norm() > 0.05 * a.norm().max(b.norm()));
+                    }
+                }
+                let tf = crate::tf::TransferFunction::from_polys(
+                    Poly::constant(1.0),
+                    Poly::from_roots(&want),
+                ).unwrap();
+                let got = tf.poles();
+                prop_assert_eq!(got.len(), want.len());
+                for w in &want {
+                    prop_assert!(
+                        got.iter().any(|g| (g - w).norm() <= 1e-7 * w.norm()),
+                        "{} not in {:?}", w, got
+                    );
+                }
+                prop_assert!(tf.is_stable());
+            }
+        }
+    }
 }

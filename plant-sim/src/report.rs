@@ -224,7 +224,13 @@ fn sig_n(x: f64, digits: i32) -> String {
             s
         }
     } else {
-        format!("{:.*e}", (digits - 1) as usize, x)
+        let s = format!("{:.*e}", (digits - 1) as usize, x);
+        match s.split_once('e') {
+            Some((m, e)) if m.contains('.') => {
+                format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.'))
+            }
+            _ => s,
+        }
     }
 }
 
@@ -303,7 +309,7 @@ pub fn render_text(r: &LoopReport) -> String {
         None => writeln!(out, "{name}"),
     };
     let row = |out: &mut String, label: &str, value: String| {
-        let _ = writeln!(out, "  {label:<22}{value}");
+        let _ = writeln!(out, "  {label:<24}{value}");
     };
     row(&mut out, "P(s)", tf_line);
     row(
@@ -349,21 +355,20 @@ pub fn render_text(r: &LoopReport) -> String {
         );
     }
     row(&mut out, "gain K", format!("{}", r.gain));
-    let dc_value = dc_value_text(r);
+    let dc = &r.dc_condition;
     row(
         &mut out,
-        "K·P(0) < 1",
+        "DC condition",
         format!(
-            "{dc_value}: {}{}",
-            if r.dc_condition.holds {
-                "holds"
+            "{} {}: {}",
+            dc_value_text(r),
+            if dc.holds { "< 1" } else { "≥ 1" },
+            if !dc.lemma_applies {
+                "the NI lemma does not apply"
+            } else if dc.holds {
+                "the NI lemma certifies stability"
             } else {
-                "fails"
-            },
-            if r.dc_condition.lemma_applies {
-                ", and the NI lemma applies"
-            } else {
-                ", but the NI lemma does not apply"
+                "the NI lemma says unstable"
             }
         ),
     );
@@ -412,7 +417,7 @@ pub fn render_text(r: &LoopReport) -> String {
     if let Some(d) = &r.discrete {
         row(
             &mut out,
-            &format!("discrete (zoh, {} s)", d.dt),
+            &format!("zoh at dt = {} s", d.dt),
             format!(
                 "spectral radius {}, {}; stable for K in {}",
                 d.spectral_radius.map_or("undefined".to_string(), sig),
@@ -449,11 +454,7 @@ fn sentences(r: &LoopReport) -> Vec<String> {
         ""
     };
     if !r.stable {
-        let bad: Vec<[f64; 2]> = r.poles.iter().copied().filter(|p| p[0] >= 0.0).collect();
-        out.push(format!(
-            "{name} is not stable: poles {} are not in the open left half-plane.",
-            fmt_roots(&bad)
-        ));
+        out.push(unstable_plant_sentence(name, &r.poles));
     }
     if !r.ni.ni {
         let why = if !r.ni.positive_im_bands_w.is_empty() {
@@ -523,6 +524,44 @@ fn sentences(r: &LoopReport) -> Vec<String> {
         ));
     }
     out
+}
+
+/// Why the plant is not (asymptotically) stable, in words.
+fn unstable_plant_sentence(name: &str, poles: &[[f64; 2]]) -> String {
+    let on_axis = |p: &[f64; 2]| p[0].abs() <= 1e-10 * p[0].hypot(p[1]);
+    let rhp: Vec<[f64; 2]> = poles
+        .iter()
+        .copied()
+        .filter(|p| p[0] > 0.0 && !on_axis(p))
+        .collect();
+    if !rhp.is_empty() {
+        return format!(
+            "{name} is unstable: it has poles in the right half-plane at {}.",
+            fmt_roots(&rhp)
+        );
+    }
+    let origin = poles.iter().filter(|p| p[0] == 0.0 && p[1] == 0.0).count();
+    let axis: Vec<[f64; 2]> = poles
+        .iter()
+        .copied()
+        .filter(|p| on_axis(p) && p[1] != 0.0)
+        .collect();
+    let mut parts = Vec::new();
+    match origin {
+        0 => {}
+        1 => parts.push("a pole at the origin (it integrates)".to_string()),
+        n => parts.push(format!("{n} poles at the origin")),
+    }
+    if !axis.is_empty() {
+        parts.push(format!(
+            "poles on the imaginary axis at {}",
+            fmt_roots(&axis)
+        ));
+    }
+    format!(
+        "{name} is not asymptotically stable: it has {}; a loop around it can still be.",
+        parts.join(" and ")
+    )
 }
 
 fn stability_sentence(
@@ -618,6 +657,10 @@ mod tests {
             text.contains(
                 "negative imaginary but not strictly: it has poles on the imaginary axis."
             ),
+            "{text}"
+        );
+        assert!(
+            text.contains("a pole at the origin (it integrates)"),
             "{text}"
         );
     }

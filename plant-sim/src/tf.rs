@@ -308,7 +308,14 @@ impl fmt::Display for PolyInS<'_> {
             if a == 0.0 && !(first && k == 0) {
                 continue;
             }
+            // Coefficients the user typed print as typed; computed ones
+            // (the -int models) are rounded to 7 significant digits.
             let mag = a.abs();
+            let mag = if mag.to_string().len() > 10 {
+                format!("{mag:.6e}").parse().unwrap_or(mag)
+            } else {
+                mag
+            };
             if first {
                 if a < 0.0 {
                     f.write_str("-")?;

@@ -515,7 +515,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+        #![proptest_config(ProptestConfig::with_cases(3000))]
 
         #[test]
         fn members_inside_and_minimal(circles in prop::collection::vec(circle_strategy(), 1..7)) {

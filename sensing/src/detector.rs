@@ -49,7 +49,7 @@ pub struct SensorNoise {
 /// Why a detector cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DetectorError {
-    #[error("fov.{}: {0}", .0.field())]
+    #[error("fov.{field}: {0}", field = .0.field())]
     Fov(#[from] FovError),
     #[error("robot_radius_m must be a positive finite number, got {0}")]
     RobotRadius(f64),
@@ -288,6 +288,7 @@ mod tests {
     use crate::footprint::Footprint;
     use glam::DVec2;
     use proptest::prelude::*;
+    use protocol::rng::Rng;
     use std::f64::consts::{FRAC_PI_2, PI};
 
     fn v(x: f64, y: f64) -> DVec2 {
@@ -469,7 +470,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+        #![proptest_config(ProptestConfig::with_cases(3000))]
 
         #[test]
         fn never_reports_beyond_range(
@@ -492,21 +493,13 @@ mod tests {
             for r in d.regions {
                 for p in r.vertices() {
                     prop_assert!(p.distance(pose.position) <= 2.2 + 1e-9);
-                    prop_assert!(fov.contains(&pose, p) || p.distance(pose.position) < 1e-9
-                        || sector_distance(&fov, &pose, p) < 1e-9);
+                    let d = p - pose.position;
+                    let u = pose.heading();
+                    let angle = u.perp_dot(d).atan2(u.dot(d)).abs();
+                    prop_assert!(d.length() < 1e-9 || angle <= half_angle + 1e-9);
                 }
             }
         }
     }
 
-    /// Distance from `p` to the sector's straight edges (for points on them
-    /// that `contains` may place a rounding error outside).
-    fn sector_distance(fov: &FieldOfView, pose: &Pose, p: DVec2) -> f64 {
-        let a = fov.half_angle_rad();
-        let d = p - pose.position;
-        [pose.heading_rad + a, pose.heading_rad - a]
-            .iter()
-            .map(|&t| DVec2::from_angle(t).perp_dot(d).abs())
-            .fold(f64::INFINITY, f64::min)
-    }
 }

@@ -442,11 +442,6 @@ fn clean_polygon(vertices: &[DVec2]) -> Result<(Vec<DVec2>, Vec<usize>), Footpri
     if ring.len() < 3 {
         return Err(FootprintError::TooFewVertices { count: ring.len() });
     }
-    let points: Vec<DVec2> = ring.iter().map(|r| r.0).collect();
-    let area = signed_area(&points);
-    if area.abs() < MIN_POLYGON_AREA_M2 {
-        return Err(FootprintError::ZeroArea { area_m2: area.abs() });
-    }
     let n = ring.len();
     for i in 0..n {
         for j in (i + 1)..n {
@@ -467,6 +462,10 @@ fn clean_polygon(vertices: &[DVec2]) -> Result<(Vec<DVec2>, Vec<usize>), Footpri
         }
     }
     let (mut points, mut indices): (Vec<DVec2>, Vec<usize>) = ring.into_iter().unzip();
+    let area = signed_area(&points);
+    if area.abs() < MIN_POLYGON_AREA_M2 {
+        return Err(FootprintError::ZeroArea { area_m2: area.abs() });
+    }
     if area < 0.0 {
         points.reverse();
         indices.reverse();

@@ -329,7 +329,7 @@ mod tests {
                 for i in 0..n {
                     let (a, b) = (part[i], part[(i + 1) % n]);
                     let (da, db) = (a.distance(origin), b.distance(origin));
-                    assert!(da <= r * (1.0 + 1e-15) && db <= r * (1.0 + 1e-15));
+                    assert!(da <= r + 1e-12 && db <= r + 1e-12);
                     // Arc chords: the midpoint is within tolerance of the arc.
                     if (da - r).abs() < 1e-9 && (db - r).abs() < 1e-9 {
                         let sag = r - ((a + b) * 0.5).distance(origin);

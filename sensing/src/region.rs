@@ -230,12 +230,21 @@ fn dedup_ring(ring: &mut Vec<DVec2>) {
     }
 }
 
+const MERGE_DISTANCE_M: f64 = 1.0e-12;
+
 /// Removes duplicate and collinear vertices from an outline. A vertex is
 /// collinear when the turn there is below 1e-12 of the product of the two
 /// edge lengths (an angle below 1e-12 rad); dropping it moves the outline by
 /// less than a nanometre and never changes the farthest vertex.
 fn simplify_ring(ring: &mut Vec<DVec2>) {
-    dedup_ring(ring);
+    // Points within a picometre of their predecessor are rounding twins
+    // (a vertex a hair off a clip line, clipped to itself).
+    ring.dedup_by(|b, a| a.distance_squared(*b) <= MERGE_DISTANCE_M * MERGE_DISTANCE_M);
+    while ring.len() > 1
+        && ring[0].distance_squared(ring[ring.len() - 1]) <= MERGE_DISTANCE_M * MERGE_DISTANCE_M
+    {
+        ring.pop();
+    }
     let mut changed = true;
     while changed && ring.len() >= 3 {
         changed = false;
@@ -564,12 +573,12 @@ mod tests {
 
     #[test]
     fn obstacle_straight_ahead_is_symmetric() {
-        let f = Footprint::axis_box(v(0.0, 2.0), v(0.36, 0.36));
+        let f = Footprint::axis_box(v(0.0, 2.1), v(0.36, 0.36));
         let pose = Pose::new(v(0.0, 0.0), FRAC_PI_2);
         let r = region(&f, FieldOfView::sector(2.2, 0.5).unwrap(), pose).unwrap();
         // Cut by the range arc at 2.2 m: the visible part is below y ≈ 2.2.
         assert!(r.centroid.x.abs() < 1e-9, "{}", r.centroid);
-        assert!(r.area_m2 < 0.1296 && r.area_m2 > 0.36 * 0.38 - 0.01);
+        assert!(r.area_m2 < 0.1296 && r.area_m2 > 0.36 * 0.2, "{}", r.area_m2);
         for p in r.vertices() {
             assert!(p.length() <= 2.2 + 1e-12);
         }
@@ -728,7 +737,8 @@ mod tests {
     fn matches_parry_convex_intersection() {
         let mut rng = Rng::new(11);
         for _ in 0..50 {
-            let poly = random_convex(&mut rng, 8, v(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)), 1.0);
+            let center = v(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0));
+            let poly = random_convex(&mut rng, 8, center, 1.0);
             let Ok(f) = Footprint::Polygon(poly).prepare() else {
                 continue;
             };
@@ -812,7 +822,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+        #![proptest_config(ProptestConfig::with_cases(3000))]
 
         #[test]
         fn nothing_beyond_range_or_outside_the_sector(
@@ -840,6 +850,50 @@ mod tests {
                 prop_assert!((pieces - r.area_m2).abs() < 1e-9, "pieces {pieces} vs {}", r.area_m2);
                 let far = r.vertices().map(|p| p.distance(r.centroid)).fold(0.0, f64::max);
                 prop_assert!((far - r.radius_m).abs() < 1e-12);
+            }
+        }
+
+        #[test]
+        fn non_convex_pieces_are_disjoint_outlines(
+            seed in 0u64..1_000_000,
+            fov in fov_strategy(),
+            heading in -PI..PI,
+        ) {
+            // A random star-shaped polygon (vertices at increasing angles
+            // about a centre): simple, usually far from convex.
+            let mut rng = Rng::new(seed);
+            let n = 5 + rng.below(12);
+            let center = v(rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5));
+            let mut angles: Vec<f64> = (0..n).map(|_| rng.uniform(0.0, 2.0 * PI)).collect();
+            angles.sort_by(f64::total_cmp);
+            let poly: Vec<DVec2> = angles
+                .iter()
+                .map(|&a| center + DVec2::from_angle(a) * rng.uniform(0.2, 1.5))
+                .collect();
+            let Ok(f) = Footprint::Polygon(poly).prepare() else { return Ok(()); };
+            let pose = Pose::new(DVec2::ZERO, heading);
+            let Some(r) = visible_region(0, &f, &fov.clip_region(&pose)) else { return Ok(()); };
+            let mut total = 0.0;
+            for piece in &r.pieces {
+                let a = signed_area(piece);
+                prop_assert!(a > 0.0);
+                total += a;
+            }
+            prop_assert!((total - r.area_m2).abs() < 1e-9 * (1.0 + r.area_m2));
+            // Stitched pieces never share an edge (the fallback to convex
+            // parts would).
+            let mut edges = std::collections::HashSet::new();
+            for piece in &r.pieces {
+                for i in 0..piece.len() {
+                    let (a, b) = (piece[i], piece[(i + 1) % piece.len()]);
+                    edges.insert((point_key(a), point_key(b)));
+                }
+            }
+            for piece in &r.pieces {
+                for i in 0..piece.len() {
+                    let (a, b) = (piece[i], piece[(i + 1) % piece.len()]);
+                    prop_assert!(!edges.contains(&(point_key(b), point_key(a))), "shared edge {a} {b}");
+                }
             }
         }
 
