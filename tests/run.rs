@@ -157,16 +157,33 @@ fn children_do_not_inherit_descriptors() {
         ),
     )
     .unwrap();
-    std::process::Command::new("chmod").arg("+x").arg(&script).status().unwrap();
+    std::process::Command::new("chmod")
+        .arg("+x")
+        .arg(&script)
+        .status()
+        .unwrap();
     let out = dir.join("run").display().to_string();
     let _ = util::formica_run(
-        &["run", "scenarios/paper-case2-yaw.toml", "--out", &out, "--agent-exe", script.to_str().unwrap()],
+        &[
+            "run",
+            "scenarios/paper-case2-yaw.toml",
+            "--out",
+            &out,
+            "--agent-exe",
+            script.to_str().unwrap(),
+        ],
         WATCHDOG,
     );
     let fds = std::fs::read_to_string(&report).expect("the fake agent ran");
-    let mut fds: Vec<i32> = fds.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+    let mut fds: Vec<i32> = fds
+        .split_whitespace()
+        .filter_map(|s| s.parse().ok())
+        .collect();
     fds.sort();
     // stdin, stdout, stderr, the report file being written and the directory
     // listdir opens: nothing of the orchestrator's.
-    assert!(fds.iter().all(|&fd| fd <= 4), "inherited descriptors: {fds:?}");
+    assert!(
+        fds.iter().all(|&fd| fd <= 4),
+        "inherited descriptors: {fds:?}"
+    );
 }

@@ -94,10 +94,6 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
 
-pub fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).to_string()
-}
-
 /// Files a run left in /dev/shm or iceoryx2's directory.
 pub fn leftovers(run_id: &str) -> Vec<String> {
     let prefix = format!("fm_{run_id}_");

@@ -37,6 +37,10 @@ pub struct Verdict {
     pub network_states: usize,
 }
 
+/// One loop of the network: agent, its leader, closed-loop matrix, and the
+/// coupling to the leader's same axis.
+type Block = (usize, Option<usize>, DMatrix<f64>, DMatrix<f64>);
+
 fn loop_gains(s: &Scenario, i: usize) -> [(&'static str, String, f64); 3] {
     let a = &s.agents[i];
     let (kx, ky, kyaw) = if s.leader[i].is_none() {
@@ -57,7 +61,7 @@ pub fn certify(s: &Scenario) -> Verdict {
     // Per-model discretisations are shared: a swarm has few distinct models.
     let mut cache: std::collections::HashMap<String, Option<plant_sim::ss::DiscreteStateSpace>> =
         std::collections::HashMap::new();
-    let mut blocks: Vec<(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)> = Vec::new();
+    let mut blocks: Vec<Block> = Vec::new();
     for i in 0..s.n_agents() {
         for (axis, model, k) in loop_gains(s, i) {
             if axis == "yaw" && !s.yaw.enabled {
@@ -131,10 +135,7 @@ pub fn certify(s: &Scenario) -> Verdict {
 /// block row has its leader's same-axis coupling) and its spectral radius.
 /// Skipped (None) above 1200 states, where the eigen-solve would dominate
 /// and the block-triangular structure already gives the answer.
-fn network_radius(
-    s: &Scenario,
-    blocks: &[(usize, Option<usize>, DMatrix<f64>, DMatrix<f64>)],
-) -> (Option<f64>, usize) {
+fn network_radius(s: &Scenario, blocks: &[Block]) -> (Option<f64>, usize) {
     let total: usize = blocks.iter().map(|b| b.2.nrows()).sum();
     if total == 0 || total > 1200 {
         return (None, total);
@@ -219,7 +220,12 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
         });
         println!("{}", serde_json::to_string_pretty(&out).expect("serialise"));
     } else {
-        println!("scenario {} ({} agents, dt {} s, ZOH)", s.name, s.n_agents(), s.dt_s);
+        println!(
+            "scenario {} ({} agents, dt {} s, ZOH)",
+            s.name,
+            s.n_agents(),
+            s.dt_s
+        );
         println!("graph: edges (leader, follower) {:?}", g.edges);
         let show = |name: &str, m: &Vec<Vec<i8>>| {
             println!("  {name}:");
@@ -232,33 +238,65 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
             show("Q_c (consensus)", &g.consensus);
             println!("  Q_r (reference): {:?}", g.reference);
         }
-        println!("{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  NI", "agent", "axis", "model", "K", "continuous", "stable K interval", "rho(dt)");
+        println!(
+            "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  NI",
+            "agent", "axis", "model", "K", "continuous", "stable K interval", "rho(dt)"
+        );
         let show_n = s.n_agents().min(12);
         for l in v.loops.iter().filter(|l| l.agent < show_n) {
-            let interval = l.stable_gain_interval.map_or("none".to_string(), |[lo, hi]| {
-                let f = |x: Option<f64>, inf: &str| x.map_or(inf.to_string(), |x| format!("{x:.5}"));
-                format!("({}, {})", f(lo, "-inf"), f(hi, "inf"))
-            });
+            let interval = l
+                .stable_gain_interval
+                .map_or("none".to_string(), |[lo, hi]| {
+                    let f = |x: Option<f64>, inf: &str| {
+                        x.map_or(inf.to_string(), |x| format!("{x:.5}"))
+                    };
+                    format!("({}, {})", f(lo, "-inf"), f(hi, "inf"))
+                });
             println!(
                 "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  {}",
                 l.agent,
                 l.axis,
                 l.model,
                 l.gain,
-                if l.continuous_stable { "stable" } else { "UNSTABLE" },
+                if l.continuous_stable {
+                    "stable"
+                } else {
+                    "UNSTABLE"
+                },
                 interval,
-                l.discrete_spectral_radius.map_or("-".into(), |r| format!("{r:.6}")),
-                if l.sni { "SNI" } else if l.ni { "NI" } else { "not NI" },
+                l.discrete_spectral_radius
+                    .map_or("-".into(), |r| format!("{r:.6}")),
+                if l.sni {
+                    "SNI"
+                } else if l.ni {
+                    "NI"
+                } else {
+                    "not NI"
+                },
             );
         }
         if s.n_agents() > show_n {
             println!("  … {} more agents", s.n_agents() - show_n);
         }
         match v.network_spectral_radius {
-            Some(r) => println!("network: {} states, discrete closed-loop spectral radius {r:.6} ({})", v.network_states, if r < 1.0 { "stable" } else { "UNSTABLE" }),
-            None => println!("network: {} states; the tree makes it block-triangular, so its spectrum is the union of the loops above", v.network_states),
+            Some(r) => println!(
+                "network: {} states, discrete closed-loop spectral radius {r:.6} ({})",
+                v.network_states,
+                if r < 1.0 { "stable" } else { "UNSTABLE" }
+            ),
+            None => println!(
+                "network: {} states; the tree makes it block-triangular, so its spectrum is the union of the loops above",
+                v.network_states
+            ),
         }
-        println!("verdict: {}", if v.stable { "stable — every loop and the network" } else { &v.summary });
+        println!(
+            "verdict: {}",
+            if v.stable {
+                "stable — every loop and the network"
+            } else {
+                &v.summary
+            }
+        );
     }
     ExitCode::from(if v.stable { 0 } else { crate::exit::UNSTABLE })
 }

@@ -204,8 +204,11 @@ pub fn reports(plan: &Plan) -> Vec<LoopReport> {
 /// Runs `formica check` and returns its exit code.
 pub fn run(args: &CheckArgs) -> ExitCode {
     if let Some(path) = &args.scenario {
-        if args.tf.is_some() || args.plant.is_some() || !args.gains.is_empty() || args.dt.is_some() {
-            eprintln!("error: a scenario is checked with its own models, gains and dt: drop --tf/--plant/--gain/--dt");
+        if args.tf.is_some() || args.plant.is_some() || !args.gains.is_empty() || args.dt.is_some()
+        {
+            eprintln!(
+                "error: a scenario is checked with its own models, gains and dt: drop --tf/--plant/--gain/--dt"
+            );
             return ExitCode::from(EXIT_BAD_INPUT);
         }
         return crate::certify::check_scenario(path, args.json);

@@ -36,7 +36,7 @@ pub struct AgentArgs {
     pub id: usize,
 }
 
-fn load(path: &PathBuf) -> Result<Scenario> {
+fn load(path: &std::path::Path) -> Result<Scenario> {
     Scenario::load(path).map_err(|e| exit::bad_input(e.to_string()))
 }
 

@@ -22,7 +22,6 @@ use anyhow::{Context, Result};
 pub enum Role {
     Plant,
     Agent(usize),
-    Sense,
 }
 
 impl std::fmt::Display for Role {
@@ -30,7 +29,6 @@ impl std::fmt::Display for Role {
         match self {
             Role::Plant => write!(f, "plant"),
             Role::Agent(i) => write!(f, "agent {i}"),
-            Role::Sense => write!(f, "sense"),
         }
     }
 }

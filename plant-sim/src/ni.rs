@@ -413,14 +413,8 @@ fn interval_around_zero(
     clearly_stable: impl Fn(f64) -> bool,
 ) -> Option<GainInterval> {
     cands.retain(|c| c.is_finite());
-    let scale = cands.iter().fold(1.0f64, |a, c| a.max(c.abs()));
-    for c in &mut cands {
-        if c.abs() <= 1e-12 * scale {
-            *c = 0.0;
-        }
-    }
     cands.sort_by(f64::total_cmp);
-    cands.dedup_by(|a, b| (*a - *b).abs() <= 1e-13 * scale);
+    cands.dedup_by(|a, b| (*a - *b).abs() <= 1e-13 * a.abs().max(b.abs()));
     let m = cands.len();
     // Sub-interval i is (c[i-1], c[i]) with c[-1] = −∞, c[m] = +∞.
     let probe = |i: usize| -> f64 {
@@ -847,14 +841,14 @@ mod tests {
 
     /// The first `K` from 0 along `dir` where `stable` fails, by bisection
     /// after a fine geometric march (so a narrow unstable band is not
-    /// jumped over); `None` when still stable at `|K| = 1e7`.
+    /// jumped over); `None` when still stable at `|K| = 1e9`.
     fn boundary_by_bisection(stable: impl Fn(f64) -> bool, dir: f64) -> Option<f64> {
         let mut good = 0.0;
         let mut k = 1e-5 * dir;
         while stable(k) {
             good = k;
             k *= 1.1;
-            if k.abs() > 1e7 {
+            if k.abs() > 1e9 {
                 return None;
             }
         }
@@ -882,6 +876,8 @@ mod tests {
     }
 
     fn close(a: Option<f64>, b: Option<f64>, rel: f64) -> bool {
+        // Beyond the bisection's reach counts as unbounded.
+        let a = a.filter(|a| a.abs() < 1e9);
         match (a, b) {
             (None, None) => true,
             (Some(a), Some(b)) => (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-9),
@@ -1243,24 +1239,5 @@ mod tests {
             let scale = p.num().magnitude_at(0.0) / p.den().constant_term().abs();
             prop_assert!((y - p0).abs() <= 1e-6 * scale.max(p0.abs()), "{} vs {}", y, p0);
         }
-    }
-}
-#[cfg(test)]
-mod scratch {
-    use super::*;
-    #[test]
-    fn scratch_dbg() {
-        let p = TransferFunction::new(&[0.1], &[1.0, 6.184186248901703, 662.2800822096633, 264.20193053399714, 26.397056308404114]).unwrap();
-        let dt = 0.005;
-        let plant = StateSpace::controllable(&p).discretize_zoh(dt).unwrap();
-        let dtf = ss::zoh_transfer_function(&p, dt).unwrap();
-        eprintln!("num {:?} den {:?} poles {:?}", dtf.num, dtf.den, dtf.poles);
-        let q = unit_circle_polynomial(&dtf.den, &dtf.num);
-        eprintln!("q {:?} roots {:?}", q, q.roots());
-        for z in [Complex64::new(1.0,0.0), Complex64::new(-1.0,0.0)] {
-            eprintln!("z {z}: num {} den {}", dtf.num.eval_complex(z), dtf.den_at(z));
-        }
-        eprintln!("rho(0) {:?}", discrete_spectral_radius(&plant, 0.0));
-        eprintln!("{:?}", discrete_interval(&plant, &dtf));
     }
 }

@@ -277,9 +277,9 @@ fn bands_in_words(bands: &[[Option<f64>; 2]]) -> String {
     let parts: Vec<String> = bands
         .iter()
         .map(|b| match (b[0], b[1]) {
-            (Some(lo), None) if lo == 0.0 => "at every frequency".to_string(),
+            (Some(0.0), None) => "at every frequency".to_string(),
             (Some(lo), None) => format!("above {} rad/s", sig(lo)),
-            (Some(lo), Some(hi)) if lo == 0.0 => format!("below {} rad/s", sig(hi)),
+            (Some(0.0), Some(hi)) => format!("below {} rad/s", sig(hi)),
             (lo, hi) => format!(
                 "on ({}, {}) rad/s",
                 lo.map_or("0".to_string(), sig),

@@ -349,13 +349,10 @@ pub fn zoh_transfer_function(tf: &TransferFunction, dt: f64) -> Result<DiscreteT
         let s: Complex64 = samples.iter().map(|(z, v)| v * z.powi(-(j as i32))).sum();
         *coeff = s.re / m as f64;
     }
-    // Clear interpolation noise far below the numerator's own size.
-    let scale = by_power.iter().fold(0.0f64, |a, c| a.max(c.abs()));
-    for c in &mut by_power {
-        if c.abs() <= 1e-13 * scale {
-            *c = 0.0;
-        }
-    }
+    // The z^n coefficient is exactly D (the adjugate term has degree < n
+    // and Dd is monic); interpolation would leave rounding noise there,
+    // which reads as a spurious root at infinity.
+    by_power[n] = plant.d();
     by_power.reverse();
     Ok(DiscreteTf {
         num: Poly::new(by_power),

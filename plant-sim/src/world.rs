@@ -212,8 +212,8 @@ impl World {
                 vy * scale,
                 cmd[2].clamp(-MAX_YAW_RATE_RADPS, MAX_YAW_RATE_RADPS),
             ];
-            for k in 0..3 {
-                r.axes[k].advance(&mut r.states[k], u[k], &mut self.scratch);
+            for ((axis, state), u) in r.axes.iter().zip(r.states.iter_mut()).zip(u) {
+                axis.advance(state, u, &mut self.scratch);
             }
             r.applied = u;
         }

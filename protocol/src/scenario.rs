@@ -638,148 +638,150 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     };
 
     // Agents and edges: explicit, or from the swarm generator.
-    let (mut agents, edges, explicit_offsets, edges_span): (
-        Vec<AgentSpec>,
-        Vec<(usize, usize, Range<usize>)>,
-        Vec<Option<[f64; 2]>>,
-        Option<Range<usize>>,
-    ) = match (&raw.swarm, raw.agents.is_empty()) {
-        (Some(sw), true) => {
-            if let Some(e) = &raw.edges {
+    let (mut agents, edges, explicit_offsets, edges_span): Resolved =
+        match (&raw.swarm, raw.agents.is_empty()) {
+            (Some(sw), true) => {
+                if let Some(e) = &raw.edges {
+                    return Err(cx.at(
+                        Some(e.span()),
+                        "edges",
+                        "a [swarm] generates its own edges; remove `edges`",
+                    ));
+                }
+                let (a, e, o) = generate_swarm(cx, sw, k_c_default, horizon)?;
+                let span = sw.span();
+                (
+                    a,
+                    e.into_iter().map(|(l, f)| (l, f, span.clone())).collect(),
+                    o,
+                    Some(span),
+                )
+            }
+            (Some(sw), false) => {
                 return Err(cx.at(
-                    Some(e.span()),
-                    "edges",
-                    "a [swarm] generates its own edges; remove `edges`",
+                    Some(sw.span()),
+                    "swarm",
+                    "give either [swarm] or [[agents]], not both",
                 ));
             }
-            let (a, e, o) = generate_swarm(cx, sw, k_c_default, horizon)?;
-            let span = sw.span();
-            (
-                a,
-                e.into_iter().map(|(l, f)| (l, f, span.clone())).collect(),
-                o,
-                Some(span),
-            )
-        }
-        (Some(sw), false) => {
-            return Err(cx.at(
-                Some(sw.span()),
-                "swarm",
-                "give either [swarm] or [[agents]], not both",
-            ));
-        }
-        (None, true) => {
-            return Err(cx.at(
-                None,
-                "agents",
-                "no agents: add [[agents]] tables or a [swarm] generator",
-            ));
-        }
-        (None, false) => {
-            let mut agents = Vec::new();
-            let mut offsets = Vec::new();
-            for (idx, a) in raw.agents.iter().enumerate() {
-                let span = a.span();
-                let a = a.get_ref();
-                let field = format!("agents[{idx}]");
-                if a.id < 0 || a.id as usize >= raw.agents.len() {
-                    return Err(cx.at(
-                        Some(span),
-                        &format!("{field}.id"),
-                        format!(
-                            "ids must be 0..{} (one per agent), got {}",
-                            raw.agents.len(),
-                            a.id
-                        ),
-                    ));
-                }
-                if !a.start_m.iter().all(|v| v.is_finite()) {
-                    return Err(cx.at(Some(span), &format!("{field}.start_m"), "must be finite"));
-                }
-                let k_c = negative_pair(cx, &a.k_c, &format!("{field}.k_c"), k_c_default)?;
-                let models = a.model.as_ref();
-                let kind = a.kind.name();
-                agents.push(AgentSpec {
-                    id: a.id as usize,
-                    kind: a.kind,
-                    model_x: models
-                        .and_then(|m| m.x.clone())
-                        .unwrap_or(format!("{kind}-x-int")),
-                    model_y: models
-                        .and_then(|m| m.y.clone())
-                        .unwrap_or(format!("{kind}-y-int")),
-                    model_yaw: models
-                        .and_then(|m| m.yaw.clone())
-                        .unwrap_or("ugv-yaw".into()),
-                    start_m: a.start_m,
-                    start_yaw_rad: a.start_yaw_rad.unwrap_or(0.0),
-                    max_speed_mps: finite_positive(
-                        cx,
-                        &a.max_speed_mps,
-                        &format!("{field}.max_speed_mps"),
-                        defaults::MAX_SPEED_MPS,
-                    )?,
-                    radius_m: finite_positive(
-                        cx,
-                        &a.radius_m,
-                        &format!("{field}.radius_m"),
-                        defaults::RADIUS_M,
-                    )?,
-                    k_c,
-                    horizon_s: horizon_for(k_c, horizon),
-                });
-                offsets.push(a.offset_m);
-                if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
-                    return Err(cx.at(
-                        Some(span),
-                        &format!("{field}.start_yaw_rad"),
-                        "must be finite",
-                    ));
-                }
+            (None, true) => {
+                return Err(cx.at(
+                    None,
+                    "agents",
+                    "no agents: add [[agents]] tables or a [swarm] generator",
+                ));
             }
-            // Duplicate ids: sort by id, then adjacent equal ones.
-            let mut order: Vec<usize> = (0..agents.len()).collect();
-            order.sort_by_key(|&i| agents[i].id);
-            for w in order.windows(2) {
-                if agents[w[0]].id == agents[w[1]].id {
-                    return Err(cx.at(
-                        Some(raw.agents[w[1]].span()),
-                        &format!("agents[{}].id", w[1]),
-                        format!("duplicate agent id {}", agents[w[1]].id),
-                    ));
+            (None, false) => {
+                let mut agents = Vec::new();
+                let mut offsets = Vec::new();
+                for (idx, a) in raw.agents.iter().enumerate() {
+                    let span = a.span();
+                    let a = a.get_ref();
+                    let field = format!("agents[{idx}]");
+                    if a.id < 0 || a.id as usize >= raw.agents.len() {
+                        return Err(cx.at(
+                            Some(span),
+                            &format!("{field}.id"),
+                            format!(
+                                "ids must be 0..{} (one per agent), got {}",
+                                raw.agents.len(),
+                                a.id
+                            ),
+                        ));
+                    }
+                    if !a.start_m.iter().all(|v| v.is_finite()) {
+                        return Err(cx.at(
+                            Some(span),
+                            &format!("{field}.start_m"),
+                            "must be finite",
+                        ));
+                    }
+                    let k_c = negative_pair(cx, &a.k_c, &format!("{field}.k_c"), k_c_default)?;
+                    let models = a.model.as_ref();
+                    let kind = a.kind.name();
+                    agents.push(AgentSpec {
+                        id: a.id as usize,
+                        kind: a.kind,
+                        model_x: models
+                            .and_then(|m| m.x.clone())
+                            .unwrap_or(format!("{kind}-x-int")),
+                        model_y: models
+                            .and_then(|m| m.y.clone())
+                            .unwrap_or(format!("{kind}-y-int")),
+                        model_yaw: models
+                            .and_then(|m| m.yaw.clone())
+                            .unwrap_or("ugv-yaw".into()),
+                        start_m: a.start_m,
+                        start_yaw_rad: a.start_yaw_rad.unwrap_or(0.0),
+                        max_speed_mps: finite_positive(
+                            cx,
+                            &a.max_speed_mps,
+                            &format!("{field}.max_speed_mps"),
+                            defaults::MAX_SPEED_MPS,
+                        )?,
+                        radius_m: finite_positive(
+                            cx,
+                            &a.radius_m,
+                            &format!("{field}.radius_m"),
+                            defaults::RADIUS_M,
+                        )?,
+                        k_c,
+                        horizon_s: horizon_for(k_c, horizon),
+                    });
+                    offsets.push(a.offset_m);
+                    if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
+                        return Err(cx.at(
+                            Some(span),
+                            &format!("{field}.start_yaw_rad"),
+                            "must be finite",
+                        ));
+                    }
                 }
-            }
-            let sorted_agents: Vec<AgentSpec> = order.iter().map(|&i| agents[i].clone()).collect();
-            let sorted_offsets: Vec<Option<[f64; 2]>> = order.iter().map(|&i| offsets[i]).collect();
-            let n = sorted_agents.len() as i64;
-            let mut edges = Vec::new();
-            let mut edges_span = None;
-            if let Some(es) = &raw.edges {
-                edges_span = Some(es.span());
-                for (k, e) in es.get_ref().iter().enumerate() {
-                    let [l, f] = *e.get_ref();
-                    for (which, v) in [("leader", l), ("follower", f)] {
-                        if v < 0 || v >= n {
+                // Duplicate ids: sort by id, then adjacent equal ones.
+                let mut order: Vec<usize> = (0..agents.len()).collect();
+                order.sort_by_key(|&i| agents[i].id);
+                for w in order.windows(2) {
+                    if agents[w[0]].id == agents[w[1]].id {
+                        return Err(cx.at(
+                            Some(raw.agents[w[1]].span()),
+                            &format!("agents[{}].id", w[1]),
+                            format!("duplicate agent id {}", agents[w[1]].id),
+                        ));
+                    }
+                }
+                let sorted_agents: Vec<AgentSpec> =
+                    order.iter().map(|&i| agents[i].clone()).collect();
+                let sorted_offsets: Vec<Option<[f64; 2]>> =
+                    order.iter().map(|&i| offsets[i]).collect();
+                let n = sorted_agents.len() as i64;
+                let mut edges = Vec::new();
+                let mut edges_span = None;
+                if let Some(es) = &raw.edges {
+                    edges_span = Some(es.span());
+                    for (k, e) in es.get_ref().iter().enumerate() {
+                        let [l, f] = *e.get_ref();
+                        for (which, v) in [("leader", l), ("follower", f)] {
+                            if v < 0 || v >= n {
+                                return Err(cx.at(
+                                    Some(e.span()),
+                                    &format!("edges[{k}]"),
+                                    format!("{which} {v} is not an agent (ids are 0..{n})"),
+                                ));
+                            }
+                        }
+                        if l == f {
                             return Err(cx.at(
                                 Some(e.span()),
                                 &format!("edges[{k}]"),
-                                format!("{which} {v} is not an agent (ids are 0..{n})"),
+                                format!("agent {l} cannot follow itself"),
                             ));
                         }
+                        edges.push((l as usize, f as usize, e.span()));
                     }
-                    if l == f {
-                        return Err(cx.at(
-                            Some(e.span()),
-                            &format!("edges[{k}]"),
-                            format!("agent {l} cannot follow itself"),
-                        ));
-                    }
-                    edges.push((l as usize, f as usize, e.span()));
                 }
+                (sorted_agents, edges, sorted_offsets, edges_span)
             }
-            (sorted_agents, edges, sorted_offsets, edges_span)
-        }
-    };
+        };
     let n = agents.len();
     if n > crate::wire::MAX_AGENTS {
         return Err(cx.at(
@@ -1105,6 +1107,13 @@ fn first_overlap(agents: &[AgentSpec], pos: &[[f64; 2]]) -> Option<(usize, usize
 }
 
 type Generated = (Vec<AgentSpec>, Vec<(usize, usize)>, Vec<Option<[f64; 2]>>);
+/// Agents, edges (with the span to blame), phase-0 offsets, span of `edges`.
+type Resolved = (
+    Vec<AgentSpec>,
+    Vec<(usize, usize, Range<usize>)>,
+    Vec<Option<[f64; 2]>>,
+    Option<Range<usize>>,
+);
 
 /// Expand `[swarm]`: agent 0 is the master; shapes are trees of chains so
 /// they exercise depth as well as breadth.
@@ -1150,17 +1159,17 @@ fn generate_swarm(
     let mut offsets = vec![None; n];
     match s.shape.as_str() {
         "line" => {
-            for i in 1..n {
+            for (i, off) in offsets.iter_mut().enumerate().skip(1) {
                 edges.push((i - 1, i));
-                offsets[i] = Some([-spacing, 0.0]);
+                *off = Some([-spacing, 0.0]);
             }
         }
         "wedge" => {
-            for i in 1..n {
-                let leader = if i <= 2 { 0 } else { i - 2 };
-                edges.push((leader, i));
+            let d = spacing * core::f64::consts::FRAC_1_SQRT_2;
+            for (i, off) in offsets.iter_mut().enumerate().skip(1) {
+                edges.push((i.saturating_sub(2), i));
                 let side = if i % 2 == 1 { 1.0 } else { -1.0 };
-                offsets[i] = Some([-spacing * 0.7071, side * spacing * 0.7071]);
+                *off = Some([-d, side * d]);
             }
         }
         "grid" => {
@@ -1168,16 +1177,14 @@ fn generate_swarm(
                 .columns
                 .unwrap_or_else(|| (n as f64).sqrt().ceil() as usize)
                 .max(1);
-            for i in 1..n {
-                let (row, col) = (i / cols, i % cols);
-                if row == 0 {
+            for (i, off) in offsets.iter_mut().enumerate().skip(1) {
+                if i < cols {
                     edges.push((i - 1, i));
-                    offsets[i] = Some([0.0, -spacing]);
+                    *off = Some([0.0, -spacing]);
                 } else {
                     edges.push((i - cols, i));
-                    offsets[i] = Some([-spacing, 0.0]);
+                    *off = Some([-spacing, 0.0]);
                 }
-                let _ = col;
             }
         }
         other => {

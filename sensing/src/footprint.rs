@@ -74,7 +74,10 @@ pub enum FootprintError {
          (no crossing, touching or doubling back)",
         .first[0], .first[1], .second[0], .second[1]
     )]
-    SelfIntersecting { first: [usize; 2], second: [usize; 2] },
+    SelfIntersecting {
+        first: [usize; 2],
+        second: [usize; 2],
+    },
 }
 
 impl FootprintError {
@@ -203,7 +206,9 @@ impl Footprint {
                 center: *center + offset,
                 radius_m: *radius_m,
             },
-            Self::Polygon(vertices) => Self::Polygon(vertices.iter().map(|v| *v + offset).collect()),
+            Self::Polygon(vertices) => {
+                Self::Polygon(vertices.iter().map(|v| *v + offset).collect())
+            }
         }
     }
 
@@ -464,7 +469,9 @@ fn clean_polygon(vertices: &[DVec2]) -> Result<(Vec<DVec2>, Vec<usize>), Footpri
     let (mut points, mut indices): (Vec<DVec2>, Vec<usize>) = ring.into_iter().unzip();
     let area = signed_area(&points);
     if area.abs() < MIN_POLYGON_AREA_M2 {
-        return Err(FootprintError::ZeroArea { area_m2: area.abs() });
+        return Err(FootprintError::ZeroArea {
+            area_m2: area.abs(),
+        });
     }
     if area < 0.0 {
         points.reverse();
@@ -497,7 +504,8 @@ fn triangulate(ring: &[DVec2]) -> Vec<[usize; 3]> {
         let mut j = next[c];
         while j != a {
             let p = ring[j];
-            let touches = orient(pa, pb, p) >= 0.0 && orient(pb, pc, p) >= 0.0 && orient(pc, pa, p) >= 0.0;
+            let touches =
+                orient(pa, pb, p) >= 0.0 && orient(pb, pc, p) >= 0.0 && orient(pc, pa, p) >= 0.0;
             if touches && p != pa && p != pb && p != pc {
                 return false;
             }
@@ -617,7 +625,10 @@ fn rotate_to_start(ring: &[usize], start: usize) -> Vec<usize> {
 #[derive(Debug, Clone)]
 enum Collider {
     Ball(Ball),
-    Cuboid { shape: Cuboid, pose: ParryPose },
+    Cuboid {
+        shape: Cuboid,
+        pose: ParryPose,
+    },
     /// The closed outline; inside/outside comes from an exact `f64` test on
     /// the polygon, since an open polyline has no interior.
     Outline(SharedShape),
@@ -728,9 +739,7 @@ impl PreparedFootprint {
         let local = (point - self.origin).as_vec2();
         match &self.collider {
             Collider::Ball(ball) => ball.distance_to_local_point(local, false) as f64,
-            Collider::Cuboid { shape, pose } => {
-                shape.distance_to_point(pose, local, false) as f64
-            }
+            Collider::Cuboid { shape, pose } => shape.distance_to_point(pose, local, false) as f64,
             Collider::Outline(outline) => {
                 let d = outline.distance_to_local_point(local, true) as f64;
                 if point_in_polygon(&self.ring, point) {
@@ -768,7 +777,14 @@ mod tests {
     }
 
     fn l_shape() -> Vec<DVec2> {
-        vec![v(0.0, 0.0), v(3.0, 0.0), v(3.0, 1.0), v(1.0, 1.0), v(1.0, 3.0), v(0.0, 3.0)]
+        vec![
+            v(0.0, 0.0),
+            v(3.0, 0.0),
+            v(3.0, 1.0),
+            v(1.0, 1.0),
+            v(1.0, 3.0),
+            v(0.0, 3.0),
+        ]
     }
 
     fn u_shape() -> Vec<DVec2> {
@@ -840,7 +856,10 @@ mod tests {
                 second: [2, 3]
             }
         );
-        assert!(bow.to_string().contains("edge 0->1 meets edge 2->3"), "{bow}");
+        assert!(
+            bow.to_string().contains("edge 0->1 meets edge 2->3"),
+            "{bow}"
+        );
         // Touching at a vertex is not simple either.
         assert!(matches!(
             err(vec![
@@ -936,7 +955,12 @@ mod tests {
         let mut ring = vec![v(0.0, 0.0), v(10.0, 0.0)];
         for k in (0..5).rev() {
             let x = 2.0 * k as f64;
-            ring.extend([v(x + 2.0, 3.0), v(x + 1.5, 3.0), v(x + 1.5, 1.0), v(x + 1.0, 1.0)]);
+            ring.extend([
+                v(x + 2.0, 3.0),
+                v(x + 1.5, 3.0),
+                v(x + 1.5, 1.0),
+                v(x + 1.0, 1.0),
+            ]);
         }
         ring.pop();
         ring.push(v(0.0, 3.0));
@@ -947,7 +971,9 @@ mod tests {
 
     #[test]
     fn signed_distance_box_circle_polygon() {
-        let b = Footprint::axis_box(v(5.0, 5.0), v(0.36, 0.36)).prepare().unwrap();
+        let b = Footprint::axis_box(v(5.0, 5.0), v(0.36, 0.36))
+            .prepare()
+            .unwrap();
         assert!((b.signed_distance(v(6.0, 5.0)) - 0.82).abs() < 1e-6);
         // Robot inside the footprint: negative, depth to the nearest side.
         assert!((b.signed_distance(v(5.1, 5.0)) + 0.08).abs() < 1e-6);
@@ -983,7 +1009,9 @@ mod tests {
         for (x, y) in [(1.5, 0.3), (-0.2, 1.4), (0.6, 0.1), (0.1, 0.0)] {
             let ball_pose = ParryPose::translation(x as f32, y as f32);
             let ours = prepared.distance_to_circle(v(x, y), 0.2);
-            let theirs = query::distance(&box_pose, &cuboid, &ball_pose, &ball).unwrap().distance as f64;
+            let theirs = query::distance(&box_pose, &cuboid, &ball_pose, &ball)
+                .unwrap()
+                .distance as f64;
             if ours > 0.0 {
                 assert!((ours - theirs).abs() < 1e-5, "{ours} vs {theirs}");
             } else {
@@ -991,7 +1019,11 @@ mod tests {
                 let contact = query::contact(&box_pose, &cuboid, &ball_pose, &ball, 0.0)
                     .unwrap()
                     .unwrap();
-                assert!((ours - contact.dist as f64).abs() < 1e-5, "{ours} vs {}", contact.dist);
+                assert!(
+                    (ours - contact.dist as f64).abs() < 1e-5,
+                    "{ours} vs {}",
+                    contact.dist
+                );
             }
         }
     }

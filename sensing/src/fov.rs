@@ -193,7 +193,11 @@ impl ClipRegion {
             // vertex of two halves is the same point in both.
             (0..=n)
                 .map(|k| {
-                    let a = if k == n { from + span } else { from + span * k as f64 / n as f64 };
+                    let a = if k == n {
+                        from + span
+                    } else {
+                        from + span * k as f64 / n as f64
+                    };
                     DVec2::new(range * a.cos(), range * a.sin())
                 })
                 .collect()
@@ -211,13 +215,16 @@ impl ClipRegion {
             ring.extend(arc(-alpha, 2.0 * alpha, n));
             (vec![ring.clone()], ring, None)
         } else {
+            // Both halves list the shared split edge (robot → heading
+            // point) last, so the clipper cuts along it after everything
+            // else; the points it creates there are then the same in both.
             let n = arc_segments(range, alpha).max(2);
             let mut right = vec![DVec2::ZERO];
             right.extend(arc(-alpha, alpha, n));
-            let mut left = vec![DVec2::ZERO];
-            left.extend(arc(0.0, alpha, n));
+            let mut left = arc(0.0, alpha, n);
+            left.push(DVec2::ZERO);
             let mut outline = right.clone();
-            outline.extend_from_slice(&left[2..]);
+            outline.extend_from_slice(&left[1..n + 1]);
             (vec![right, left], outline, None)
         };
         let parts = local_parts.clone();
@@ -317,7 +324,13 @@ mod tests {
 
     #[test]
     fn chord_error_within_tolerance() {
-        for (r, alpha) in [(2.2, PI), (2.2, 0.5), (0.01, PI), (6.0, 2.0), (2.2, FRAC_PI_2)] {
+        for (r, alpha) in [
+            (2.2, PI),
+            (2.2, 0.5),
+            (0.01, PI),
+            (6.0, 2.0),
+            (2.2, FRAC_PI_2),
+        ] {
             let fov = FieldOfView::Sector {
                 range_m: r,
                 half_angle_rad: alpha,
@@ -346,7 +359,9 @@ mod tests {
 
     #[test]
     fn wide_sector_splits_into_two_convex_halves() {
-        let clip = FieldOfView::sector(2.0, 2.5).unwrap().clip_region(&pose(0.0, 0.0, 0.0));
+        let clip = FieldOfView::sector(2.0, 2.5)
+            .unwrap()
+            .clip_region(&pose(0.0, 0.0, 0.0));
         assert_eq!(clip.parts().len(), 2);
         for part in clip.parts() {
             let n = part.len();
@@ -357,10 +372,14 @@ mod tests {
         }
         // The halves share the heading edge exactly.
         assert_eq!(clip.parts()[0].last(), Some(&DVec2::new(2.0, 0.0)));
-        assert_eq!(clip.parts()[1][1], DVec2::new(2.0, 0.0));
+        assert_eq!(clip.parts()[1][0], DVec2::new(2.0, 0.0));
+        assert_eq!(
+            clip.outline().len(),
+            clip.parts()[0].len() + clip.parts()[1].len() - 2
+        );
         let halves: f64 = clip.parts().iter().map(|p| signed_area(p)).sum();
         assert!((halves - clip.area_m2()).abs() < 1e-12);
-        // Behind-left is outside, ahead-left is inside.
+        // 116° to the left is inside, 174° to the right is not.
         assert!(clip.contains(DVec2::new(-0.5, 1.0)));
         assert!(!clip.contains(DVec2::new(-1.0, -0.1)));
     }

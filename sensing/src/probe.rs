@@ -154,8 +154,7 @@ pub fn probe(json: &str) -> Result<String, ProbeError> {
         .enumerate()
         .map(|(i, o)| prepare(i, o))
         .collect::<Result<Vec<PreparedFootprint>, ProbeError>>()?;
-    let mut detector =
-        Detector::new(config).map_err(|e| field_error("case", e.to_string()))?;
+    let mut detector = Detector::new(config).map_err(|e| field_error("case", e.to_string()))?;
     let detection = detector.detect(pose, &footprints);
     let output = Output {
         visible: detection
@@ -167,7 +166,11 @@ pub fn probe(json: &str) -> Result<String, ProbeError> {
                 centroid: point(r.centroid),
                 radius_m: round(r.radius_m, 1e9),
                 vertices: r.vertices().map(point).collect(),
-                pieces: r.pieces.iter().map(|p| p.iter().copied().map(point).collect()).collect(),
+                pieces: r
+                    .pieces
+                    .iter()
+                    .map(|p| p.iter().copied().map(point).collect())
+                    .collect(),
             })
             .collect(),
         circles: detection
@@ -280,7 +283,10 @@ fn number(v: &Value, path: &str) -> Result<f64, ProbeError> {
 fn vec2(v: &Value, path: &str) -> Result<(), ProbeError> {
     match v.as_array() {
         Some(a) if a.len() == 2 && a.iter().all(Value::is_number) => Ok(()),
-        _ => Err(field_error(path, format!("expected two numbers [x, y], got {}", describe(v)))),
+        _ => Err(field_error(
+            path,
+            format!("expected two numbers [x, y], got {}", describe(v)),
+        )),
     }
 }
 
@@ -300,11 +306,19 @@ fn check_schema(v: &Value) -> Result<(), ProbeError> {
     number(&robot["heading_rad"], "robot.heading_rad")?;
     number(&robot["radius_m"], "robot.radius_m")?;
 
-    let fov = root["fov"]
-        .as_object()
-        .ok_or_else(|| field_error("fov", format!("expected an object, got {}", kind(&root["fov"]))))?;
+    let fov = root["fov"].as_object().ok_or_else(|| {
+        field_error(
+            "fov",
+            format!("expected an object, got {}", kind(&root["fov"])),
+        )
+    })?;
     match fov.get("shape").map(|s| s.as_str()) {
-        None => return Err(field_error("fov.shape", "missing field, expected \"disc\" or \"sector\"")),
+        None => {
+            return Err(field_error(
+                "fov.shape",
+                "missing field, expected \"disc\" or \"sector\"",
+            ));
+        }
         Some(Some("disc")) => {
             object(&root["fov"], "fov", &["shape", "range_m"], &["range_m"])?;
         }
@@ -323,7 +337,10 @@ fn check_schema(v: &Value) -> Result<(), ProbeError> {
     number(&fov["range_m"], "fov.range_m")?;
 
     let obstacles = root["obstacles"].as_array().ok_or_else(|| {
-        field_error("obstacles", format!("expected an array, got {}", kind(&root["obstacles"])))
+        field_error(
+            "obstacles",
+            format!("expected an array, got {}", kind(&root["obstacles"])),
+        )
     })?;
     for (i, o) in obstacles.iter().enumerate() {
         let path = format!("obstacles[{i}]");
@@ -343,7 +360,12 @@ fn check_schema(v: &Value) -> Result<(), ProbeError> {
         let path = join(&path, key);
         match key.as_str() {
             "box" => {
-                let b = object(body, &path, &["center", "size", "rotation_rad"], &["center", "size"])?;
+                let b = object(
+                    body,
+                    &path,
+                    &["center", "size", "rotation_rad"],
+                    &["center", "size"],
+                )?;
                 vec2(&b["center"], &join(&path, "center"))?;
                 vec2(&b["size"], &join(&path, "size"))?;
                 if let Some(r) = b.get("rotation_rad") {
@@ -358,7 +380,10 @@ fn check_schema(v: &Value) -> Result<(), ProbeError> {
             }
             "polygon" => {
                 let vs = body.as_array().ok_or_else(|| {
-                    field_error(&path, format!("expected an array of [x, y] points, got {}", kind(body)))
+                    field_error(
+                        &path,
+                        format!("expected an array of [x, y] points, got {}", kind(body)),
+                    )
                 })?;
                 for (k, p) in vs.iter().enumerate() {
                     vec2(p, &format!("{path}[{k}]"))?;
@@ -383,7 +408,10 @@ fn positive(x: f64, path: &str) -> Result<(), ProbeError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {
-        Err(field_error(path, format!("expected a positive number, got {x}")))
+        Err(field_error(
+            path,
+            format!("expected a positive number, got {x}"),
+        ))
     }
 }
 
@@ -395,7 +423,10 @@ fn check_case(case: &Case) -> Result<DetectorConfig, ProbeError> {
     if !(case.robot_diameter_m.is_finite() && case.robot_diameter_m >= 0.0) {
         return Err(field_error(
             "robot_diameter_m",
-            format!("expected a non-negative number, got {}", case.robot_diameter_m),
+            format!(
+                "expected a non-negative number, got {}",
+                case.robot_diameter_m
+            ),
         ));
     }
     let fov = match case.fov {
@@ -520,7 +551,10 @@ mod tests {
     fn errors_name_the_field() {
         let disc = r#"{"shape": "disc", "range_m": 2.2}"#;
         assert_eq!(
-            err(&case(disc, r#"{"box": {"center": [1, 0], "size": [0, 1]}}"#)),
+            err(&case(
+                disc,
+                r#"{"box": {"center": [1, 0], "size": [0, 1]}}"#
+            )),
             "obstacles[0].box.size: expected two positive numbers, got [0, 1]"
         );
         assert_eq!(
@@ -528,11 +562,17 @@ mod tests {
             "obstacles[0].box.size: expected two numbers [x, y], got an array of 1 element(s)"
         );
         assert_eq!(
-            err(&case(disc, r#"{"circle": {"center": [1, 0], "radius_m": "big"}}"#)),
+            err(&case(
+                disc,
+                r#"{"circle": {"center": [1, 0], "radius_m": "big"}}"#
+            )),
             "obstacles[0].circle.radius_m: expected a number, got a string"
         );
         assert_eq!(
-            err(&case(disc, r#"{"circle": {"center": [1, 0], "radius_m": 1, "colour": 2}}"#)),
+            err(&case(
+                disc,
+                r#"{"circle": {"center": [1, 0], "radius_m": 1, "colour": 2}}"#
+            )),
             "obstacles[0].circle.colour: unknown field, expected one of `center`, `radius_m`"
         );
         assert_eq!(
@@ -544,7 +584,10 @@ mod tests {
             "obstacles[0].triangle: unknown obstacle kind, expected `box`, `polygon` or `circle`"
         );
         assert_eq!(
-            err(&case(disc, r#"{"polygon": [[0, 0], [1, 1], [1, 0], [0, 1]]}"#)),
+            err(&case(
+                disc,
+                r#"{"polygon": [[0, 0], [1, 1], [1, 0], [0, 1]]}"#
+            )),
             "obstacles[0].polygon: edge 0->1 meets edge 2->3; a footprint must be a simple \
              polygon (no crossing, touching or doubling back)"
         );
@@ -565,25 +608,38 @@ mod tests {
             r#"fov.shape: expected "disc" or "sector", got "cone""#
         );
         assert_eq!(
-            err(&case(r#"{"shape": "disc", "range_m": 2, "half_angle_rad": 1}"#, "")),
+            err(&case(
+                r#"{"shape": "disc", "range_m": 2, "half_angle_rad": 1}"#,
+                ""
+            )),
             "fov.half_angle_rad: unknown field, expected one of `shape`, `range_m`"
         );
         assert_eq!(
-            err(&case(r#"{"shape": "sector", "range_m": 2, "half_angle_rad": 4}"#, "")),
+            err(&case(
+                r#"{"shape": "sector", "range_m": 2, "half_angle_rad": 4}"#,
+                ""
+            )),
             "fov.half_angle_rad: expected a number in (0, π], got 4"
         );
         assert_eq!(
-            err(r#"{"robot": {"position": [0, 0], "heading_rad": 0, "radius_m": -1},
-                "fov": {"shape": "disc", "range_m": 2}, "obstacles": [], "robot_diameter_m": 0.3}"#),
+            err(
+                r#"{"robot": {"position": [0, 0], "heading_rad": 0, "radius_m": -1},
+                "fov": {"shape": "disc", "range_m": 2}, "obstacles": [], "robot_diameter_m": 0.3}"#
+            ),
             "robot.radius_m: expected a positive number, got -1"
         );
         assert_eq!(
-            err(r#"{"robot": {"position": [0, 0], "heading_rad": 0, "radius_m": 1},
-                "fov": {"shape": "disc", "range_m": 2}, "obstacles": []}"#),
+            err(
+                r#"{"robot": {"position": [0, 0], "heading_rad": 0, "radius_m": 1},
+                "fov": {"shape": "disc", "range_m": 2}, "obstacles": []}"#
+            ),
             "robot_diameter_m: missing field"
         );
         let syntax = err(r#"{"robot": "#);
-        assert!(syntax.starts_with("invalid JSON at line 1 column"), "{syntax}");
+        assert!(
+            syntax.starts_with("invalid JSON at line 1 column"),
+            "{syntax}"
+        );
         for e in [syntax, err("[]")] {
             assert!(!e.contains('\n'), "{e}");
         }
@@ -592,12 +648,12 @@ mod tests {
 
     #[test]
     fn non_convex_pieces_are_listed() {
-        let out = probe(&format!(
-            r#"{{"robot": {{"position": [1.5, 5], "heading_rad": -1.5707963267948966, "radius_m": 0.16}},
-                "fov": {{"shape": "disc", "range_m": 3}},
-                "obstacles": [{{"polygon": [[0,0],[3,0],[3,3],[2,3],[2,1],[1,1],[1,3],[0,3]]}}],
-                "robot_diameter_m": 0.32}}"#
-        ))
+        let out = probe(
+            r#"{"robot": {"position": [1.5, 5], "heading_rad": -1.5707963267948966, "radius_m": 0.16},
+                "fov": {"shape": "disc", "range_m": 3},
+                "obstacles": [{"polygon": [[0,0],[3,0],[3,3],[2,3],[2,1],[1,1],[1,3],[0,3]]}],
+                "robot_diameter_m": 0.32}"#,
+        )
         .unwrap();
         let v: Value = serde_json::from_str(&out).unwrap();
         assert_eq!(v["visible"][0]["pieces"].as_array().unwrap().len(), 2);
