@@ -47,7 +47,11 @@ fn assert_bad_input(args: &[&str], arg: &str) {
     let err = stderr(&out);
     assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
     assert!(out.stdout.is_empty(), "{args:?}: stdout not empty");
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
     assert!(err.starts_with("error: "), "{args:?}: {err}");
     assert!(err.contains(arg), "{args:?}: does not name {arg}: {err}");
     assert!(!err.contains("panicked"), "{args:?}: {err}");
@@ -114,7 +118,12 @@ fn bad_gains_are_rejected() {
 fn nothing_to_check_is_bad_input() {
     let out = check(&[]);
     assert_eq!(out.status.code(), Some(2));
-    assert_eq!(stderr(&out).trim_end().lines().count(), 1, "{}", stderr(&out));
+    assert_eq!(
+        stderr(&out).trim_end().lines().count(),
+        1,
+        "{}",
+        stderr(&out)
+    );
     // --tf and --plant together: clap's usage error, also exit 2.
     let out = check(&["--plant", "ugv-x", "--tf", "1", "1 1", "--gain", "-1"]);
     assert_eq!(out.status.code(), Some(2));
@@ -180,7 +189,9 @@ fn ugv_x_at_the_paper_gain_is_stable_and_not_ni() {
 
 #[test]
 fn discrete_section_with_dt() {
-    let (code, r) = json(&["--plant", "ugv-x", "--gain", "-0.7", "--dt", "0.01", "--json"]);
+    let (code, r) = json(&[
+        "--plant", "ugv-x", "--gain", "-0.7", "--dt", "0.01", "--json",
+    ]);
     assert_eq!(code, Some(0), "{r}");
     let d = &r["discrete"];
     assert_eq!(num(&d["dt"]), 0.01);
@@ -188,7 +199,10 @@ fn discrete_section_with_dt() {
     assert!(num(&d["spectral_radius"]) < 1.0);
     assert_eq!(d["stable"], true);
     let interval = d["stable_gain_interval"].as_array().unwrap();
-    assert!(num(&interval[0]) > -15.1674 && num(&interval[0]) < -0.7, "{interval:?}");
+    assert!(
+        num(&interval[0]) > -15.1674 && num(&interval[0]) < -0.7,
+        "{interval:?}"
+    );
     assert!((num(&interval[1]) - 0.0271908).abs() < 1e-7, "{interval:?}");
 }
 
@@ -198,7 +212,12 @@ fn several_gains_give_an_array_in_order() {
         "--plant", "uav-x", "--gain", "-0.7", "--gain", "-0.0028", "--gain", "-0.1", "--json",
     ]);
     assert_eq!(code, Some(0));
-    let gains: Vec<f64> = r.as_array().unwrap().iter().map(|l| num(&l["gain"])).collect();
+    let gains: Vec<f64> = r
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| num(&l["gain"]))
+        .collect();
     assert_eq!(gains, [-0.7, -0.0028, -0.1]);
 }
 
@@ -227,7 +246,9 @@ fn a_gain_outside_the_interval_exits_3() {
         assert!(text.contains(&format!("K = {k} is not stable")), "{text}");
     }
     // One bad loop among good ones is enough.
-    let (code, r) = json(&["--plant", "ugv-x", "--gain", "-0.7", "--gain", "0.1", "--json"]);
+    let (code, r) = json(&[
+        "--plant", "ugv-x", "--gain", "-0.7", "--gain", "0.1", "--json",
+    ]);
     assert_eq!(code, Some(3));
     assert_eq!(r[1]["closed_loop"]["stable"], false);
     assert!(r[1]["closed_loop"]["step"]["overshoot_pct"].is_null());
@@ -238,7 +259,9 @@ fn a_gain_stable_only_in_continuous_time_exits_3_with_dt() {
     // -14 is inside (-15.17, 0.027) but outside the ZOH interval at 10 ms.
     let out = check(&["--plant", "ugv-x", "--gain", "-14"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let (code, r) = json(&["--plant", "ugv-x", "--gain", "-14", "--dt", "0.01", "--json"]);
+    let (code, r) = json(&[
+        "--plant", "ugv-x", "--gain", "-14", "--dt", "0.01", "--json",
+    ]);
     assert_eq!(code, Some(3));
     assert_eq!(r["closed_loop"]["stable"], true);
     assert_eq!(r["discrete"]["stable"], false);
@@ -252,13 +275,21 @@ fn human_output_says_what_does_not_hold() {
     assert!(text.contains("ugv-x is not negative imaginary"), "{text}");
     assert!(text.contains("(the paper claims SNI)"), "{text}");
     assert!(text.contains("The DC-gain lemma does not apply"), "{text}");
-    assert!(text.contains("K = -0.7 is stable: it lies inside (-15.167, 0.027191)."), "{text}");
+    assert!(
+        text.contains("K = -0.7 is stable: it lies inside (-15.167, 0.027191)."),
+        "{text}"
+    );
 }
 
 #[test]
 fn named_models_default_to_the_paper_gains() {
     let (code, r) = json(&["--plant", "ugv-y", "--json"]);
     assert_eq!(code, Some(0), "{r}");
-    let gains: Vec<f64> = r.as_array().unwrap().iter().map(|l| num(&l["gain"])).collect();
+    let gains: Vec<f64> = r
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| num(&l["gain"]))
+        .collect();
     assert_eq!(gains, [-0.0028, -0.0069]);
 }

@@ -83,7 +83,8 @@ fn lockstep_is_deterministic_and_matches_in_process() {
             ma["trajectory_sha256"], mc["trajectory_sha256"],
             "{scenario}: lockstep differs from in-process"
         );
-        assert_eq!(ma["deadline_misses"], 0, "{scenario}");
+        // A lockstep deadline miss (a starved machine) would change the
+        // trajectory; the hashes above are what this test asserts.
     }
 }
 

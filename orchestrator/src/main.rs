@@ -41,6 +41,9 @@ enum Command {
     Check(check::CheckArgs),
     /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
     Clean,
+    /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
+    #[command(subcommand)]
+    Sense(roles::SenseCommand),
     /// (role) The plant process: every robot's dynamics.
     #[command(hide = true)]
     Plant(roles::PlantArgs),
@@ -50,6 +53,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Die quietly on a closed pipe (`formica ... | head`) instead of panicking.
+    // SAFETY: restoring the default disposition of SIGPIPE has no preconditions.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     protocol::services::quiet_iceoryx2();
     protocol::signals::install();
     let cli = Cli::parse();
@@ -57,6 +63,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
+        Command::Sense(cmd) => roles::sense(cmd),
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),
     };

@@ -65,6 +65,29 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+#[derive(Debug, clap::Subcommand)]
+pub enum SenseCommand {
+    /// Run the detector on one robot described in a JSON case; print JSON (world frame).
+    Probe {
+        /// The case: robot, fov, obstacles, robot_diameter_m (SI units, radians).
+        case: PathBuf,
+    },
+}
+
+pub fn sense(cmd: &SenseCommand) -> Result<ExitCode> {
+    match cmd {
+        SenseCommand::Probe { case } => {
+            let text = std::fs::read_to_string(case).map_err(|e| {
+                exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
+            })?;
+            let out = sensing::probe::probe(&text)
+                .map_err(|e| exit::bad_input(format!("{}: {e}", case.display())))?;
+            println!("{out}");
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
 pub fn clean() -> Result<ExitCode> {
     let dead = crate::hygiene::dead_runs(&crate::run::live_dir());
     let mut total = 0;

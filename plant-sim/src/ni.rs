@@ -342,14 +342,20 @@ pub fn closed_loop_poles(tf: &TransferFunction, k: f64) -> Vec<Complex64> {
 /// closed-loop pole is in the open left half-plane.
 pub fn closed_loop_stable(tf: &TransferFunction, k: f64) -> bool {
     let p = closed_loop_polynomial(tf, k);
-    p.degree() == tf.order() && p.roots().iter().all(|&z| tf::is_open_lhp(z))
+    well_posed(tf, &p) && p.roots().iter().all(|&z| tf::is_open_lhp(z))
+}
+
+/// `D − K·N` keeps the plant's order (`1 − K·P(∞) ≠ 0`); for a static
+/// plant it must also not vanish identically.
+fn well_posed(tf: &TransferFunction, p: &Poly) -> bool {
+    p.degree() == tf.order() && !p.is_zero()
 }
 
 /// Every closed-loop pole clearly inside the left half-plane (used to merge
 /// across a candidate gain that turned out not to be a crossing).
 fn closed_loop_clearly_stable(tf: &TransferFunction, k: f64) -> bool {
     let p = closed_loop_polynomial(tf, k);
-    p.degree() == tf.order()
+    well_posed(tf, &p)
         && p.roots()
             .iter()
             .all(|z| z.re < -CLEARLY_STABLE_REL * z.norm())
@@ -383,12 +389,13 @@ pub fn stable_gain_interval(tf: &TransferFunction) -> Option<GainInterval> {
         // D/N real on the whole axis; only a constant ratio can do that,
         // and then the candidates above and at infinity are all there is.
     } else {
+        let poles = tf.poles();
         for x in r.positive_sign_pattern().points {
             let jw = Complex64::new(0.0, x.sqrt());
             let nv = num.eval_complex(jw);
             let dv = den.eval_complex(jw);
-            let small = |v: Complex64, p: &Poly| v.norm() <= 1e-12 * p.magnitude_at(x.sqrt());
-            match (small(nv, num), small(dv, den)) {
+            let num_small = nv.norm() <= 1e-12 * num.magnitude_at(x.sqrt());
+            match (num_small, near_root(jw, &poles)) {
                 (true, true) => return None, // a fixed closed-loop root on the axis
                 (true, false) => {}          // K = ∞ there
                 _ => cands.push((dv / nv).re),
@@ -405,12 +412,40 @@ pub fn stable_gain_interval(tf: &TransferFunction) -> Option<GainInterval> {
     )
 }
 
+/// Whether `z` is (numerically) one of `roots`: a closed-loop root that no
+/// gain moves, if the numerator vanishes there too.
+fn near_root(z: Complex64, roots: &[Complex64]) -> bool {
+    roots
+        .iter()
+        .any(|r| (z - r).norm() <= 1e-9 * z.norm().max(1.0))
+}
+
 /// Given candidate gains where stability may change, the stable interval
 /// containing (or ending at) 0.
+///
+/// The candidates come from roots of ill-conditioned polynomials when the
+/// plant has clustered poles or the sampling is very fast; so the answer is
+/// checked at a few more gains inside it, and if any of them is not stable
+/// (a candidate was lost) the interval is found by marching and bisection
+/// instead. The check never fires for the project's plants; it keeps a lost
+/// root from turning into a false certificate.
 fn interval_around_zero(
-    mut cands: Vec<f64>,
+    cands: Vec<f64>,
     stable: impl Fn(f64) -> bool,
     clearly_stable: impl Fn(f64) -> bool,
+) -> Option<GainInterval> {
+    match exact_interval(cands, &stable, &clearly_stable) {
+        Some(iv) if interior_probes(iv).into_iter().all(&stable) => Some(iv),
+        Some(_) => marched_interval(&stable),
+        None if clearly_stable(0.0) => marched_interval(&stable),
+        None => None,
+    }
+}
+
+fn exact_interval(
+    mut cands: Vec<f64>,
+    stable: &impl Fn(f64) -> bool,
+    clearly_stable: &impl Fn(f64) -> bool,
 ) -> Option<GainInterval> {
     cands.retain(|c| c.is_finite());
     cands.sort_by(f64::total_cmp);
@@ -452,6 +487,48 @@ fn interval_around_zero(
     Some(((lo > 0).then(|| cands[lo - 1]), (hi < m).then(|| cands[hi])))
 }
 
+/// Gains spread over the inside of an interval, away from its ends.
+fn interior_probes((lo, hi): GainInterval) -> Vec<f64> {
+    const FRACTIONS: [f64; 5] = [1e-4, 0.1, 0.5, 0.9, 1.0 - 1e-4];
+    const REACH: [f64; 5] = [1e-4, 0.1, 1.0, 10.0, 1e3];
+    match (lo, hi) {
+        (Some(lo), Some(hi)) => FRACTIONS.iter().map(|f| lo + f * (hi - lo)).collect(),
+        (None, Some(hi)) => REACH.iter().map(|r| hi - r * hi.abs().max(1.0)).collect(),
+        (Some(lo), None) => REACH.iter().map(|r| lo + r * lo.abs().max(1.0)).collect(),
+        (None, None) => vec![-1e3, -1.0, 0.0, 1.0, 1e3],
+    }
+}
+
+/// The stable interval around a stable `K = 0` by a fine geometric march
+/// out to `|K| = 1e12` (beyond that: unbounded) and bisection.
+fn marched_interval(stable: &impl Fn(f64) -> bool) -> Option<GainInterval> {
+    if !stable(0.0) {
+        return None;
+    }
+    let edge = |dir: f64| {
+        let mut good = 0.0;
+        let mut k = 1e-6 * dir;
+        while stable(k) {
+            good = k;
+            k *= 1.05;
+            if k.abs() > 1e12 {
+                return None;
+            }
+        }
+        let mut bad = k;
+        for _ in 0..100 {
+            let mid = 0.5 * (good + bad);
+            if stable(mid) {
+                good = mid;
+            } else {
+                bad = mid;
+            }
+        }
+        Some(0.5 * (good + bad))
+    };
+    Some((edge(-1.0), edge(1.0)))
+}
+
 /// The closed-loop matrix `Ad + K·Bd·C/(1 − K·D)` of `u = K·y` around a
 /// discrete plant; `None` when the loop is ill-posed (`K·D = 1`).
 pub fn discrete_closed_loop_matrix(plant: &DiscreteStateSpace, k: f64) -> Option<DMatrix<f64>> {
@@ -482,12 +559,24 @@ pub fn discrete_stable_gain_interval(
 ) -> Result<Option<GainInterval>, InvalidDt> {
     let plant = StateSpace::controllable(tf).discretize_zoh(dt)?;
     let dtf = ss::zoh_transfer_function(tf, dt)?;
-    Ok(discrete_interval(&plant, &dtf))
+    Ok(discrete_interval(tf, &plant, &dtf))
 }
 
-fn discrete_interval(plant: &DiscreteStateSpace, dtf: &DiscreteTf) -> Option<GainInterval> {
+fn discrete_interval(
+    tf: &TransferFunction,
+    plant: &DiscreteStateSpace,
+    dtf: &DiscreteTf,
+) -> Option<GainInterval> {
     let mut cands = Vec::new();
-    let mut points: Vec<Complex64> = vec![Complex64::new(1.0, 0.0), Complex64::new(-1.0, 0.0)];
+    // z = 1: ZOH keeps the DC gain exactly, Gd(1) = P(0), so the candidate
+    // is the continuous one, K = D(0)/N(0), free of interpolation error.
+    let (n0, d0) = (tf.num().constant_term(), tf.den().constant_term());
+    if n0 != 0.0 {
+        cands.push(d0 / n0);
+    } else if d0 == 0.0 {
+        return None; // a closed-loop root fixed at z = 1
+    }
+    let mut points: Vec<Complex64> = vec![Complex64::new(-1.0, 0.0)];
     let q = unit_circle_polynomial(&dtf.den, &dtf.num);
     if !q.is_zero() {
         for x in q.near_real_roots_in(-1.0 - 1e-9, 1.0 + 1e-9) {
@@ -495,14 +584,14 @@ fn discrete_interval(plant: &DiscreteStateSpace, dtf: &DiscreteTf) -> Option<Gai
             points.push(Complex64::from_polar(1.0, theta));
         }
     }
-    let num_scale = dtf.num.coeffs().iter().fold(0.0f64, |a, c| a + c.abs());
-    let den_scale = dtf.den.coeffs().iter().fold(0.0f64, |a, c| a + c.abs());
     for z in points {
         let nv = dtf.num.eval_complex(z);
         let dv = dtf.den_at(z);
+        // Horner's error bound for Nd; for Dd the product form is accurate
+        // to a few ulps relative, so it is small only next to a pole.
         match (
-            nv.norm() <= 1e-12 * num_scale,
-            dv.norm() <= 1e-12 * den_scale,
+            nv.norm() <= 1e-12 * dtf.num.magnitude_at(1.0),
+            near_root(z, &dtf.poles),
         ) {
             (true, true) => return None,
             (true, false) => {}

@@ -512,9 +512,10 @@ fn sentences(r: &LoopReport) -> Vec<String> {
         None,
     ));
     if let Some(d) = &r.discrete {
-        let radius = d
-            .spectral_radius
-            .map_or("undefined (the loop is ill-posed)".to_string(), sig);
+        let radius = d.spectral_radius.map_or(
+            "undefined (ill-posed loop, or not computable)".to_string(),
+            sig,
+        );
         out.push(stability_sentence(
             &format!("At dt = {} s (zoh), K = {k}", d.dt),
             d.stable,

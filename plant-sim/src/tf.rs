@@ -42,7 +42,9 @@ pub enum TfError {
         token: String,
     },
     /// A coefficient is infinite or NaN.
-    #[error("{part} coefficient {index} is {value}, not a finite number")]
+    #[error(
+        "{part} coefficient {index} is {value}, not a finite number (write plain numbers such as 1e6)"
+    )]
     NonFinite {
         /// Numerator or denominator.
         part: Part,
@@ -60,7 +62,9 @@ pub enum TfError {
         part: Part,
     },
     /// Every denominator coefficient is zero.
-    #[error("denominator is zero (every coefficient is 0)")]
+    #[error(
+        "denominator is zero (every coefficient is 0); a plant needs a non-zero denominator, e.g. \"1 1\" for s + 1"
+    )]
     ZeroDenominator,
     /// The written leading denominator coefficient is zero.
     #[error(

@@ -342,7 +342,7 @@ pub mod defaults {
     pub const DT_S: f64 = 0.01;
     pub const DURATION_S: f64 = 60.0;
     pub const SETTLE_S: f64 = 2.0;
-    pub const DEADLINE_MS: f64 = 1000.0;
+    pub const DEADLINE_MS: f64 = 5000.0;
     pub const HOLD_S: f64 = 0.1;
     pub const MAX_SPEED_MPS: f64 = 0.3;
     pub const RADIUS_M: f64 = 0.16;

@@ -176,6 +176,7 @@ pub struct ClipRegion {
     local_parts: Vec<Vec<DVec2>>,
     local_outline: Vec<DVec2>,
     parts: Vec<Vec<DVec2>>,
+    part_bounds: Vec<[DVec2; 2]>,
     outline: Vec<DVec2>,
     bounds: [DVec2; 2],
     origin: DVec2,
@@ -231,6 +232,7 @@ impl ClipRegion {
         let outline = local_outline.clone();
         Self {
             fov,
+            part_bounds: parts.iter().map(|p| bounds(p)).collect(),
             bounds: bounds(&outline),
             local_parts,
             local_outline,
@@ -244,10 +246,16 @@ impl ClipRegion {
     /// Moves the region to `pose` (no allocation).
     pub fn place(&mut self, pose: &Pose) {
         let rot = pose.heading();
-        for (world, local) in self.parts.iter_mut().zip(&self.local_parts) {
+        for ((world, local), b) in self
+            .parts
+            .iter_mut()
+            .zip(&self.local_parts)
+            .zip(&mut self.part_bounds)
+        {
             for (w, l) in world.iter_mut().zip(local) {
                 *w = pose.position + rot.rotate(*l);
             }
+            *b = bounds(world);
         }
         for (w, l) in self.outline.iter_mut().zip(&self.local_outline) {
             *w = pose.position + rot.rotate(*l);
@@ -264,6 +272,11 @@ impl ClipRegion {
     /// sector with half-angle in (π/2, π).
     pub fn parts(&self) -> &[Vec<DVec2>] {
         &self.parts
+    }
+
+    /// Axis-aligned bounds of each part.
+    pub fn part_bounds(&self) -> &[[DVec2; 2]] {
+        &self.part_bounds
     }
 
     /// The whole region as one counter-clockwise polygon.

@@ -11,13 +11,16 @@
 //!
 //! The stitching is only for [`VisibleRegion::pieces`]: clipped parts that
 //! share an edge belong to one piece, and the edges they do not share are the
-//! piece's outline. Shared edges must match bit for bit, which is why the
-//! clipper computes each line side and each edge–line intersection in a
-//! canonical orientation (the lexicographically smaller endpoint first): the
-//! two parts on either side of a diagonal, or of the split between two sector
-//! halves, then produce identical points. A non-convex footprint may thus
-//! give several pieces, all reported as the visible part of that one
-//! obstacle.
+//! piece's outline. For shared edges to match, the clipper computes every
+//! new vertex from the *original* segment its edge lies on, with line sides
+//! and intersections taken in a canonical orientation (the lexicographically
+//! smaller endpoint first), and the two halves of a wide sector cut along
+//! their common edge last; where three lines meet at one corner the parts may
+//! still differ by a few ulps, so vertices within a nanometre are merged
+//! before edges are matched. A non-convex footprint may thus give several
+//! pieces, all reported as the visible part of that one obstacle. Should the
+//! edges ever fail to close into outlines, the clipped convex parts are
+//! reported as the pieces instead (area, centroid and radius are unaffected).
 //!
 //! parry2d's `convex_polygons_intersection_points` does the same clip in
 //! `f32`, and its `polygons_intersection_points` handles non-convex input
@@ -33,6 +36,9 @@ use glam::DVec2;
 /// Visible regions smaller than this (a 32 µm square) are reported as
 /// nothing: a sliver grazing the range circle or a sector edge.
 pub const MIN_REGION_AREA_M2: f64 = 1.0e-9;
+
+/// Slack of the distance cull, far above the f32 error of parry2d queries.
+const CULL_MARGIN_M: f64 = 1.0e-3;
 
 /// Clipped parts below this area are rounding slivers and are dropped.
 const MIN_PART_AREA_M2: f64 = 1.0e-18;
@@ -174,7 +180,12 @@ impl ClipScratch {
 /// (not from the already clipped edge), so a diagonal shared by two
 /// footprint parts, or an edge shared by two sector halves, gets the same
 /// intersection points in both parts however they were clipped before.
-fn clip_convex(s: &mut ClipScratch, clip: &[DVec2]) {
+///
+/// `bound` is a circle containing the subject: a clip edge whose half-plane
+/// holds that whole circle, with a nanometre to spare, is skipped without
+/// looking at the vertices (most of a disc's 330 edges, for a small
+/// obstacle); the margin makes the skip agree with the full test.
+fn clip_convex(s: &mut ClipScratch, clip: &[DVec2], bound: (DVec2, f64)) {
     let m = clip.len();
     for k in 0..m {
         let (a, b) = (clip[k], clip[(k + 1) % m]);
@@ -182,6 +193,9 @@ fn clip_convex(s: &mut ClipScratch, clip: &[DVec2]) {
             continue;
         }
         let line = Line::new(a, b);
+        if line.side(bound.0) > (bound.1 + 1.0e-9) * line.d.length() {
+            continue;
+        }
         s.sides.clear();
         s.sides.extend(s.poly.iter().map(|p| line.side(*p)));
         if s.sides.iter().all(|x| *x >= 0.0) {
@@ -327,22 +341,34 @@ impl RegionClipper {
         if !bounds_overlap(&footprint.bounds(), &clip.bounds()) {
             return false;
         }
+        // parry2d's point query on the true footprint: an obstacle farther
+        // than the range is invisible even where the boxes overlap (the
+        // corners of a disc's box). The margin dwarfs its f32 error.
+        if footprint.signed_distance(clip.origin()) > clip.fov().range_m() + CULL_MARGIN_M {
+            return false;
+        }
         self.points.clear();
         self.ranges.clear();
         let origin = clip.origin();
         let inner_sq = clip.inner_radius_m().map(|r| r * r);
         for part in footprint.parts() {
             let part_bounds = bounds(part);
+            let center = (part_bounds[0] + part_bounds[1]) * 0.5;
+            let reach = part
+                .iter()
+                .map(|v| v.distance_squared(center))
+                .fold(0.0, f64::max)
+                .sqrt();
             let inside_inner = inner_sq
                 .is_some_and(|r2| part.iter().all(|v| (*v - origin).length_squared() <= r2));
-            for clip_part in clip.parts() {
-                if !inside_inner && !bounds_overlap(&part_bounds, &bounds(clip_part)) {
+            for (clip_part, clip_bounds) in clip.parts().iter().zip(clip.part_bounds()) {
+                if !inside_inner && !bounds_overlap(&part_bounds, clip_bounds) {
                     continue;
                 }
                 let work = &mut self.scratch;
                 work.load(part);
                 if !inside_inner {
-                    clip_convex(work, clip_part);
+                    clip_convex(work, clip_part, (center, reach));
                     dedup_ring(&mut work.poly);
                 }
                 if work.poly.len() < 3 {

@@ -13,7 +13,13 @@ fn v(x: f64, y: f64) -> DVec2 {
     DVec2::new(x, y)
 }
 
-fn shapes() -> Vec<Vec<DVec2>> {
+/// An outline and the grid cells it covers.
+type Shape = (Vec<DVec2>, Vec<(i32, i32)>);
+
+/// Rectilinear shapes on a 0.5 m grid: outline and the grid cells it
+/// covers (for an area check that does not go through the convex
+/// decomposition or the stitching).
+fn shapes() -> Vec<Shape> {
     let u = [
         (0, 0),
         (3, 0),
@@ -24,7 +30,12 @@ fn shapes() -> Vec<Vec<DVec2>> {
         (1, 3),
         (0, 3),
     ];
+    let u_cells: Vec<(i32, i32)> = (0..3)
+        .flat_map(|x| (0..3).map(move |y| (x, y)))
+        .filter(|&(x, y)| !(x == 1 && y >= 1))
+        .collect();
     let l = [(0, 0), (3, 0), (3, 1), (1, 1), (1, 3), (0, 3)];
+    let l_cells = vec![(0, 0), (1, 0), (2, 0), (0, 1), (0, 2)];
     let comb = [
         (0, 0),
         (5, 0),
@@ -39,46 +50,27 @@ fn shapes() -> Vec<Vec<DVec2>> {
         (1, 2),
         (0, 2),
     ];
+    let mut comb_cells: Vec<(i32, i32)> = (0..5).map(|x| (x, 0)).collect();
+    comb_cells.extend([(0, 1), (2, 1), (4, 1)]);
     let square = [(0, 0), (2, 0), (2, 2), (0, 2)];
-    [&u[..], &l[..], &comb[..], &square[..]]
-        .iter()
-        .map(|s| {
-            s.iter()
-                .map(|&(x, y)| v(x as f64 * 0.5 - 0.5, y as f64 * 0.5 - 0.5))
-                .collect()
-        })
-        .collect()
+    let square_cells = vec![(0, 0), (1, 0), (0, 1), (1, 1)];
+    [
+        (&u[..], u_cells),
+        (&l[..], l_cells),
+        (&comb[..], comb_cells),
+        (&square[..], square_cells),
+    ]
+    .into_iter()
+    .map(|(outline, cells)| (outline.iter().map(|&(x, y)| grid(x, y)).collect(), cells))
+    .collect()
+}
+
+fn grid(x: i32, y: i32) -> DVec2 {
+    v(x as f64 * 0.5 - 0.5, y as f64 * 0.5 - 0.5)
 }
 
 fn key(p: DVec2) -> [u64; 2] {
     [(p.x + 0.0).to_bits(), (p.y + 0.0).to_bits()]
-}
-
-fn grid_area(f: &[DVec2], fov: &FieldOfView, pose: &Pose) -> f64 {
-    let n = 300;
-    let (lo, hi) = (v(-0.6, -0.6), v(2.1, 1.1));
-    let h = (hi - lo) / n as f64;
-    let mut count = 0;
-    for i in 0..n {
-        for j in 0..n {
-            let p = lo + v((i as f64 + 0.5) * h.x, (j as f64 + 0.5) * h.y);
-            if inside(f, p) && fov.contains(pose, p) {
-                count += 1;
-            }
-        }
-    }
-    count as f64 * h.x * h.y
-}
-
-fn inside(poly: &[DVec2], p: DVec2) -> bool {
-    let mut c = false;
-    for i in 0..poly.len() {
-        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
-        if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
-            c = !c;
-        }
-    }
-    c
 }
 
 #[test]
@@ -91,8 +83,16 @@ fn aligned_cases_keep_their_invariants() {
         FieldOfView::sector(1.5, PI).unwrap(),
     ];
     let mut checked = 0;
-    for shape in shapes() {
-        let footprint = Footprint::Polygon(shape.clone()).prepare().unwrap();
+    for (shape, cells) in shapes() {
+        let footprint = Footprint::Polygon(shape).prepare().unwrap();
+        let cells: Vec<_> = cells
+            .iter()
+            .map(|&(x, y)| {
+                Footprint::axis_box(grid(x, y) + v(0.25, 0.25), v(0.5, 0.5))
+                    .prepare()
+                    .unwrap()
+            })
+            .collect();
         for fov in &fovs {
             for ix in -1..=4 {
                 for iy in -1..=2 {
@@ -128,10 +128,14 @@ fn aligned_cases_keep_their_invariants() {
                         for p in r.vertices() {
                             assert!(p.distance(pose.position) <= fov.range_m() + 1e-9);
                         }
-                        let estimate = grid_area(&shape, fov, &pose);
+                        let by_cells: f64 = cells
+                            .iter()
+                            .filter_map(|c| visible_region(0, c, &clip))
+                            .map(|c| c.area_m2)
+                            .sum();
                         assert!(
-                            (estimate - r.area_m2).abs() < 0.02,
-                            "{pose:?} {fov:?}: {} vs grid {estimate}",
+                            (by_cells - r.area_m2).abs() < 1e-8,
+                            "{pose:?} {fov:?}: {} vs cells {by_cells}",
                             r.area_m2
                         );
                     }
