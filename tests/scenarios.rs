@@ -128,3 +128,30 @@ fn unknown_model() {
         &["ugv-z"],
     );
 }
+
+#[test]
+fn unstable_scenario_is_refused_unless_forced() {
+    // K_c = −200 on the UAV's x loop lies outside its stable interval.
+    let text = GOOD.replace(
+        "offset_m = [-1.0, 0.0]",
+        "offset_m = [-1.0, 0.0]\nk_c = [-200.0, -0.7]",
+    );
+    let dir = TempDir::new("unstable");
+    let path = dir.join("unstable.toml");
+    std::fs::write(&path, text).unwrap();
+    let check = util::formica_run(&["check", path.to_str().unwrap()], Duration::from_secs(60));
+    assert_eq!(check.status.code(), Some(3), "{}", util::stderr(&check));
+    let out = dir.join("run");
+    let o = util::formica_run(
+        &[
+            "run",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", util::stderr(&o));
+    assert!(util::stderr(&o).contains("--force"), "{}", util::stderr(&o));
+    assert!(!out.exists());
+}

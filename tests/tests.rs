@@ -5,5 +5,6 @@
 
 mod util;
 
+mod cli_check;
 mod run;
 mod scenarios;

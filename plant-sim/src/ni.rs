@@ -579,7 +579,8 @@ fn discrete_interval(
     let mut points: Vec<Complex64> = vec![Complex64::new(-1.0, 0.0)];
     let q = unit_circle_polynomial(&dtf.den, &dtf.num);
     if !q.is_zero() {
-        for x in q.near_real_roots_in(-1.0 - 1e-9, 1.0 + 1e-9) {
+        // θ ≈ 0 (z ≈ 1) is the exact candidate above.
+        for x in q.near_real_roots_in(-1.0 - 1e-9, 1.0 - 1e-9) {
             let theta = x.clamp(-1.0, 1.0).acos();
             points.push(Complex64::from_polar(1.0, theta));
         }
@@ -1037,6 +1038,39 @@ mod tests {
             stable_gain_interval(&models::named("ugv-yaw").unwrap()),
             Some((None, Some(0.0)))
         );
+    }
+
+    #[test]
+    fn degenerate_and_high_order_plants() {
+        // A static gain 1/2: the loop is ill-posed only at K = 2.
+        let p = tf("1", "2");
+        assert_eq!(stable_gain_interval(&p), Some((None, Some(2.0))));
+        assert!(!closed_loop_stable(&p, 2.0) && closed_loop_stable(&p, 3.0));
+        assert_eq!(
+            discrete_stable_gain_interval(&p, 0.1).unwrap(),
+            Some((None, Some(2.0)))
+        );
+        // 1/(s+1)^4: (s+1)^4 = K leaves the LHP at K = -4 and K = 1.
+        let p = tf("1", "1 4 6 4 1");
+        let (lo, hi) = stable_gain_interval(&p).unwrap();
+        assert!((lo.unwrap() + 4.0).abs() < 1e-9 && (hi.unwrap() - 1.0).abs() < 1e-12);
+        let (_, dhi) = discrete_stable_gain_interval(&p, 0.01).unwrap().unwrap();
+        assert!((dhi.unwrap() - 1.0).abs() < 1e-12, "{dhi:?}");
+        // 1/(s+1)^20: the same, at K = -1/cos(π/20)^20.
+        let den = Poly::from_roots(&[Complex64::new(-1.0, 0.0); 20]);
+        let p = TransferFunction::from_polys(Poly::constant(1.0), den).unwrap();
+        let (lo, hi) = stable_gain_interval(&p).unwrap();
+        let want = -(1.0 / (core::f64::consts::PI / 20.0).cos()).powi(20);
+        assert!(
+            (lo.unwrap() - want).abs() < 1e-6 * want.abs(),
+            "{lo:?} vs {want}"
+        );
+        assert!((hi.unwrap() - 1.0).abs() < 1e-9);
+        // A common factor on the axis: a root no gain moves.
+        assert_eq!(stable_gain_interval(&tf("1 0", "1 0 0")), None);
+        assert_eq!(stable_gain_interval(&tf("1 0 1", "1 1 1 1")), None);
+        // P ≡ 0: the open loop, for every K.
+        assert_eq!(stable_gain_interval(&tf("0", "1 1")), Some((None, None)));
     }
 
     #[test]
