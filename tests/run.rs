@@ -52,8 +52,7 @@ fn paper_test1_flies_the_lap_in_formation() {
 fn lockstep_is_deterministic_and_matches_in_process() {
     for scenario in [
         "scenarios/paper-test1.toml",
-        // paper-case1 is left out: two of its lockstep runs once differed
-        // (a start-up race on the leader broadcast, under investigation).
+        "scenarios/paper-case1.toml",
         "scenarios/paper-case2-yaw.toml",
         "scenarios/swarm-64.toml",
     ] {

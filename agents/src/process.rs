@@ -117,6 +117,9 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let _guard = waitset
         .attach_notification(&wake_me)
         .with_context(|| ctx("attach wake listener"))?;
+    // Every port exists now: tell the plant, whose start-up barrier waits for
+    // each agent's wake-up listener before it publishes tick 0.
+    let _ = wake_plant.notify_with_custom_event_id(EventId::new(services::WAKE_HELLO));
 
     let mut controller = Controller::from_scenario(s, id);
     let mut leader = LeaderBuffer::default();

@@ -20,10 +20,10 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::EventId;
+use iceoryx2::prelude::{EventId, PortFactory};
 use protocol::clock::{monotonic_ns, sleep_until_ns};
 use protocol::scenario::{Clock, Scenario};
-use protocol::services::{Ipc, RunSpec, WAKE_MEASUREMENT};
+use protocol::services::{Event, Ipc, RunSpec, WAKE_MEASUREMENT};
 use protocol::signals;
 use protocol::wire::{Header, Measurement, PUBLISHER_PLANT, RobotState, Setpoint, WorldState};
 use serde::Serialize;
@@ -64,6 +64,8 @@ struct Ports {
     measurements: Vec<Publisher<Ipc, Measurement, ()>>,
     setpoints: Vec<Subscriber<Ipc, Setpoint, ()>>,
     wake_agents: Vec<Notifier<Ipc>>,
+    /// The agents' wake-up services, to see who is listening (start-up).
+    agent_wake_services: Vec<Event>,
     wake_sense: Notifier<Ipc>,
     wake_me: Listener<Ipc>,
 }
@@ -101,6 +103,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
+    wait_for_agents(&ports, cfg.startup_timeout)?;
     let started = monotonic_ns();
 
     for k in 0..cfg.ticks {
@@ -198,6 +201,7 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
     let mut measurements = Vec::with_capacity(n);
     let mut setpoints = Vec::with_capacity(n);
     let mut wake_agents = Vec::with_capacity(n);
+    let mut agent_wake_services = Vec::with_capacity(n);
     for i in 0..n {
         measurements.push(
             spec.measurement(node, i)?
@@ -211,12 +215,13 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
                 .create()
                 .with_context(|| format!("plant: agent/{i}/setpoint subscriber"))?,
         );
+        let wake = spec.agent_wake(node, i)?;
         wake_agents.push(
-            spec.agent_wake(node, i)?
-                .notifier_builder()
+            wake.notifier_builder()
                 .create()
                 .with_context(|| format!("plant: agent/{i}/wake notifier"))?,
         );
+        agent_wake_services.push(wake);
     }
     let wake_sense = spec
         .sense_wake(node)?
@@ -233,9 +238,49 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
         measurements,
         setpoints,
         wake_agents,
+        agent_wake_services,
         wake_sense,
         wake_me,
     })
+}
+
+/// The start-up barrier: tick 0 is published only once every agent listens.
+///
+/// An agent opens its wake-up listener last, after every publisher and
+/// subscriber it uses, and then says hello on the plant's wake-up event. So
+/// once every agent listens, every port of the swarm exists, and each
+/// publisher's first send connects to all of its subscribers. Without this, a
+/// follower that subscribes to its leader after the leader's first broadcast
+/// only receives it (from history) on the leader's *next* send, and lockstep
+/// runs stop being deterministic.
+fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
+    let until = monotonic_ns() + timeout.as_nanos() as u64;
+    loop {
+        let missing: Vec<usize> = (0..ports.agent_wake_services.len())
+            .filter(|&i| {
+                ports.agent_wake_services[i]
+                    .dynamic_config()
+                    .number_of_listeners()
+                    == 0
+            })
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let now = monotonic_ns();
+        if signals::terminated() {
+            anyhow::bail!("plant: terminated while waiting for agents to start");
+        }
+        if now >= until {
+            anyhow::bail!(
+                "plant: agents {missing:?} did not start within {:.1} s (raise --startup-timeout)",
+                timeout.as_secs_f64()
+            );
+        }
+        // Woken by each agent's hello; the bound only covers a lost one.
+        let wait = Duration::from_nanos(until - now).min(Duration::from_millis(50));
+        let _ = ports.wake_me.timed_wait(|_| {}, wait);
+    }
 }
 
 fn publish_tick(

@@ -31,6 +31,8 @@ pub const WAKE_MEASUREMENT: usize = 1;
 pub const WAKE_OBSTACLES: usize = 2;
 /// Sent to every agent when the run ends (in addition to SIGTERM).
 pub const WAKE_STOP: usize = 3;
+/// On the plant's wake-up event: an agent has opened all of its ports.
+pub const WAKE_HELLO: usize = 4;
 
 /// Headroom for restarts: a dead port's slot is only freed once its node is
 /// cleaned up, so a restarted process briefly needs a second one.
