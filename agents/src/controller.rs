@@ -25,7 +25,7 @@
 
 use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
-use protocol::wire::{AgentState, Header, Measurement, Mode, Setpoint};
+use protocol::wire::{AgentState, Header, Measurement, Mode, Obstacles, Setpoint};
 
 use crate::formation::{FormationSchedule, Trigger};
 use crate::route::{RouteStatus, RouteTracker};
@@ -65,11 +65,19 @@ pub struct Observation {
     /// Leader position minus own position, and leader yaw minus own yaw.
     pub leader_rel: Option<(DVec2, f64)>,
     pub leader: LeaderView,
+    /// What the camera saw (robot frame), one frame late; empty without a
+    /// detector.
+    pub obstacles: Obstacles,
 }
 
 impl Observation {
     /// Convert the wire measurement and the leader's latest broadcast.
-    pub fn from_wire(m: &Measurement, t_s: f64, leader: Option<&AgentState>) -> Self {
+    pub fn from_wire(
+        m: &Measurement,
+        t_s: f64,
+        leader: Option<&AgentState>,
+        obstacles: Option<&Obstacles>,
+    ) -> Self {
         Self {
             t_s,
             yaw_rad: m.yaw_rad,
@@ -78,6 +86,7 @@ impl Observation {
                 .leader()
                 .map(|n| (DVec2::from_array(n.rel_position_m), n.rel_yaw_rad)),
             leader: leader.map(LeaderView::from_wire).unwrap_or_default(),
+            obstacles: obstacles.copied().unwrap_or_default(),
         }
     }
 }
@@ -104,6 +113,7 @@ impl Command {
             velocity_mps: self.velocity_mps.to_array(),
             yaw_rate_radps: self.yaw_rate_radps,
             formation_offset_m: self.offset_m.to_array(),
+            tracked_offset_m: self.offset_m.to_array(),
             mode: self.mode as u32,
             waypoint: self.waypoint,
         }
@@ -121,6 +131,7 @@ impl Command {
             turning: u32::from(self.turning),
             done: u32::from(self.done),
             formation_offset_m: self.offset_m.to_array(),
+            ..Default::default()
         }
     }
 }
@@ -411,6 +422,7 @@ enabled = false
                 velocity_mps: leader_v,
                 ..Default::default()
             },
+            obstacles: Obstacles::default(),
         }
     }
 
@@ -424,6 +436,7 @@ enabled = false
             absolute_position_m: Some(DVec2::ZERO),
             leader_rel: None,
             leader: LeaderView::default(),
+            obstacles: Obstacles::default(),
         });
         // u = K_r (y − r) = −0.28 (0 − 5) = +1.4 in x.
         assert!((cmd.velocity_mps - DVec2::new(1.4, 0.0)).length() < 1e-12);
@@ -525,13 +538,13 @@ enabled = false
             let cb = b.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
             prop_assert_eq!(ca.velocity_mps, cb.velocity_mps);
             let mut m1 = Controller::from_scenario(&s, 0);
-            let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default() });
+            let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default() });
             let mut shifted = s.clone();
             if let protocol::scenario::Route::Path { waypoints_m, .. } = &mut shifted.route {
                 for w in waypoints_m.iter_mut() { w[0] += tx; w[1] += ty; }
             }
             let mut m2 = Controller::from_scenario(&shifted, 0);
-            let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default() });
+            let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default() });
             prop_assert!((c1.velocity_mps - c2.velocity_mps).length() < 1e-9);
         }
     }

@@ -1,11 +1,11 @@
 //! The `formica agent --id I` process: one robot's controller.
 //!
 //! Loop: wait on the WaitSet for the plant's wake-up; take the newest
-//! measurement; read the leader's broadcast of an *earlier* tick (in lockstep
-//! the leader's tick k−1 broadcast is always there when tick k starts, so
-//! this is deterministic, and it is the one-tick communication delay a real
-//! radio link has); step the controller; broadcast own state, then the set
-//! point, and wake the plant.
+//! measurement; read the leader's broadcast and the camera's obstacles of an
+//! *earlier* tick (in lockstep both of tick k−1 are always there when tick k
+//! starts — the plant waits for them — so this is deterministic, and it is
+//! the one-tick delay a real radio link and camera have); step the
+//! controller; broadcast own state, then the set point, and wake the plant.
 //!
 //! On start it reads its own last broadcast back from the service's history
 //! and resumes from it (waypoint, phase, lap): a restarted agent gets its
@@ -20,7 +20,7 @@ use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::services::{self, Ipc, RunSpec};
 use protocol::signals;
-use protocol::wire::{AgentState, Header, Measurement};
+use protocol::wire::{AgentState, Header, Measurement, Obstacles};
 
 use crate::controller::{Controller, Observation};
 
@@ -32,29 +32,53 @@ pub struct AgentConfig {
     pub id: usize,
 }
 
-/// Up to a few leader broadcasts, so that a tick-k broadcast arriving before
-/// our own tick k is not lost and not used too early.
-#[derive(Debug, Default)]
-struct LeaderBuffer {
-    slots: [Option<AgentState>; 4],
+/// A sample with the tick it belongs to.
+trait Ticked: Copy {
+    fn tick(&self) -> u64;
 }
 
-impl LeaderBuffer {
-    fn push(&mut self, s: AgentState) {
+impl Ticked for AgentState {
+    fn tick(&self) -> u64 {
+        self.header.tick
+    }
+}
+
+impl Ticked for Obstacles {
+    fn tick(&self) -> u64 {
+        self.header.tick
+    }
+}
+
+/// The last few samples of a peer (the leader's broadcast, the camera), so
+/// that a tick-k sample arriving before our own tick k is neither lost nor
+/// used too early: tick k uses the newest sample of a tick before k.
+#[derive(Debug)]
+struct EarlierBuffer<T> {
+    slots: [Option<T>; 4],
+}
+
+impl<T: Copy> Default for EarlierBuffer<T> {
+    fn default() -> Self {
+        Self { slots: [None; 4] }
+    }
+}
+
+impl<T: Ticked> EarlierBuffer<T> {
+    fn push(&mut self, s: T) {
         // Replace the oldest (or an empty) slot.
         let idx = (0..self.slots.len())
-            .min_by_key(|&i| self.slots[i].map_or(0, |x| x.header.tick + 1))
+            .min_by_key(|&i| self.slots[i].map_or(0, |x| x.tick() + 1))
             .expect("slots");
         self.slots[idx] = Some(s);
     }
 
-    /// The newest broadcast of a tick before `k`.
-    fn before(&self, k: u64) -> Option<AgentState> {
+    /// The newest sample of a tick before `k`.
+    fn before(&self, k: u64) -> Option<T> {
         self.slots
             .iter()
             .flatten()
-            .filter(|s| s.header.tick < k)
-            .max_by_key(|s| s.header.tick)
+            .filter(|s| s.tick() < k)
+            .max_by_key(|s| s.tick())
             .copied()
     }
 }
@@ -103,6 +127,16 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         ),
         None => None,
     };
+    let obstacle_sub: Option<Subscriber<Ipc, Obstacles, ()>> = if s.obstacles.is_empty() {
+        None
+    } else {
+        Some(
+            spec.obstacles(&node, id)?
+                .subscriber_builder()
+                .create()
+                .with_context(|| ctx("obstacles subscriber"))?,
+        )
+    };
     let wake_plant = spec
         .plant_wake(&node)?
         .notifier_builder()
@@ -122,7 +156,8 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let _ = wake_plant.notify_with_custom_event_id(EventId::new(services::WAKE_HELLO));
 
     let mut controller = Controller::from_scenario(s, id);
-    let mut leader = LeaderBuffer::default();
+    let mut leader = EarlierBuffer::<AgentState>::default();
+    let mut seen = EarlierBuffer::<Obstacles>::default();
     let mut last_tick: Option<u64> = None;
     let mut seq = 0u64;
 
@@ -145,6 +180,15 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 }
             }
         }
+        if let Some(os) = &obstacle_sub {
+            while let Some(sample) = os.receive().with_context(|| ctx("receive obstacles"))? {
+                // The detector never publishes an invalid circle; a sample
+                // that has one anyway is dropped whole.
+                if sample.payload().is_valid() {
+                    seen.push(*sample.payload());
+                }
+            }
+        }
         if let Some(m) = newest {
             let k = m.header.tick;
             let t_s = k as f64 * s.dt_s;
@@ -159,7 +203,8 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                     }
                 }
             }
-            let obs = Observation::from_wire(&m, t_s, leader.before(k).as_ref());
+            let obs =
+                Observation::from_wire(&m, t_s, leader.before(k).as_ref(), seen.before(k).as_ref());
             let cmd = controller.step(&obs);
             seq += 1;
             let now = monotonic_ns();

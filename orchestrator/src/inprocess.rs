@@ -1,17 +1,19 @@
 //! `formica run --in-process`: the same scenario stepped in one process with
 //! the same libraries, the same wire conversions and the same one-tick leader
-//! delay as the multi-process lockstep run. It is the reference the
+//! and camera delays as the multi-process lockstep run. It is the reference the
 //! determinism check compares against, and the benchmarks' baseline.
 
 use std::path::Path;
 
 use agents::controller::{Controller, Observation};
 use anyhow::{Context, Result};
+use glam::DVec2;
 use plant_sim::record::{Applied, Recorder};
 use plant_sim::world::World;
 use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
-use protocol::wire::{AgentState, Header, PUBLISHER_PLANT, RobotState};
+use protocol::wire::{AgentState, Header, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState};
+use sensing::Pose;
 
 use crate::metrics::Counters;
 
@@ -23,6 +25,11 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
     let path = out_dir.join("trajectory.bin");
     let mut recorder =
         Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
+    // The camera: obstacles of the previous tick, as the detector process
+    // publishes them and agents read them.
+    let mut scene = sensing::scene::Scene::new(s)?;
+    let mut detectors = sensing::scene::detectors(s)?;
+    let mut seen: Vec<Option<Obstacles>> = vec![None; n];
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
     let mut next: Vec<Option<AgentState>> = vec![None; n];
@@ -39,17 +46,29 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
             states[i] = world.state(i);
             let m = world.measurement(i, Header::new(k, k, PUBLISHER_PLANT, 0));
             let leader = s.leader[i].and_then(|l| broadcast[l].as_ref());
-            let cmd = controllers[i].step(&Observation::from_wire(&m, t_s, leader));
+            let cmd =
+                controllers[i].step(&Observation::from_wire(&m, t_s, leader, seen[i].as_ref()));
             next[i] = Some(cmd.state(Header::new(k, k, i as u32, 0)));
             let sp = cmd.setpoint(Header::new(k, k, i as u32, 0), 0);
             commands[i] = [sp.velocity_mps[0], sp.velocity_mps[1], sp.yaw_rate_radps];
             applied[i] = Applied {
                 command: commands[i],
                 offset_m: sp.formation_offset_m,
+                tracked_offset_m: sp.tracked_offset_m,
                 mode: sp.mode,
                 waypoint: sp.waypoint,
                 flags: 0,
             };
+        }
+        if !scene.is_empty() {
+            let footprints = scene.at_tick(k);
+            for (i, det) in detectors.iter_mut().enumerate() {
+                let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
+                let detection = det.detect(pose, footprints);
+                let out = seen[i].get_or_insert_with(Obstacles::default);
+                sensing::scene::to_wire(&detection, pose, out);
+                out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
+            }
         }
         recorder
             .write(k, &states, &applied)

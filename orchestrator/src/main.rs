@@ -1,9 +1,10 @@
 //! `formica`: the orchestrator and, by subcommand, every process role.
 //!
-//! `formica run` spawns `formica plant` and one `formica agent --id I` per
-//! robot from this same executable; each role's logic lives in its own
-//! crate's library (`plant_sim::process`, `agents::process`), this binary
-//! only parses arguments and dispatches.
+//! `formica run` spawns `formica plant`, `formica sense` (when the scenario
+//! has obstacles) and one `formica agent --id I` per robot from this same
+//! executable; each role's logic lives in its own crate's library
+//! (`plant_sim::process`, `sensing::process`, `agents::process`), this
+//! binary only parses arguments and dispatches.
 
 mod certify;
 mod check;
@@ -42,8 +43,7 @@ enum Command {
     /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
     Clean,
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
-    #[command(subcommand)]
-    Sense(roles::SenseCommand),
+    Sense(roles::SenseArgs),
     /// (role) The plant process: every robot's dynamics.
     #[command(hide = true)]
     Plant(roles::PlantArgs),

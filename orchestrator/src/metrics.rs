@@ -21,8 +21,16 @@ pub struct AgentMetrics {
     pub role: &'static str,
     pub leader: Option<usize>,
     pub restarts: u32,
-    /// Slaves only: |y − y_leader − f| after `settle_s`.
+    /// Slaves only: |y − y_leader − f| after `settle_s`, f the scenario's
+    /// offset, outside avoidance windows (an avoidance window lasts until
+    /// the formation is restored, see [`AvoidanceWindow`]).
     pub formation_error_m: Option<ErrorStats>,
+    /// Slaves only: |y − y_leader − f_tracked| after `settle_s`, f_tracked the
+    /// offset the agent tracked (avoidance included): the controller's lag.
+    pub tracking_error_m: Option<ErrorStats>,
+    /// With obstacles: the smallest distance from this robot's circle to a
+    /// true obstacle footprint (negative: a collision).
+    pub min_clearance_m: Option<f64>,
     /// Distance travelled (m).
     pub distance_m: f64,
 }
@@ -48,6 +56,10 @@ pub struct Metrics {
     pub goal_reached: bool,
     /// Smallest gap between two robots' circles (negative: they overlapped).
     pub min_separation_m: Option<f64>,
+    /// With obstacles: the smallest robot-to-obstacle clearance of the run.
+    pub min_clearance_m: Option<f64>,
+    /// Stretches of time when some agent avoided an obstacle.
+    pub avoidances: Vec<AvoidanceWindow>,
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
@@ -63,6 +75,25 @@ pub struct ModeChange {
     pub mode: &'static str,
 }
 
+/// A stretch of ticks in which at least one agent was in an avoidance mode.
+#[derive(Debug, Clone, Serialize)]
+pub struct AvoidanceWindow {
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Every avoidance mode some agent was in.
+    pub modes: Vec<&'static str>,
+    /// Time from `end_s` until every slave's formation error was back under
+    /// the scenario's `formation.tolerance_m`; `None`: not within the run.
+    pub restored_after_s: Option<f64>,
+}
+
+fn is_avoidance(mode: u32) -> bool {
+    matches!(
+        Mode::try_from(mode),
+        Ok(Mode::AvoidSlave | Mode::AvoidMaster | Mode::Pass | Mode::Squeeze | Mode::Queue)
+    )
+}
+
 /// Counters that come from the processes, not the recording.
 #[derive(Debug, Clone, Default)]
 pub struct Counters {
@@ -70,6 +101,29 @@ pub struct Counters {
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
+}
+
+/// Running max and RMS of an error.
+#[derive(Debug, Clone, Copy, Default)]
+struct Stats {
+    max: f64,
+    sum_sq: f64,
+    count: u64,
+}
+
+impl Stats {
+    fn add(&mut self, e: f64) {
+        self.max = self.max.max(e);
+        self.sum_sq += e * e;
+        self.count += 1;
+    }
+
+    fn finish(&self) -> Option<ErrorStats> {
+        (self.count > 0).then(|| ErrorStats {
+            max: self.max,
+            rms: (self.sum_sq / self.count as f64).sqrt(),
+        })
+    }
 }
 
 pub fn sha256_hex(bytes: &[u8]) -> String {
@@ -86,31 +140,83 @@ pub fn compute(
 ) -> Metrics {
     let n = s.n_agents();
     let settle_ticks = (s.settle_s / s.dt_s).round() as u64;
-    let mut err_max = vec![0.0f64; n];
-    let mut err_sq = vec![0.0f64; n];
-    let mut err_count = vec![0u64; n];
+    let mut formation = vec![Stats::default(); n];
+    let mut tracking = vec![Stats::default(); n];
     let mut distance = vec![0.0f64; n];
     let mut min_sep: Option<f64> = None;
+    let mut clearance: Vec<Option<f64>> = vec![None; n];
     let mut done_tick: Option<u64> = None;
     let mut mode_changes = Vec::new();
     let mut last_mode: Vec<Option<u32>> = vec![None; n];
+    let mut windows: Vec<AvoidanceWindow> = Vec::new();
+    // Between an avoidance window's start and the formation's restoration.
+    let mut disturbed = false;
+    let mut scene = sensing::scene::Scene::new(s)
+        .ok()
+        .filter(|sc| !sc.is_empty());
 
     for (fi, f) in rec.frames.iter().enumerate() {
+        let t_s = f.tick as f64 * s.dt_s;
+        let avoiding: Vec<u32> = f
+            .applied
+            .iter()
+            .map(|a| a.mode)
+            .filter(|&m| is_avoidance(m))
+            .collect();
+        let errors: Vec<Option<(f64, f64)>> = (0..n)
+            .map(|i| {
+                let l = s.leader[i]?;
+                let (p, q) = (f.states[i].position_m, f.states[l].position_m);
+                let e = |o: [f64; 2]| (p[0] - q[0] - o[0]).hypot(p[1] - q[1] - o[1]);
+                Some((e(f.applied[i].offset_m), e(f.applied[i].tracked_offset_m)))
+            })
+            .collect();
+        if !avoiding.is_empty() {
+            let open = windows
+                .last()
+                .is_some_and(|w| w.end_s >= t_s - 1.5 * s.dt_s);
+            if !open {
+                windows.push(AvoidanceWindow {
+                    start_s: t_s,
+                    end_s: t_s,
+                    modes: Vec::new(),
+                    restored_after_s: None,
+                });
+            }
+            let w = windows.last_mut().expect("just pushed");
+            w.end_s = t_s;
+            for m in avoiding {
+                let name = Mode::try_from(m).map_or("unknown", Mode::name);
+                if !w.modes.contains(&name) {
+                    w.modes.push(name);
+                }
+            }
+            disturbed = true;
+        } else if disturbed {
+            let restored = errors
+                .iter()
+                .flatten()
+                .all(|(e, _)| *e < s.formation_tolerance_m);
+            if restored {
+                disturbed = false;
+                if let Some(w) = windows.last_mut() {
+                    w.restored_after_s = Some(t_s - w.end_s);
+                }
+            }
+        }
         for i in 0..n {
             let p = f.states[i].position_m;
-            if let Some(l) = s.leader[i]
+            if let Some((e, e_tracked)) = errors[i]
                 && f.tick >= settle_ticks
             {
-                let q = f.states[l].position_m;
-                let o = f.applied[i].offset_m;
-                let e = ((p[0] - q[0] - o[0]).powi(2) + (p[1] - q[1] - o[1]).powi(2)).sqrt();
-                err_max[i] = err_max[i].max(e);
-                err_sq[i] += e * e;
-                err_count[i] += 1;
+                tracking[i].add(e_tracked);
+                if !disturbed {
+                    formation[i].add(e);
+                }
             }
             if fi > 0 {
                 let q = rec.frames[fi - 1].states[i].position_m;
-                distance[i] += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+                distance[i] += (p[0] - q[0]).hypot(p[1] - q[1]);
             }
             let m = f.applied[i].mode;
             if last_mode[i] != Some(m) {
@@ -118,11 +224,22 @@ pub fn compute(
                     mode_changes.push(ModeChange {
                         agent: i,
                         tick: f.tick,
-                        t_s: f.tick as f64 * s.dt_s,
+                        t_s,
                         mode: Mode::try_from(m).map_or("unknown", Mode::name),
                     });
                 }
                 last_mode[i] = Some(m);
+            }
+        }
+        if let Some(scene) = scene.as_mut() {
+            let footprints = scene.at_tick(f.tick);
+            for ((slot, st), a) in clearance.iter_mut().zip(&f.states).zip(&s.agents) {
+                let c = glam::DVec2::from_array(st.position_m);
+                let d = footprints
+                    .iter()
+                    .map(|fp| fp.distance_to_circle(c, a.radius_m))
+                    .fold(f64::INFINITY, f64::min);
+                *slot = Some(slot.map_or(d, |m| m.min(d)));
             }
         }
         if done_tick.is_none() && f.applied[s.master].mode == Mode::Done as u32 {
@@ -141,12 +258,9 @@ pub fn compute(
                 role: if i == s.master { "master" } else { "slave" },
                 leader: s.leader[i],
                 restarts: 0,
-                formation_error_m: (s.leader[i].is_some() && err_count[i] > 0).then(|| {
-                    ErrorStats {
-                        max: err_max[i],
-                        rms: (err_sq[i] / err_count[i] as f64).sqrt(),
-                    }
-                }),
+                formation_error_m: formation[i].finish(),
+                tracking_error_m: tracking[i].finish(),
+                min_clearance_m: clearance[i],
                 distance_m: distance[i],
             }
         })
@@ -178,6 +292,8 @@ pub fn compute(
             .flatten(),
         goal_reached: done_s.is_some(),
         min_separation_m: min_sep,
+        min_clearance_m: clearance.iter().flatten().copied().reduce(f64::min),
+        avoidances: windows,
         deadline_misses: c.deadline_misses,
         stale_setpoints: c.stale_setpoints,
         rejected_samples: c.rejected_samples,

@@ -1,5 +1,6 @@
-//! The role subcommands `formica plant` and `formica agent`, started by
-//! `formica run` (never by hand), and `formica clean`.
+//! The role subcommands `formica plant`, `formica sense` and `formica agent`,
+//! started by `formica run` (never by hand), `formica sense probe` and
+//! `formica clean`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -65,6 +66,21 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `formica sense`: the detector process (started by `formica run`), or
+/// `formica sense probe CASE.json`.
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SenseArgs {
+    #[command(subcommand)]
+    pub command: Option<SenseCommand>,
+    /// (role) The run to join.
+    #[arg(long)]
+    pub run: Option<String>,
+    /// (role) The scenario as run.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+}
+
 #[derive(Debug, clap::Subcommand)]
 pub enum SenseCommand {
     /// Run the detector on one robot described in a JSON case; print JSON (world frame).
@@ -74,9 +90,22 @@ pub enum SenseCommand {
     },
 }
 
-pub fn sense(cmd: &SenseCommand) -> Result<ExitCode> {
-    match cmd {
-        SenseCommand::Probe { case } => {
+pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
+    match &a.command {
+        None => {
+            let (Some(run), Some(path)) = (&a.run, &a.scenario) else {
+                return Err(exit::bad_input(
+                    "formica sense: --run and --scenario are given by `formica run`; to try the detector on one robot use `formica sense probe CASE.json`",
+                ));
+            };
+            let scenario = load(path)?;
+            sensing::process::run(sensing::process::SenseConfig {
+                run_id: run.clone(),
+                scenario,
+            })?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(SenseCommand::Probe { case }) => {
             let text = std::fs::read_to_string(case).map_err(|e| {
                 exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
             })?;

@@ -1,4 +1,5 @@
-//! `formica run SCENARIO`: spawn the plant and one process per agent,
+//! `formica run SCENARIO`: spawn the plant, the detector (when there are
+//! obstacles) and one process per agent,
 //! supervise them, stop them in order, clean up, and write the run directory
 //! (the scenario as run, the trajectory recording, `metrics.json`).
 
@@ -53,6 +54,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let mut scenario =
         Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
     crate::certify::validate_models(&scenario, &args.scenario).map_err(crate::exit::bad_input)?;
+    sensing::scene::Scene::new(&scenario)
+        .map_err(|e| crate::exit::bad_input(format!("{}: {e}", args.scenario.display())))?;
     if let Some(c) = args.clock {
         scenario.clock = c;
     }
@@ -159,6 +162,15 @@ fn run_processes(
             format!("{}", args.startup_timeout),
         ]);
         procs.push(spawn::spawn(Role::Plant, &exe, &plant_args)?);
+        if !s.obstacles.is_empty() {
+            match spawn::spawn(Role::Sense, &exe, &common("sense")) {
+                Ok(p) => procs.push(p),
+                Err(e) => {
+                    spawn::stop_all(&mut procs, Duration::from_secs(2));
+                    return Err(e);
+                }
+            }
+        }
         for i in 0..s.n_agents() {
             let mut a = common("agent");
             a.extend(["--id".into(), i.to_string()]);
@@ -271,6 +283,20 @@ fn print_summary(m: &Metrics, out: &Path) {
         m.stale_setpoints,
         m.rejected_samples
     );
+    if let Some(c) = m.min_clearance_m {
+        println!("  min clearance to obstacles {c:.3} m");
+    }
+    for w in &m.avoidances {
+        let restored = w.restored_after_s.map_or("not restored".to_string(), |r| {
+            format!("restored {r:.2} s later")
+        });
+        println!(
+            "  avoidance {:.2}–{:.2} s ({}): {restored}",
+            w.start_s,
+            w.end_s,
+            w.modes.join(", ")
+        );
+    }
     println!("  trajectory sha256 {}", m.trajectory_sha256);
     println!("  run directory {}", out.display());
 }

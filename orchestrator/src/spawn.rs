@@ -21,6 +21,7 @@ use anyhow::{Context, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Role {
     Plant,
+    Sense,
     Agent(usize),
 }
 
@@ -28,6 +29,7 @@ impl std::fmt::Display for Role {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Role::Plant => write!(f, "plant"),
+            Role::Sense => write!(f, "detector"),
             Role::Agent(i) => write!(f, "agent {i}"),
         }
     }

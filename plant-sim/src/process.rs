@@ -25,7 +25,9 @@ use protocol::clock::{monotonic_ns, sleep_until_ns};
 use protocol::scenario::{Clock, Scenario};
 use protocol::services::{Event, Ipc, RunSpec, WAKE_MEASUREMENT};
 use protocol::signals;
-use protocol::wire::{Header, Measurement, PUBLISHER_PLANT, RobotState, Setpoint, WorldState};
+use protocol::wire::{
+    Header, Measurement, PUBLISHER_PLANT, RobotState, SenseDone, Setpoint, WorldState,
+};
 use serde::Serialize;
 
 use crate::record::{Applied, FLAG_BRAKED, FLAG_STALE, Recorder};
@@ -67,7 +69,16 @@ struct Ports {
     /// The agents' wake-up services, to see who is listening (start-up).
     agent_wake_services: Vec<Event>,
     wake_sense: Notifier<Ipc>,
+    /// Present when the scenario has obstacles (a detector runs).
+    sense: Option<SensePorts>,
     wake_me: Listener<Ipc>,
+}
+
+struct SensePorts {
+    wake: Event,
+    done: Subscriber<Ipc, SenseDone, ()>,
+    /// Newest tick the detector has answered.
+    answered: Option<u64>,
 }
 
 /// Per-agent view of the latest set point.
@@ -84,7 +95,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let n = s.n_agents();
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node("plant")?;
-    let ports = open_ports(&spec, &node, n)?;
+    let mut ports = open_ports(&spec, &node, n, !s.obstacles.is_empty())?;
     let mut world = World::new(s)?;
     let mut recorder = Recorder::create(&cfg.out_dir.join("trajectory.bin"), n, s.dt_s)
         .with_context(|| {
@@ -138,7 +149,14 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             }
             Clock::Realtime => tick_start + dt_ns,
         };
-        let answered = collect(&ports, &mut latest, k, wait_until, &mut stats);
+        let answered = collect(
+            &mut ports,
+            &mut latest,
+            k,
+            wait_until,
+            cfg.clock,
+            &mut stats,
+        );
         if !answered && cfg.clock == Clock::Lockstep {
             stats.deadline_misses += 1;
         }
@@ -174,6 +192,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             applied[i] = Applied {
                 command: commands[i],
                 offset_m: cmd.formation_offset_m,
+                tracked_offset_m: cmd.tracked_offset_m,
                 mode: cmd.mode,
                 waypoint: cmd.waypoint,
                 flags,
@@ -192,7 +211,12 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     Ok(stats)
 }
 
-fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Result<Ports> {
+fn open_ports(
+    spec: &RunSpec,
+    node: &iceoryx2::node::Node<Ipc>,
+    n: usize,
+    with_sense: bool,
+) -> Result<Ports> {
     let world = spec
         .world(node)?
         .publisher_builder()
@@ -223,11 +247,24 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
         );
         agent_wake_services.push(wake);
     }
-    let wake_sense = spec
-        .sense_wake(node)?
+    let sense_wake = spec.sense_wake(node)?;
+    let wake_sense = sense_wake
         .notifier_builder()
         .create()
         .context("plant: sense/wake notifier")?;
+    let sense = if with_sense {
+        Some(SensePorts {
+            wake: sense_wake,
+            done: spec
+                .sense_done(node)?
+                .subscriber_builder()
+                .create()
+                .context("plant: sense/done subscriber")?,
+            answered: None,
+        })
+    } else {
+        None
+    };
     let wake_me = spec
         .plant_wake(node)?
         .listener_builder()
@@ -240,11 +277,13 @@ fn open_ports(spec: &RunSpec, node: &iceoryx2::node::Node<Ipc>, n: usize) -> Res
         wake_agents,
         agent_wake_services,
         wake_sense,
+        sense,
         wake_me,
     })
 }
 
-/// The start-up barrier: tick 0 is published only once every agent listens.
+/// The start-up barrier: tick 0 is published only once every agent (and the
+/// detector, if there is one) listens.
 ///
 /// An agent opens its wake-up listener last, after every publisher and
 /// subscriber it uses, and then says hello on the plant's wake-up event. So
@@ -264,7 +303,11 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
                     == 0
             })
             .collect();
-        if missing.is_empty() {
+        let sense_missing = ports
+            .sense
+            .as_ref()
+            .is_some_and(|p| p.wake.dynamic_config().number_of_listeners() == 0);
+        if missing.is_empty() && !sense_missing {
             return Ok(());
         }
         let now = monotonic_ns();
@@ -272,8 +315,13 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
             anyhow::bail!("plant: terminated while waiting for agents to start");
         }
         if now >= until {
+            let who = if missing.is_empty() {
+                "the detector".to_string()
+            } else {
+                format!("agents {missing:?}")
+            };
             anyhow::bail!(
-                "plant: agents {missing:?} did not start within {:.1} s (raise --startup-timeout)",
+                "plant: {who} did not start within {:.1} s (raise --startup-timeout)",
                 timeout.as_secs_f64()
             );
         }
@@ -311,13 +359,14 @@ fn publish_tick(
     Ok(())
 }
 
-/// Drain set points until every agent answered tick `k` or `until_ns`.
-/// Returns whether every agent answered.
+/// Drain set points until every agent answered tick `k` (in lockstep, and
+/// the detector too) or `until_ns`. Returns whether every agent answered.
 fn collect(
-    ports: &Ports,
+    ports: &mut Ports,
     latest: &mut [Latest],
     k: u64,
     until_ns: u64,
+    clock: Clock,
     stats: &mut PlantStats,
 ) -> bool {
     let mut answered = latest
@@ -345,12 +394,23 @@ fn collect(
                 }
             }
         }
-        if answered >= latest.len() {
+        let sense_ok = match &mut ports.sense {
+            None => true,
+            Some(p) => {
+                while let Ok(Some(sample)) = p.done.receive() {
+                    let t = sample.payload().header.tick;
+                    p.answered = Some(p.answered.map_or(t, |a| a.max(t)));
+                }
+                // Realtime does not wait for the camera: it lags as it lags.
+                clock == Clock::Realtime || p.answered.is_some_and(|a| a >= k)
+            }
+        };
+        if answered >= latest.len() && sense_ok {
             return true;
         }
         let now = monotonic_ns();
         if now >= until_ns || signals::terminated() {
-            return answered >= latest.len();
+            return answered >= latest.len() && sense_ok;
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
         let _ = ports

@@ -7,8 +7,9 @@
 //!
 //! Layout: a 24-byte file header `b"FMTR"`, version u32, agents u32, pad u32,
 //! dt f64; then one frame per tick: tick u64, then per robot 13 f64
-//! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, offset x y)
-//! and 4 u32 (mode, waypoint, flags, pad) = 120 bytes.
+//! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, formation
+//! offset x y, tracked offset x y) and 4 u32 (mode, waypoint, flags, pad) =
+//! 120 bytes.
 
 use std::io::{self, BufWriter, Read, Write};
 use std::path::Path;
@@ -16,7 +17,8 @@ use std::path::Path;
 use protocol::wire::RobotState;
 
 const MAGIC: &[u8; 4] = b"FMTR";
-const VERSION: u32 = 1;
+/// 2: the second spare pair holds the tracked offset.
+const VERSION: u32 = 2;
 /// Bytes per robot per frame.
 pub const ROBOT_BYTES: usize = 13 * 8 + 4 * 4;
 
@@ -29,7 +31,10 @@ pub const FLAG_BRAKED: u32 = 1 << 1;
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Applied {
     pub command: [f64; 3],
+    /// The scenario's offset from the leader.
     pub offset_m: [f64; 2],
+    /// The offset the agent tracked (differs while avoiding an obstacle).
+    pub tracked_offset_m: [f64; 2],
     pub mode: u32,
     pub waypoint: u32,
     pub flags: u32,
@@ -89,12 +94,11 @@ impl Recorder {
                 a.command[2],
                 a.offset_m[0],
                 a.offset_m[1],
+                a.tracked_offset_m[0],
+                a.tracked_offset_m[1],
             ] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
-            // Two spare f64 keep the record 8-aligned and leave room.
-            self.buf.extend_from_slice(&0f64.to_le_bytes());
-            self.buf.extend_from_slice(&0f64.to_le_bytes());
             for v in [a.mode, a.waypoint, a.flags, 0] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
@@ -163,6 +167,7 @@ impl Recording {
                     applied.push(Applied {
                         command: [v(6), v(7), v(8)],
                         offset_m: [v(9), v(10)],
+                        tracked_offset_m: [v(11), v(12)],
                         mode: u(0),
                         waypoint: u(1),
                         flags: u(2),
@@ -227,6 +232,7 @@ mod tests {
             Applied {
                 command: [0.3, 0.0, 0.1],
                 offset_m: [-1.0, 1.0],
+                tracked_offset_m: [-0.5, 1.0],
                 mode: 3,
                 waypoint: 2,
                 flags: FLAG_STALE,

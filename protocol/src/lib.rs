@@ -4,12 +4,14 @@
 //!   agent state, obstacles) with their common header;
 //! - [`services`]: run-scoped service names and one builder per service, so
 //!   both ends agree on limits and QoS;
-//! - [`scenario`]: the scenario schema every process reads its part of;
+//! - [`scenario`]: the scenario schema every process reads its part of, and
+//!   [`obstacles`]: its obstacles and cameras;
 //! - [`clock`]: CLOCK_MONOTONIC stamps for headers;
 //! - [`rng`]: the seeded generator behind chaos, noise and placement.
 //!
 //! Every process crate depends on this one; it depends on nothing of ours.
 pub mod clock;
+pub mod obstacles;
 pub mod rng;
 pub mod scenario;
 pub mod services;

@@ -15,6 +15,8 @@ use std::path::Path;
 use serde::Deserialize;
 use toml::Spanned;
 
+use crate::obstacles::{ObstacleSpec, SensingSpec};
+
 /// Default prediction horizon marker: `horizon_s = "auto"` means 1/|K_c| per axis.
 pub const AUTO: &str = "auto";
 
@@ -122,6 +124,9 @@ pub mod raw {
         pub path: Option<Spanned<PathSpec>>,
         pub goal: Option<Spanned<Goal>>,
         pub formation: Option<Formation>,
+        pub sensing: Option<Spanned<crate::obstacles::raw::Sensing>>,
+        #[serde(default)]
+        pub obstacles: Vec<Spanned<crate::obstacles::raw::Obstacle>>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -335,7 +340,15 @@ pub struct Scenario {
     pub formation_tolerance_m: f64,
     /// Phase 0 is the initial formation (trigger `Time(0)`).
     pub phases: Vec<Phase>,
+    /// The cameras (defaults even without obstacles).
+    pub sensing: SensingSpec,
+    /// Empty: no detector process is spawned.
+    pub obstacles: Vec<ObstacleSpec>,
 }
+
+/// Most obstacles a scenario may have (the detector's work per tick is
+/// robots × obstacles).
+pub const MAX_OBSTACLES: usize = 256;
 
 /// Defaults, in one place so the docs can quote them.
 pub mod defaults {
@@ -1033,6 +1046,26 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         });
     }
 
+    let max_radius = agents.iter().map(|a| a.radius_m).fold(0.0, f64::max);
+    let sensing =
+        crate::obstacles::resolve_sensing(raw.sensing.as_ref().map(|s| s.get_ref()), max_radius)
+            .map_err(|e| cx.at(raw.sensing.as_ref().map(|s| s.span()), &e.field, e.message))?;
+    let seed = raw.seed.unwrap_or(0);
+    let mut obstacles = Vec::with_capacity(raw.obstacles.len());
+    for (k, o) in raw.obstacles.iter().enumerate() {
+        obstacles.push(
+            crate::obstacles::resolve_obstacle(o.get_ref(), k, seed)
+                .map_err(|e| cx.at(Some(o.span()), &e.field, e.message))?,
+        );
+    }
+    if obstacles.len() > MAX_OBSTACLES {
+        return Err(cx.at(
+            None,
+            "obstacles",
+            format!("{} obstacles: at most {MAX_OBSTACLES}", obstacles.len()),
+        ));
+    }
+
     let scenario = Scenario {
         name: raw.name.unwrap_or_else(|| "unnamed".into()),
         description: raw.description.unwrap_or_default(),
@@ -1040,7 +1073,7 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         duration_s,
         clock: raw.clock.unwrap_or(Clock::Lockstep),
         settle_s,
-        seed: raw.seed.unwrap_or(0),
+        seed,
         deadline_ms,
         hold_s,
         agents,
@@ -1052,6 +1085,8 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         transition_s,
         formation_tolerance_m,
         phases,
+        sensing,
+        obstacles,
     };
 
     // Geometry: no phase may ask two robots to stand inside each other, and

@@ -15,7 +15,7 @@ use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::wire::{AgentState, Measurement, Obstacles, Setpoint, WorldState};
+use crate::wire::{AgentState, Measurement, Obstacles, SenseDone, Setpoint, WorldState};
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
 pub type Ipc = ipc::Service;
@@ -33,6 +33,8 @@ pub const WAKE_OBSTACLES: usize = 2;
 pub const WAKE_STOP: usize = 3;
 /// On the plant's wake-up event: an agent has opened all of its ports.
 pub const WAKE_HELLO: usize = 4;
+/// On the plant's wake-up event: the detector answered a tick.
+pub const WAKE_SENSE_DONE: usize = 5;
 
 /// Headroom for restarts: a dead port's slot is only freed once its node is
 /// cleaned up, so a restarted process briefly needs a second one.
@@ -243,6 +245,20 @@ impl RunSpec {
                 subscribers: 2,
                 history: 1,
                 buffer: 4,
+            },
+        )
+    }
+
+    /// Detector → plant: obstacles of a tick are all published.
+    pub fn sense_done(&self, node: &Node<Ipc>) -> Result<PubSub<SenseDone>, ServiceError> {
+        self.pubsub(
+            node,
+            "sense/done",
+            Qos {
+                publishers: 1,
+                subscribers: 2,
+                history: 1,
+                buffer: 8,
             },
         )
     }

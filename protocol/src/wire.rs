@@ -183,20 +183,24 @@ pub struct Setpoint {
     pub answers_ns: u64,
     pub velocity_mps: [f64; 2],
     pub yaw_rate_radps: f64,
-    /// Desired offset from the leader the agent is holding this tick.
+    /// The scenario's offset from the leader this tick (the formation asked for).
     pub formation_offset_m: [f64; 2],
+    /// The offset the agent actually tracks: the formation's, or the one an
+    /// obstacle forced (safe point, squeeze, queue).
+    pub tracked_offset_m: [f64; 2],
     /// [`Mode`] code.
     pub mode: u32,
     /// Master: index of the waypoint it heads for; slave: its leader's.
     pub waypoint: u32,
 }
-const _: () = assert!(core::mem::size_of::<Setpoint>() == 88);
+const _: () = assert!(core::mem::size_of::<Setpoint>() == 104);
 
 impl Setpoint {
     pub fn is_finite(&self) -> bool {
         self.velocity_mps.iter().all(|v| v.is_finite())
             && self.yaw_rate_radps.is_finite()
             && self.formation_offset_m.iter().all(|v| v.is_finite())
+            && self.tracked_offset_m.iter().all(|v| v.is_finite())
     }
 }
 
@@ -225,14 +229,24 @@ pub struct AgentState {
     pub done: u32,
     /// Desired offset from this agent's leader this tick.
     pub formation_offset_m: [f64; 2],
+    /// How far this agent has stepped aside from where its own leader's
+    /// consensus puts it (a master re-planning round an obstacle, strategy 2):
+    /// followers subtract it, so they hold their lateral positions.
+    pub avoid_shift_m: [f64; 2],
+    /// Squeeze: half-width of the corridor through the gap, about the
+    /// master's course line (0 otherwise).
+    pub corridor_half_width_m: f64,
+    pub _pad: u64,
 }
-const _: () = assert!(core::mem::size_of::<AgentState>() == 32 + 24 + 24 + 16);
+const _: () = assert!(core::mem::size_of::<AgentState>() == 32 + 24 + 24 + 16 + 32);
 
 impl AgentState {
     pub fn is_finite(&self) -> bool {
         self.velocity_mps.iter().all(|v| v.is_finite())
             && self.yaw_rate_radps.is_finite()
             && self.formation_offset_m.iter().all(|v| v.is_finite())
+            && self.avoid_shift_m.iter().all(|v| v.is_finite())
+            && self.corridor_half_width_m.is_finite()
     }
 }
 
@@ -264,7 +278,30 @@ impl Obstacles {
     pub fn as_slice(&self) -> &[ObstacleCircle] {
         &self.circles[..(self.len as usize).min(MAX_CIRCLES)]
     }
+
+    /// Every circle finite with a positive radius (what a receiver accepts).
+    pub fn is_valid(&self) -> bool {
+        (self.len as usize) <= MAX_CIRCLES
+            && self.as_slice().iter().all(|c| {
+                c.center_m.iter().all(|v| v.is_finite())
+                    && c.radius_m.is_finite()
+                    && c.radius_m > 0.0
+            })
+    }
 }
+
+/// The detector's answer to a world tick: every robot's obstacles of `tick`
+/// are published. In lockstep the plant waits for it before the next tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct SenseDone {
+    pub header: Header,
+    /// Circles published this tick, over all robots.
+    pub circles: u32,
+    /// Circles rejected as invalid so far (non-finite, impossible).
+    pub rejected: u32,
+}
+const _: () = assert!(core::mem::size_of::<SenseDone>() == 40);
 
 /// What an agent is doing. Integer codes on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

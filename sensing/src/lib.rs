@@ -15,19 +15,23 @@
 //! 5. [`detector`]: the per-tick step that runs 1–4 with reused buffers and
 //!    optional seeded sensor noise, dropout and latency.
 //!
-//! [`probe`] runs the same step on a JSON case for `formica sense probe`.
+//! [`scene`] turns a scenario's obstacles and cameras into the above, at any
+//! tick; [`process`] is the `formica sense` process built on it; [`probe`]
+//! runs the same step on a JSON case for `formica sense probe`.
 //!
 //! Key decision: polygons are clipped in `f64` by Sutherland–Hodgman against
 //! convex parts (not with parry2d's `f32` polygon intersection); parry2d
 //! provides the shapes and distance queries. Everything here is pure: no
-//! IPC, no clock; a tick is one call.
+//! IPC, no clock; a tick is one call (only [`process`] talks to iceoryx2).
 
 pub mod circles;
 pub mod detector;
 pub mod footprint;
 pub mod fov;
 pub mod probe;
+pub mod process;
 pub mod region;
+pub mod scene;
 
 pub use circles::{Circle, GroupedCircle};
 pub use detector::{Detection, Detector, DetectorConfig, SensorNoise};
