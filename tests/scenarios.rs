@@ -155,3 +155,41 @@ fn unstable_scenario_is_refused_unless_forced() {
     assert!(util::stderr(&o).contains("--force"), "{}", util::stderr(&o));
     assert!(!out.exists());
 }
+
+const OBSTACLE: &str = "\n[[obstacles]]\nbox = { center_m = [3.0, 0.0], size_m = [0.36, 0.36] }\n";
+
+#[test]
+fn unknown_field_of_view() {
+    check_bad(
+        &format!("{GOOD}\n[sensing]\nfov = \"cone\"\n{OBSTACLE}"),
+        &["sensing.fov", "cone"],
+    );
+}
+
+#[test]
+fn obstacle_with_two_shapes() {
+    check_bad(
+        &format!(
+            "{GOOD}\n[[obstacles]]\nbox = {{ center_m = [3.0, 0.0], size_m = [0.36, 0.36] }}\ncircle = {{ center_m = [3.0, 1.0], radius_m = 0.2 }}\n"
+        ),
+        &["obstacles[0]", "exactly one"],
+    );
+}
+
+#[test]
+fn self_intersecting_polygon() {
+    check_bad(
+        &format!(
+            "{GOOD}{OBSTACLE}\n[[obstacles]]\npolygon_m = [[3.0, 3.0], [4.0, 4.0], [4.0, 3.0], [3.0, 4.0]]\n"
+        ),
+        &["obstacles[1]", "simple polygon"],
+    );
+}
+
+#[test]
+fn box_with_no_size() {
+    check_bad(
+        &format!("{GOOD}\n[[obstacles]]\nbox = {{ center_m = [3.0, 0.0], size_m = [0.0, 0.36] }}\n"),
+        &["obstacles[0].box.size_m"],
+    );
+}
