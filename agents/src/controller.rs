@@ -25,8 +25,13 @@
 
 use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
-use protocol::wire::{AgentState, Header, Measurement, Mode, Obstacles, Setpoint};
+use protocol::wire::{
+    AgentState, Header, MAX_CIRCLES, Measurement, Mode, Obstacles, Setpoint, Slot,
+};
 
+use crate::avoidance::{
+    AvoidParams, FormationLayout, ObstacleView, SlaveInputs, plan_master, plan_slave,
+};
 use crate::formation::{FormationSchedule, Trigger};
 use crate::route::{RouteStatus, RouteTracker};
 
@@ -34,13 +39,19 @@ use crate::route::{RouteStatus, RouteTracker};
 pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
 
 /// What the leader last told this agent (its broadcast of an earlier tick).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LeaderView {
     pub velocity_mps: DVec2,
     pub yaw_rate_radps: f64,
     pub waypoint: u32,
     pub turning: bool,
     pub done: bool,
+    pub mode: Mode,
+    /// The leader's own step aside (strategy 2): subtract it to hold position.
+    pub avoid_shift_m: DVec2,
+    pub corridor_half_width_m: f64,
+    /// The formation's course as the leader knows it (zero: unknown).
+    pub course_unit: DVec2,
 }
 
 impl LeaderView {
@@ -51,6 +62,26 @@ impl LeaderView {
             waypoint: s.waypoint,
             turning: s.turning != 0,
             done: s.done != 0,
+            mode: Mode::try_from(s.mode).unwrap_or(Mode::Formation),
+            avoid_shift_m: DVec2::from_array(s.avoid_shift_m),
+            corridor_half_width_m: s.corridor_half_width_m,
+            course_unit: DVec2::from_array(s.course_unit),
+        }
+    }
+}
+
+impl Default for LeaderView {
+    fn default() -> Self {
+        Self {
+            velocity_mps: DVec2::ZERO,
+            yaw_rate_radps: 0.0,
+            waypoint: 0,
+            turning: false,
+            done: false,
+            mode: Mode::Formation,
+            avoid_shift_m: DVec2::ZERO,
+            corridor_half_width_m: 0.0,
+            course_unit: DVec2::ZERO,
         }
     }
 }
@@ -96,7 +127,14 @@ impl Observation {
 pub struct Command {
     pub velocity_mps: DVec2,
     pub yaw_rate_radps: f64,
+    /// The scenario's offset from the leader.
     pub offset_m: DVec2,
+    /// The offset tracked (differs from `offset_m` while avoiding).
+    pub tracked_offset_m: DVec2,
+    pub avoid_shift_m: DVec2,
+    pub corridor_half_width_m: f64,
+    /// The course followers should lay the formation along.
+    pub course_unit: DVec2,
     pub mode: Mode,
     pub waypoint: u32,
     pub lap: u32,
@@ -113,9 +151,15 @@ impl Command {
             velocity_mps: self.velocity_mps.to_array(),
             yaw_rate_radps: self.yaw_rate_radps,
             formation_offset_m: self.offset_m.to_array(),
-            tracked_offset_m: self.offset_m.to_array(),
-            mode: self.mode as u32,
-            waypoint: self.waypoint,
+            slot: Slot {
+                tracked_offset_m: self.tracked_offset_m.to_array(),
+                waypoint: self.waypoint,
+                lap: self.lap,
+                phase: self.phase,
+                mode: self.mode as u32,
+                done: u32::from(self.done),
+                valid: 1,
+            },
         }
     }
 
@@ -131,7 +175,10 @@ impl Command {
             turning: u32::from(self.turning),
             done: u32::from(self.done),
             formation_offset_m: self.offset_m.to_array(),
-            ..Default::default()
+            avoid_shift_m: self.avoid_shift_m.to_array(),
+            corridor_half_width_m: self.corridor_half_width_m,
+            _pad: 0,
+            course_unit: self.course_unit.to_array(),
         }
     }
 }
@@ -163,6 +210,64 @@ struct Yaw {
     pause_in_turns: bool,
 }
 
+/// Obstacle avoidance state (a scenario with obstacles only).
+#[derive(Debug, Clone, PartialEq)]
+struct Avoid {
+    params: AvoidParams,
+    /// Nominal positions relative to the master, per formation phase.
+    phase_positions: Vec<Vec<DVec2>>,
+    /// Which phase is in force (the master tracks it with a schedule too).
+    master_schedule: FormationSchedule,
+    /// Last known direction of travel (a stopped leader has none).
+    course: DVec2,
+    /// Slave: the offset tracked, moving toward the planned one at `rate`.
+    tracked: Option<DVec2>,
+    rate_mps: f64,
+    last_mode: Mode,
+    last_t_s: Option<f64>,
+    /// Master, strategy 2: the course line (point, direction) when it began
+    /// and the waypoint it was heading for.
+    anchor: Option<(DVec2, DVec2, u32)>,
+    shift: DVec2,
+    enter_rate_mps: f64,
+    transition_s: f64,
+}
+
+impl Avoid {
+    fn views(obs: &Observation) -> ([ObstacleView; MAX_CIRCLES], usize) {
+        let rot = DVec2::from_angle(obs.yaw_rad);
+        let mut out = [ObstacleView {
+            center: DVec2::ZERO,
+            radius_m: 0.0,
+        }; MAX_CIRCLES];
+        let seen = obs.obstacles.as_slice();
+        for (o, c) in out.iter_mut().zip(seen) {
+            *o = ObstacleView {
+                center: rot.rotate(DVec2::from_array(c.center_m)),
+                radius_m: c.radius_m,
+            };
+        }
+        (out, seen.len())
+    }
+
+    fn dt(&mut self, t_s: f64) -> f64 {
+        let dt = self.last_t_s.map_or(0.0, |t| (t_s - t).max(0.0));
+        self.last_t_s = Some(t_s);
+        dt
+    }
+}
+
+/// Move `from` toward `to` by at most `step`.
+fn approach(from: DVec2, to: DVec2, step: f64) -> DVec2 {
+    let d = to - from;
+    let n = d.length();
+    if n <= step || n == 0.0 {
+        to
+    } else {
+        from + d * (step / n)
+    }
+}
+
 /// One agent's controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Controller {
@@ -170,6 +275,8 @@ pub struct Controller {
     role: Role,
     max_speed_mps: f64,
     yaw: Yaw,
+    leader: Option<usize>,
+    avoid: Option<Avoid>,
 }
 
 /// Wrap an angle to (−π, π].
@@ -225,9 +332,56 @@ impl Controller {
                 horizon_s: DVec2::from_array(a.horizon_s),
             }
         };
+        let avoid = (!s.obstacles.is_empty()).then(|| {
+            let r = s.sensing.robot_radius_m;
+            let margin = s.sensing.margin_m;
+            let triggers: Vec<(Trigger, DVec2)> = s
+                .phases
+                .iter()
+                .map(|p| {
+                    let t = match p.trigger {
+                        protocol::scenario::Trigger::Waypoint(w) => Trigger::Waypoint(w),
+                        protocol::scenario::Trigger::Time(t) => Trigger::Time(t),
+                    };
+                    (t, DVec2::ZERO)
+                })
+                .collect();
+            Avoid {
+                params: AvoidParams {
+                    robot_radius_m: r,
+                    margin_m: margin,
+                    lookahead_m: s.sensing.fov.range_m(),
+                    spacing_m: 2.0 * r + margin,
+                },
+                phase_positions: s
+                    .phases
+                    .iter()
+                    .map(|p| {
+                        s.formation_positions(p)
+                            .into_iter()
+                            .map(DVec2::from_array)
+                            .collect()
+                    })
+                    .collect(),
+                master_schedule: FormationSchedule::new(triggers, s.transition_s),
+                course: DVec2::from_angle(a.start_yaw_rad),
+                tracked: None,
+                rate_mps: 0.0,
+                last_mode: Mode::Formation,
+                last_t_s: None,
+                anchor: None,
+                shift: DVec2::ZERO,
+                // Half the vehicle's speed: fast enough to clear an obstacle
+                // first seen at camera range, slow enough to stay smooth.
+                enter_rate_mps: 0.5 * a.max_speed_mps,
+                transition_s: s.transition_s,
+            }
+        });
         Self {
             id,
             role,
+            leader: s.leader[id],
+            avoid,
             max_speed_mps: a.max_speed_mps,
             yaw: Yaw {
                 enabled: s.yaw.enabled,
@@ -257,14 +411,18 @@ impl Controller {
         }
     }
 
-    /// Take the slot back after a restart, from this agent's own last broadcast.
-    pub fn resume(&mut self, last: &AgentState, t_s: f64) {
+    /// Take the slot back after a restart, from the slot the plant echoes
+    /// (this agent's last set point before it died).
+    pub fn resume(&mut self, slot: &Slot, t_s: f64) {
+        if slot.valid == 0 {
+            return;
+        }
         match &mut self.role {
-            Role::Master { route, .. } => route.resume(last.waypoint, last.lap, last.done != 0),
+            Role::Master { route, .. } => route.resume(slot.waypoint, slot.lap, slot.done != 0),
             Role::Slave { schedule, .. } => schedule.resume(
-                last.phase as usize,
-                DVec2::from_array(last.formation_offset_m),
-                last.waypoint,
+                slot.phase as usize,
+                DVec2::from_array(slot.tracked_offset_m),
+                slot.waypoint,
                 t_s,
             ),
         }
@@ -272,6 +430,8 @@ impl Controller {
 
     /// One control step.
     pub fn step(&mut self, obs: &Observation) -> Command {
+        let (views, n_views) = Avoid::views(obs);
+        let views = &views[..n_views];
         match &mut self.role {
             Role::Master { route, k_r } => {
                 // Without an absolute position the master cannot track: hold.
@@ -281,6 +441,10 @@ impl Controller {
                         velocity_mps: DVec2::ZERO,
                         yaw_rate_radps: 0.0,
                         offset_m: DVec2::ZERO,
+                        tracked_offset_m: DVec2::ZERO,
+                        avoid_shift_m: DVec2::ZERO,
+                        corridor_half_width_m: 0.0,
+                        course_unit: DVec2::ZERO,
                         mode: Mode::HoldNoLeader,
                         waypoint: st.target_index,
                         lap: st.lap,
@@ -295,12 +459,60 @@ impl Controller {
                     lap,
                     done,
                 } = route.update(p, obs.t_s);
-                let mut u = saturate(*k_r * (p - target), self.max_speed_mps);
-                let to_target = target - p;
+                let to_waypoint = target - p;
+                // Avoidance may replace the waypoint by a point to go through.
+                let mut aim = target;
+                let mut mode = Mode::Formation;
+                let mut corridor = 0.0;
+                let mut shift = DVec2::ZERO;
+                let mut course = DVec2::ZERO;
+                let mut phase = 0;
+                if let Some(av) = &mut self.avoid {
+                    let dt = av.dt(obs.t_s);
+                    av.master_schedule.offset(obs.t_s, target_index);
+                    phase = av.master_schedule.active_phase();
+                    // Near the waypoint its direction is noise: keep the
+                    // course it arrived on, or the formation would spin.
+                    if to_waypoint.length() > 0.1
+                        && let Some(c) = to_waypoint.try_normalize()
+                    {
+                        av.course = c;
+                    }
+                    if !done {
+                        let layout = FormationLayout::new(&av.phase_positions[phase], av.course);
+                        let plan = plan_master(&av.params, av.course, to_waypoint, &layout, views);
+                        mode = plan.mode;
+                        corridor = plan.corridor_half_width_m;
+                        if let Some(v) = plan.via {
+                            aim = p + v;
+                        }
+                    }
+                    // Strategy 2: the slaves hold their lateral positions,
+                    // so tell them how far off the course line we are, for
+                    // as long as we head for the same waypoint.
+                    if mode == Mode::AvoidMaster && av.anchor.is_none_or(|a| a.2 != target_index) {
+                        av.anchor = Some((p - av.shift, av.course, target_index));
+                    }
+                    match av.anchor {
+                        Some((a, c, w)) if w == target_index && !done => {
+                            let d = p - a;
+                            av.shift = d - c * d.dot(c);
+                        }
+                        _ => {
+                            av.anchor = None;
+                            av.shift = approach(av.shift, DVec2::ZERO, av.enter_rate_mps * dt);
+                        }
+                    }
+                    shift = av.shift;
+                    // While stepped aside, the course is the line left.
+                    course = av.anchor.map_or(av.course, |a| a.1);
+                }
+                let to_aim = aim - p;
+                let mut u = saturate(*k_r * (p - aim), self.max_speed_mps);
                 let mut yaw_rate = 0.0;
                 let mut turning = false;
-                if self.yaw.enabled && !done && to_target.length() > 1e-9 {
-                    let heading_error = wrap_angle(obs.yaw_rad - to_target.y.atan2(to_target.x));
+                if self.yaw.enabled && !done && to_aim.length() > 1e-9 {
+                    let heading_error = wrap_angle(obs.yaw_rad - to_aim.y.atan2(to_aim.x));
                     yaw_rate = self.yaw.k_r * heading_error;
                     if self.yaw.stop_to_turn && heading_error.abs() > self.yaw.turn_threshold_rad {
                         turning = true;
@@ -311,16 +523,20 @@ impl Controller {
                     velocity_mps: u,
                     yaw_rate_radps: yaw_rate.clamp(-MAX_YAW_RATE_RADPS, MAX_YAW_RATE_RADPS),
                     offset_m: DVec2::ZERO,
+                    tracked_offset_m: DVec2::ZERO,
+                    avoid_shift_m: shift,
+                    corridor_half_width_m: corridor,
+                    course_unit: course,
                     mode: if done {
                         Mode::Done
                     } else if turning {
                         Mode::Turning
                     } else {
-                        Mode::Formation
+                        mode
                     },
                     waypoint: target_index,
                     lap,
-                    phase: 0,
+                    phase: phase as u32,
                     turning,
                     done,
                 }
@@ -335,19 +551,87 @@ impl Controller {
                 // Next-position prediction: where the leader will be after h
                 // (v_l·h) and where the offset will be by then; during a
                 // transition the latter feeds forward the eq. 15 velocity.
-                let f_ahead = DVec2::new(
+                let mut f_ahead = DVec2::new(
                     schedule.predicted(obs.t_s + horizon_s.x).x,
                     schedule.predicted(obs.t_s + horizon_s.y).y,
                 );
+                let mut tracked = f;
+                let mut mode = Mode::Formation;
+                let mut corridor = 0.0;
+                let mut course = DVec2::ZERO;
+                if let (Some(av), Some((rel, _)), Some(leader_id)) =
+                    (&mut self.avoid, obs.leader_rel, self.leader)
+                {
+                    let dt = av.dt(obs.t_s);
+                    // The leader's course when it says one (a master on a
+                    // detour still means its line), else where it moves.
+                    if let Some(c) = l.course_unit.try_normalize() {
+                        av.course = c;
+                    } else if let Some(c) = l.velocity_mps.try_normalize()
+                        && l.velocity_mps.length() > 0.01
+                    {
+                        av.course = c;
+                    }
+                    course = av.course;
+                    let layout = FormationLayout::new(
+                        &av.phase_positions[schedule.active_phase()],
+                        av.course,
+                    );
+                    let plan = plan_slave(
+                        &av.params,
+                        &SlaveInputs {
+                            id: self.id,
+                            leader_id,
+                            leader_rel: rel - l.avoid_shift_m,
+                            course: av.course,
+                            nominal_offset: f,
+                            layout: &layout,
+                            leader_mode: l.mode,
+                            corridor_half_width_m: l.corridor_half_width_m,
+                            obstacles: views,
+                        },
+                    );
+                    mode = plan.mode;
+                    corridor = if mode == Mode::Squeeze {
+                        l.corridor_half_width_m
+                    } else {
+                        0.0
+                    };
+                    // Into an avoidance at a bounded rate; back to the
+                    // formation linearly over its transition time.
+                    if mode == Mode::Formation && av.last_mode != Mode::Formation {
+                        let from = av.tracked.unwrap_or(f);
+                        av.rate_mps = (from - f).length() / av.transition_s.max(1e-3);
+                    } else if mode != Mode::Formation {
+                        av.rate_mps = av.enter_rate_mps;
+                    }
+                    av.last_mode = mode;
+                    let current = av.tracked.unwrap_or(f);
+                    let next = if mode == Mode::Formation && current == f {
+                        f
+                    } else {
+                        approach(current, plan.offset, av.rate_mps.max(1e-6) * dt)
+                    };
+                    if next == f && mode == Mode::Formation {
+                        av.tracked = None;
+                    } else {
+                        av.tracked = Some(next);
+                        tracked = next;
+                        // Feed the tracked offset's own motion forward.
+                        let ahead = approach(next, plan.offset, av.rate_mps * horizon_s.max_element());
+                        f_ahead = f + (ahead - next);
+                    }
+                }
                 let prediction = l.velocity_mps * *horizon_s + (f_ahead - f);
                 let (u, yaw_rate, mode) = match obs.leader_rel {
                     Some((rel, rel_yaw)) => {
-                        // y − y_l is minus the measured (leader − self).
+                        // y − y_l is minus the measured (leader − self); a
+                        // leader stepping aside (strategy 2) is not followed.
                         let paused = l.turning && self.yaw.pause_in_turns;
                         let e = if paused {
                             -prediction
                         } else {
-                            -rel - f - prediction
+                            -(rel - l.avoid_shift_m) - tracked - prediction
                         };
                         let yaw_rate = if self.yaw.enabled {
                             self.yaw.k_c * (-rel_yaw - l.yaw_rate_radps * self.yaw.horizon_s)
@@ -357,7 +641,7 @@ impl Controller {
                         (
                             *k_c * e,
                             yaw_rate,
-                            if l.done { Mode::Done } else { Mode::Formation },
+                            if l.done { Mode::Done } else { mode },
                         )
                     }
                     None => (DVec2::ZERO, 0.0, Mode::HoldNoLeader),
@@ -366,6 +650,10 @@ impl Controller {
                     velocity_mps: saturate(u, self.max_speed_mps),
                     yaw_rate_radps: yaw_rate.clamp(-MAX_YAW_RATE_RADPS, MAX_YAW_RATE_RADPS),
                     offset_m: f,
+                    tracked_offset_m: tracked,
+                    avoid_shift_m: DVec2::ZERO,
+                    corridor_half_width_m: corridor,
+                    course_unit: course,
                     mode,
                     waypoint: l.waypoint,
                     lap: 0,

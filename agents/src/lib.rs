@@ -4,9 +4,14 @@
 //!   next-position prediction, yaw consensus) — pure math, no IPC, no clock;
 //! - [`formation`]: the time-varying formation schedule and its transitions;
 //! - [`route`]: the master's waypoints, laps and goal;
+//! - [`avoidance`]: obstacle avoidance by reshaping the formation (paper
+//!   section VIII, generalised to N slaves) — pure geometry;
+//! - [`faults`]: sensor faults on what the agent receives (chaos);
 //! - [`process`]: the `formica agent` process — opens the services, waits on
 //!   the WaitSet, converts wire ⇄ domain and calls the controller.
+pub mod avoidance;
 pub mod controller;
+pub mod faults;
 pub mod formation;
 pub mod process;
 pub mod route;

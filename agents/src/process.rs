@@ -7,9 +7,10 @@
 //! the one-tick delay a real radio link and camera have); step the
 //! controller; broadcast own state, then the set point, and wake the plant.
 //!
-//! On start it reads its own last broadcast back from the service's history
-//! and resumes from it (waypoint, phase, lap): a restarted agent gets its
-//! slot back from the bus, not from a file.
+//! On its first measurement it resumes from the slot the plant echoes in it
+//! (waypoint, lap, phase, tracked offset of its last set point before a
+//! crash): a restarted agent gets its slot back from the bus, not from a
+//! file, and the plant — which outlives it — is the holder.
 
 use std::time::Duration;
 
@@ -20,9 +21,10 @@ use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::services::{self, Ipc, RunSpec};
 use protocol::signals;
-use protocol::wire::{AgentState, Header, Measurement, Obstacles};
+use protocol::wire::{AgentState, Header, Measurement, Mode, Obstacles};
 
 use crate::controller::{Controller, Observation};
+use crate::faults::SensorFaults;
 
 /// What one agent process is asked to do.
 #[derive(Debug, Clone)]
@@ -30,6 +32,8 @@ pub struct AgentConfig {
     pub run_id: String,
     pub scenario: Scenario,
     pub id: usize,
+    /// `--chaos` specs beyond the scenario's `[[chaos]]`.
+    pub chaos: Option<String>,
 }
 
 /// A sample with the tick it belongs to.
@@ -106,15 +110,8 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         .publisher_builder()
         .create()
         .with_context(|| ctx("setpoint publisher"))?;
-    let state_service = spec.agent_state(&node, id)?;
-    // Read our own last broadcast (history) before publishing anew.
-    let mut own_history = Some(
-        state_service
-            .subscriber_builder()
-            .create()
-            .with_context(|| ctx("own state subscriber"))?,
-    );
-    let state_pub = state_service
+    let state_pub = spec
+        .agent_state(&node, id)?
         .publisher_builder()
         .create()
         .with_context(|| ctx("state publisher"))?;
@@ -155,6 +152,15 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     // each agent's wake-up listener before it publishes tick 0.
     let _ = wake_plant.notify_with_custom_event_id(EventId::new(services::WAKE_HELLO));
 
+    let mut plan = s.chaos.clone();
+    if let Some(spec) = &cfg.chaos {
+        plan.extend(protocol::chaos::parse(spec, s.n_agents())?);
+    }
+    let mut faults = SensorFaults::new(&plan.sensor_faults(id), s.seed, id);
+    // A leader broadcast older than the plant's hold time means the leader
+    // is down: hold the formation around where it stopped.
+    let stale_ticks = (s.hold_s / s.dt_s).ceil() as u64 + 1;
+    let mut last_seq = 0u64;
     let mut controller = Controller::from_scenario(s, id);
     let mut leader = EarlierBuffer::<AgentState>::default();
     let mut seen = EarlierBuffer::<Obstacles>::default();
@@ -169,9 +175,16 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             .with_context(|| ctx("receive measurement"))?
         {
             let m = *sample.payload();
+            // A sequence number going back is a restarted plant: its ticks
+            // resume where the dead one's were, maybe at one we answered.
+            let new_plant = m.header.seq < last_seq;
+            if new_plant {
+                last_tick = m.header.tick.checked_sub(1);
+            }
             if m.is_finite() && last_tick.is_none_or(|t| m.header.tick > t) {
                 newest = Some(m);
             }
+            last_seq = m.header.seq;
         }
         if let Some(ls) = &leader_sub {
             while let Some(sample) = ls.receive().with_context(|| ctx("receive leader state"))? {
@@ -192,20 +205,26 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         if let Some(m) = newest {
             let k = m.header.tick;
             let t_s = k as f64 * s.dt_s;
-            if let Some(history) = own_history.take() {
-                while let Some(sample) = history
-                    .receive()
-                    .with_context(|| ctx("receive own state"))?
-                {
-                    let last = *sample.payload();
-                    if last.header.tick < k && last.is_finite() {
-                        controller.resume(&last, t_s);
-                    }
-                }
+            if last_tick.is_none() {
+                // A restarted agent: the plant still holds the slot of its
+                // last set point and echoes it.
+                controller.resume(&m.slot, t_s);
             }
-            let obs =
-                Observation::from_wire(&m, t_s, leader.before(k).as_ref(), seen.before(k).as_ref());
-            let cmd = controller.step(&obs);
+            let leader_state = leader.before(k);
+            let leader_lost = s.leader[id].is_some()
+                && k > stale_ticks
+                && leader_state.is_none_or(|l| k - l.header.tick > stale_ticks);
+            let mut obs = Observation::from_wire(
+                &m,
+                t_s,
+                leader_state.filter(|_| !leader_lost).as_ref(),
+                seen.before(k).as_ref(),
+            );
+            faults.apply(&mut obs);
+            let mut cmd = controller.step(&obs);
+            if leader_lost {
+                cmd.mode = Mode::HoldNoLeader;
+            }
             seq += 1;
             let now = monotonic_ns();
             state_pub

@@ -54,9 +54,9 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
             applied[i] = Applied {
                 command: commands[i],
                 offset_m: sp.formation_offset_m,
-                tracked_offset_m: sp.tracked_offset_m,
-                mode: sp.mode,
-                waypoint: sp.waypoint,
+                tracked_offset_m: sp.slot.tracked_offset_m,
+                mode: sp.slot.mode,
+                waypoint: sp.slot.waypoint,
                 flags: 0,
             };
         }

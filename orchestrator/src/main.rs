@@ -15,6 +15,7 @@ mod metrics;
 mod roles;
 mod run;
 mod spawn;
+mod supervise;
 
 use std::process::ExitCode;
 

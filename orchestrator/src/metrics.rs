@@ -60,6 +60,14 @@ pub struct Metrics {
     pub min_clearance_m: Option<f64>,
     /// Stretches of time when some agent avoided an obstacle.
     pub avoidances: Vec<AvoidanceWindow>,
+    /// Every fault, on purpose or not, and how the swarm recovered.
+    pub faults: Vec<crate::supervise::FaultRecord>,
+    /// Process restarts in total.
+    pub restarts: u32,
+    /// Faults after which the formation error never got back under tolerance.
+    pub unrecovered: u32,
+    /// Files of this run left in /dev/shm and iceoryx2's directory after it.
+    pub shm_leftovers: usize,
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
@@ -101,6 +109,8 @@ pub struct Counters {
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
+    pub restarts: u32,
+    pub faults: Vec<crate::supervise::FaultRecord>,
 }
 
 /// Running max and RMS of an error.
@@ -154,6 +164,9 @@ pub fn compute(
     let mut scene = sensing::scene::Scene::new(s)
         .ok()
         .filter(|sc| !sc.is_empty());
+    // Per frame, for the fault windows: worst formation error, closest pair.
+    let mut worst_error = Vec::with_capacity(rec.frames.len());
+    let mut closest = Vec::with_capacity(rec.frames.len());
 
     for (fi, f) in rec.frames.iter().enumerate() {
         let t_s = f.tick as f64 * s.dt_s;
@@ -247,6 +260,28 @@ pub fn compute(
         }
         let sep = min_separation(s, &f.states);
         min_sep = Some(min_sep.map_or(sep, |m: f64| m.min(sep)));
+        worst_error.push(errors.iter().flatten().map(|e| e.0).fold(0.0, f64::max));
+        closest.push(sep);
+    }
+
+    // Each fault: from its time, how bad it got and when the formation was
+    // back under tolerance after the process answered again.
+    let mut faults = c.faults.clone();
+    let mut unrecovered = 0;
+    let frames = rec.frames.len();
+    let frame_of = |t_s: f64| ((t_s / s.dt_s).round().max(0.0) as usize).min(frames);
+    for f in &mut faults {
+        let from = frame_of(f.at_s);
+        let recovered = f.rejoined_s.and_then(|r| {
+            (frame_of(r)..frames).find(|&k| worst_error[k] < s.formation_tolerance_m)
+        });
+        let until = recovered.unwrap_or(frames).max(from);
+        f.recovered_s = recovered.map(|k| k as f64 * s.dt_s);
+        f.peak_error_m = worst_error[from..until].iter().copied().reduce(f64::max);
+        f.min_separation_m = closest[from..until].iter().copied().reduce(f64::min);
+        if recovered.is_none() {
+            unrecovered += 1;
+        }
     }
 
     let agents = (0..n)
@@ -257,7 +292,11 @@ pub fn compute(
                 kind: a.kind.name(),
                 role: if i == s.master { "master" } else { "slave" },
                 leader: s.leader[i],
-                restarts: 0,
+                restarts: c
+                    .faults
+                    .iter()
+                    .filter(|f| f.restarted_s.is_some() && f.target == format!("agent {i}"))
+                    .count() as u32,
                 formation_error_m: formation[i].finish(),
                 tracking_error_m: tracking[i].finish(),
                 min_clearance_m: clearance[i],
@@ -294,6 +333,10 @@ pub fn compute(
         min_separation_m: min_sep,
         min_clearance_m: clearance.iter().flatten().copied().reduce(f64::min),
         avoidances: windows,
+        faults,
+        restarts: c.restarts,
+        unrecovered,
+        shm_leftovers: 0,
         deadline_misses: c.deadline_misses,
         stale_setpoints: c.stale_setpoints,
         rejected_samples: c.rejected_samples,

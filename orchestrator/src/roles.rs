@@ -25,6 +25,9 @@ pub struct PlantArgs {
     pub out: PathBuf,
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout: f64,
+    /// A restart: resume from the state the orchestrator republishes.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -35,6 +38,10 @@ pub struct AgentArgs {
     pub scenario: PathBuf,
     #[arg(long)]
     pub id: usize,
+    /// Faults on purpose (`formica run --chaos`); the agent applies the
+    /// sensor faults on itself.
+    #[arg(long)]
+    pub chaos: Option<String>,
 }
 
 fn load(path: &std::path::Path) -> Result<Scenario> {
@@ -52,6 +59,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
         ticks,
         out_dir: a.out.clone(),
         startup_timeout: Duration::from_secs_f64(a.startup_timeout),
+        resume: a.resume,
     })?;
     Ok(ExitCode::SUCCESS)
 }
@@ -62,6 +70,7 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
         run_id: a.run.clone(),
         scenario,
         id: a.id,
+        chaos: a.chaos.clone(),
     })?;
     Ok(ExitCode::SUCCESS)
 }

@@ -8,13 +8,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use plant_sim::record::Recording;
+use protocol::chaos::ChaosPlan;
 use protocol::scenario::{Clock, Scenario};
 use protocol::services::{RunSpec, new_run_id};
 use protocol::signals;
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
-use crate::spawn::{self, Proc, Role};
+use crate::spawn;
+use crate::supervise::{Launch, Swarm};
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
@@ -39,6 +41,10 @@ pub struct RunArgs {
     /// and fault fixtures).
     #[arg(long, hide = true)]
     pub agent_exe: Option<PathBuf>,
+    /// Faults on purpose, added to the scenario's [[chaos]]: e.g.
+    /// "kill agent 2 at 10s; random 0.5/s seed 7 agents".
+    #[arg(long)]
+    pub chaos: Option<String>,
     /// How long tick 0 waits for every agent to start (s).
     #[arg(long, default_value_t = 60.0, hide = true)]
     pub startup_timeout: f64,
@@ -82,6 +88,17 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
             )));
         }
     }
+    let mut plan = scenario.chaos.clone();
+    if let Some(spec) = &args.chaos {
+        let extra = protocol::chaos::parse(spec, scenario.n_agents())
+            .map_err(|e| crate::exit::bad_input(format!("--chaos: {e}")))?;
+        plan.extend(extra);
+    }
+    if args.in_process && !plan.faults.is_empty() || args.in_process && !plan.random.is_empty() {
+        return Err(crate::exit::bad_input(
+            "--in-process: faults need processes to kill; drop --in-process or the chaos".to_string(),
+        ));
+    }
     let run_id = new_run_id();
     let out = match &args.out {
         Some(d) => d.clone(),
@@ -98,13 +115,14 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let counters = if args.in_process {
         crate::inprocess::run(&scenario, ticks, &out)?
     } else {
-        run_processes(&scenario, &scenario_copy, &run_id, ticks, &out, args)?
+        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args)?
     };
 
     let rec =
         Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
     let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
     m.run_id = (!args.in_process).then(|| run_id.clone());
+    m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
     if !quiet {
@@ -121,12 +139,13 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
 
 fn run_processes(
     s: &Scenario,
+    plan: &ChaosPlan,
     scenario_path: &Path,
     run_id: &str,
-    ticks: u64,
     out: &Path,
     args: &RunArgs,
 ) -> Result<Counters> {
+    let started_at = Instant::now();
     let spec = RunSpec::new(run_id, s.follower_counts())?;
     // The orchestrator's own node: it registers the run with iceoryx2 and
     // holds descriptors without close-on-exec — the reason children mark
@@ -149,7 +168,6 @@ fn run_processes(
     };
 
     let result = (|| -> Result<Counters> {
-        let mut procs: Vec<Proc> = Vec::with_capacity(s.n_agents() + 1);
         let mut plant_args = common("plant");
         plant_args.extend([
             "--clock".into(),
@@ -161,45 +179,46 @@ fn run_processes(
             "--startup-timeout".into(),
             format!("{}", args.startup_timeout),
         ]);
-        procs.push(spawn::spawn(Role::Plant, &exe, &plant_args)?);
-        if !s.obstacles.is_empty() {
-            match spawn::spawn(Role::Sense, &exe, &common("sense")) {
-                Ok(p) => procs.push(p),
-                Err(e) => {
-                    spawn::stop_all(&mut procs, Duration::from_secs(2));
-                    return Err(e);
+        let agent_common = common("agent");
+        let chaos_arg = args.chaos.clone();
+        let launch = Launch {
+            exe: exe.clone(),
+            agent_exe: agent_exe.clone(),
+            plant_args,
+            sense_args: (!s.obstacles.is_empty()).then(|| common("sense")),
+            agent_args: Box::new(move |i| {
+                let mut a = agent_common.clone();
+                a.extend(["--id".into(), i.to_string()]);
+                if let Some(c) = &chaos_arg {
+                    a.extend(["--chaos".into(), c.clone()]);
                 }
-            }
-        }
-        for i in 0..s.n_agents() {
-            let mut a = common("agent");
-            a.extend(["--id".into(), i.to_string()]);
-            match spawn::spawn(Role::Agent(i), &agent_exe, &a) {
-                Ok(p) => procs.push(p),
-                Err(e) => {
-                    spawn::stop_all(&mut procs, Duration::from_secs(2));
-                    return Err(e);
-                }
-            }
-        }
-        let outcome = supervise(&mut procs, ticks);
-        let killed = spawn::stop_all(&mut procs, Duration::from_secs(2));
+                a
+            }),
+        };
+        let mut swarm = Swarm::new(s, &spec, &node, launch, plan)?;
+        let started = swarm.start_all();
+        let outcome = started.and_then(|()| swarm.run());
+        let killed = swarm.stop(Duration::from_secs(2));
         if !killed.is_empty() {
             tracing_warn(&format!(
                 "stopped with SIGKILL after the grace period: {killed:?}"
             ));
         }
+        let supervised = swarm.into_outcome();
         outcome?;
         let stats: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(out.join("plant.json")).context("read plant.json")?,
         )
         .context("parse plant.json")?;
         let get = |k: &str| stats[k].as_u64().unwrap_or(0);
+        let dead = supervised.dead_plant_counters;
         Ok(Counters {
-            wall_s: stats["wall_s"].as_f64().unwrap_or(0.0),
-            deadline_misses: get("deadline_misses"),
-            stale_setpoints: get("stale_setpoints"),
-            rejected_samples: get("rejected_samples"),
+            wall_s: started_at.elapsed().as_secs_f64(),
+            deadline_misses: get("deadline_misses") + dead[0],
+            stale_setpoints: get("stale_setpoints") + dead[1],
+            rejected_samples: get("rejected_samples") + dead[2],
+            restarts: supervised.restarts,
+            faults: supervised.faults,
         })
     })();
 
@@ -210,38 +229,6 @@ fn run_processes(
     hygiene::sweep(Some(run_id));
     std::fs::remove_file(&live_file).ok();
     result
-}
-
-/// Wait for the plant to finish its ticks. Any other death ends the run
-/// with an error naming the process (restarts are the supervision issue's).
-fn supervise(procs: &mut [Proc], _ticks: u64) -> Result<()> {
-    let started = Instant::now();
-    loop {
-        if signals::terminated() {
-            // Stop the plant first so it flushes its recording.
-            procs[0].signal(libc::SIGTERM);
-            let t = Instant::now();
-            while procs[0].poll().is_none() && t.elapsed() < Duration::from_secs(5) {
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            return Ok(());
-        }
-        for p in procs.iter_mut() {
-            if let Some(st) = p.poll() {
-                match p.role {
-                    Role::Plant if st.success() => return Ok(()),
-                    role => {
-                        bail!(
-                            "{role} {} after {:.1} s; the run was stopped",
-                            spawn::describe(st),
-                            started.elapsed().as_secs_f64()
-                        )
-                    }
-                }
-            }
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
 }
 
 fn tracing_warn(msg: &str) {
@@ -283,6 +270,26 @@ fn print_summary(m: &Metrics, out: &Path) {
         m.stale_setpoints,
         m.rejected_samples
     );
+    if !m.faults.is_empty() {
+        let med = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            (v.get(v.len() / 2).copied(), v.last().copied())
+        };
+        let (dm, dx) = med(m.faults.iter().filter_map(|f| f.detection_ms).collect());
+        let (rm, rx) = med(m.faults.iter().filter_map(|f| f.rejoin_ms).collect());
+        let f = |v: Option<f64>| v.map_or("—".into(), |x| format!("{x:.1}"));
+        println!(
+            "  faults {}: restarts {}, unrecovered {}, detection median {} ms (max {}), rejoin median {} ms (max {}), shm leftovers {}",
+            m.faults.len(),
+            m.restarts,
+            m.unrecovered,
+            f(dm),
+            f(dx),
+            f(rm),
+            f(rx),
+            m.shm_leftovers
+        );
+    }
     if let Some(c) = m.min_clearance_m {
         println!("  min clearance to obstacles {c:.3} m");
     }

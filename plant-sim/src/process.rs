@@ -20,13 +20,15 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
 use protocol::clock::{monotonic_ns, sleep_until_ns};
 use protocol::scenario::{Clock, Scenario};
-use protocol::services::{Event, Ipc, RunSpec, WAKE_MEASUREMENT};
+use protocol::services::{Event, Ipc, RunSpec, WAKE_HELLO, WAKE_MEASUREMENT};
 use protocol::signals;
 use protocol::wire::{
-    Header, Measurement, PUBLISHER_PLANT, RobotState, SenseDone, Setpoint, WorldState,
+    Header, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone, Setpoint,
+    WorldState,
 };
 use serde::Serialize;
 
@@ -43,6 +45,9 @@ pub struct PlantConfig {
     pub out_dir: PathBuf,
     /// How long tick 0 waits for every agent to come up.
     pub startup_timeout: Duration,
+    /// A restart: resume from the world state the orchestrator republishes
+    /// on `plant/resume` (the dead plant's last), appending to the recording.
+    pub resume: bool,
 }
 
 /// Counters the plant reports in `plant.json`.
@@ -72,6 +77,7 @@ struct Ports {
     /// Present when the scenario has obstacles (a detector runs).
     sense: Option<SensePorts>,
     wake_me: Listener<Ipc>,
+    status: Publisher<Ipc, PlantStatus, ()>,
 }
 
 struct SensePorts {
@@ -97,13 +103,18 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let node = spec.node("plant")?;
     let mut ports = open_ports(&spec, &node, n, !s.obstacles.is_empty())?;
     let mut world = World::new(s)?;
-    let mut recorder = Recorder::create(&cfg.out_dir.join("trajectory.bin"), n, s.dt_s)
-        .with_context(|| {
-            format!(
-                "plant: create {}",
-                cfg.out_dir.join("trajectory.bin").display()
-            )
-        })?;
+    let trajectory = cfg.out_dir.join("trajectory.bin");
+    let first_tick = if cfg.resume {
+        resume(&spec, &node, &mut world, cfg.startup_timeout)?
+    } else {
+        0
+    };
+    let mut recorder = if cfg.resume {
+        Recorder::append(&trajectory, n, s.dt_s, first_tick)
+    } else {
+        Recorder::create(&trajectory, n, s.dt_s)
+    }
+    .with_context(|| format!("plant: open {}", trajectory.display()))?;
 
     let mut stats = PlantStats::default();
     let mut latest = vec![Latest::default(); n];
@@ -117,13 +128,13 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     wait_for_agents(&ports, cfg.startup_timeout)?;
     let started = monotonic_ns();
 
-    for k in 0..cfg.ticks {
+    for k in first_tick..cfg.ticks {
         if signals::terminated() {
             break;
         }
         let tick_start = match cfg.clock {
             Clock::Realtime => {
-                let due = started + k * dt_ns;
+                let due = started + (k - first_tick) * dt_ns;
                 sleep_until_ns(due);
                 if monotonic_ns() > due + dt_ns / 2 {
                     stats.late_ticks += 1;
@@ -135,7 +146,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         for (i, st) in states.iter_mut().enumerate() {
             *st = world.state(i);
         }
-        publish_tick(&ports, &world, &states, k, &mut seq)?;
+        publish_tick(&ports, &world, &states, &latest, k, &mut seq)?;
 
         // Collect set points answering tick k.
         let wait_until = match cfg.clock {
@@ -192,9 +203,9 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             applied[i] = Applied {
                 command: commands[i],
                 offset_m: cmd.formation_offset_m,
-                tracked_offset_m: cmd.tracked_offset_m,
-                mode: cmd.mode,
-                waypoint: cmd.waypoint,
+                tracked_offset_m: cmd.slot.tracked_offset_m,
+                mode: cmd.slot.mode,
+                waypoint: cmd.slot.waypoint,
                 flags,
             };
         }
@@ -202,7 +213,8 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             .write(k, &states, &applied)
             .context("plant: write trajectory")?;
         world.step(&commands);
-        stats.ticks = k + 1;
+        stats.ticks = k + 1 - first_tick;
+        publish_status(&ports, &stats, &latest, k, &mut seq)?;
     }
     recorder.finish().context("plant: flush trajectory")?;
     stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
@@ -270,7 +282,13 @@ fn open_ports(
         .listener_builder()
         .create()
         .context("plant: plant/wake listener")?;
+    let status = spec
+        .plant_status(node)?
+        .publisher_builder()
+        .create()
+        .context("plant: plant/status publisher")?;
     Ok(Ports {
+        status,
         world,
         measurements,
         setpoints,
@@ -331,16 +349,93 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
     }
 }
 
+/// A restarted agent or detector said hello: connect the publishers to its
+/// new subscribers now (iceoryx2 does it on the next send, which in lockstep
+/// would wait for the very answer we are waiting for), which hands it the
+/// latest sample from history, and wake everyone to look.
+fn reconnect(ports: &Ports) {
+    for p in &ports.measurements {
+        let _ = p.update_connections();
+    }
+    let _ = ports.world.update_connections();
+    let _ = ports.status.update_connections();
+    for w in &ports.wake_agents {
+        let _ = w.notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+    }
+    let _ = ports.wake_sense.notify();
+}
+
+/// Resume after a restart: wait for the orchestrator's copy of the dead
+/// plant's last world state and put every robot where it was. Returns the
+/// tick to continue with (that state's tick: it may not have been recorded).
+fn resume(
+    spec: &RunSpec,
+    node: &iceoryx2::node::Node<Ipc>,
+    world: &mut World,
+    timeout: Duration,
+) -> Result<u64> {
+    let sub = spec
+        .plant_resume(node)?
+        .subscriber_builder()
+        .create()
+        .context("plant: plant/resume subscriber")?;
+    let until = monotonic_ns() + timeout.as_nanos() as u64;
+    loop {
+        if let Some(sample) = sub.receive().context("plant: receive resume state")? {
+            let w = sample.payload();
+            anyhow::ensure!(
+                w.len as usize == world.len() && w.as_slice().iter().all(|r| r.is_finite()),
+                "plant: the resume state does not fit this scenario ({} robots, expected {})",
+                w.len,
+                world.len()
+            );
+            world.resume(w.header.tick, w.as_slice());
+            return Ok(w.header.tick);
+        }
+        if monotonic_ns() >= until || signals::terminated() {
+            anyhow::bail!("plant: no resume state within {:.1} s", timeout.as_secs_f64());
+        }
+        // The orchestrator refreshes its connections every few ms.
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn publish_status(
+    ports: &Ports,
+    stats: &PlantStats,
+    latest: &[Latest],
+    k: u64,
+    seq: &mut u64,
+) -> Result<()> {
+    let mut sample = ports.status.loan().context("plant: loan status sample")?;
+    let st = sample.payload_mut();
+    *seq += 1;
+    st.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
+    st.len = latest.len() as u32;
+    st.ticks = stats.ticks;
+    st.deadline_misses = stats.deadline_misses;
+    st.stale_setpoints = stats.stale_setpoints;
+    st.rejected_samples = stats.rejected_samples;
+    st.late_ticks = stats.late_ticks;
+    for (slot, l) in st.last_answer_tick.iter_mut().zip(latest) {
+        *slot = if l.setpoint.is_some() { l.tick } else { NEVER };
+    }
+    sample.send().context("plant: publish status")?;
+    Ok(())
+}
+
 fn publish_tick(
     ports: &Ports,
     world: &World,
     states: &[RobotState],
+    latest: &[Latest],
     k: u64,
     seq: &mut u64,
 ) -> Result<()> {
     for (i, publisher) in ports.measurements.iter().enumerate() {
         *seq += 1;
-        let m = world.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
+        let mut m = world.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
+        m.slot = latest[i].setpoint.map(|sp| sp.slot).unwrap_or_default();
         publisher
             .send_copy(m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
@@ -413,8 +508,13 @@ fn collect(
             return answered >= latest.len() && sense_ok;
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
-        let _ = ports
-            .wake_me
-            .timed_wait(|_| {}, Duration::from_nanos(until_ns - now));
+        let mut hello = false;
+        let _ = ports.wake_me.timed_wait(
+            |e| hello |= e.id.as_value() == WAKE_HELLO,
+            Duration::from_nanos(until_ns - now),
+        );
+        if hello {
+            reconnect(ports);
+        }
     }
 }

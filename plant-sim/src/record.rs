@@ -11,7 +11,7 @@
 //! offset x y, tracked offset x y) and 4 u32 (mode, waypoint, flags, pad) =
 //! 120 bytes.
 
-use std::io::{self, BufWriter, Read, Write};
+use std::io::{self, Read, Write};
 use std::path::Path;
 
 use protocol::wire::RobotState;
@@ -48,24 +48,60 @@ pub struct Frame {
     pub applied: Vec<Applied>,
 }
 
-/// Writes frames to a file.
+/// Writes frames to a file: one `write` per frame, unbuffered, so that a
+/// plant killed at any moment leaves every frame it recorded (at most a torn
+/// last one, which a reader or a resuming plant cuts). A write per tick is
+/// one syscall of ~1 µs; the plant's tick budget is milliseconds.
 #[derive(Debug)]
 pub struct Recorder {
-    out: BufWriter<std::fs::File>,
+    out: std::fs::File,
     agents: usize,
     buf: Vec<u8>,
 }
 
 impl Recorder {
     pub fn create(path: &Path, agents: usize, dt_s: f64) -> io::Result<Self> {
-        let mut out = BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?);
-        out.write_all(MAGIC)?;
-        out.write_all(&VERSION.to_le_bytes())?;
-        out.write_all(&(agents as u32).to_le_bytes())?;
-        out.write_all(&0u32.to_le_bytes())?;
-        out.write_all(&dt_s.to_le_bytes())?;
+        let mut out = std::fs::File::create(path)?;
+        let mut head = Vec::with_capacity(24);
+        head.extend_from_slice(MAGIC);
+        head.extend_from_slice(&VERSION.to_le_bytes());
+        head.extend_from_slice(&(agents as u32).to_le_bytes());
+        head.extend_from_slice(&0u32.to_le_bytes());
+        head.extend_from_slice(&dt_s.to_le_bytes());
+        out.write_all(&head)?;
         Ok(Self {
             out,
+            agents,
+            buf: Vec::with_capacity(8 + agents * ROBOT_BYTES),
+        })
+    }
+
+    /// Continue a recording after a plant restart at `first_tick`: frames of
+    /// that tick and later (recorded by the dead plant before it died, or
+    /// torn by the crash) are cut, so the recording stays one frame per tick.
+    pub fn append(path: &Path, agents: usize, dt_s: f64, first_tick: u64) -> io::Result<Self> {
+        let bad = |m: String| io::Error::new(io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+        let mut head = [0u8; 24];
+        let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+        f.read_exact(&mut head)?;
+        if &head[..4] != MAGIC || u32_at(&head, 4) != VERSION {
+            return Err(bad("not a formica trajectory recording of this version".into()));
+        }
+        if u32_at(&head, 8) as usize != agents || f64_at(&head, 16) != dt_s {
+            return Err(bad("recorded for another scenario".into()));
+        }
+        let frame_len = (8 + agents * ROBOT_BYTES) as u64;
+        let frames = (f.metadata()?.len().saturating_sub(24)) / frame_len;
+        if frames < first_tick {
+            return Err(bad(format!(
+                "holds {frames} frames, cannot continue at tick {first_tick}"
+            )));
+        }
+        f.set_len(24 + first_tick * frame_len)?;
+        use std::io::Seek;
+        f.seek(io::SeekFrom::End(0))?;
+        Ok(Self {
+            out: f,
             agents,
             buf: Vec::with_capacity(8 + agents * ROBOT_BYTES),
         })
@@ -242,6 +278,12 @@ mod tests {
         r.write(0, &s, &a).unwrap();
         r.write(1, &s, &a).unwrap();
         r.finish().unwrap();
+        // A restart at tick 1 cuts the dead plant's frame 1 and continues.
+        let mut r = Recorder::append(&path, 2, 0.01, 1).unwrap();
+        r.write(1, &s, &a).unwrap();
+        r.finish().unwrap();
+        assert!(Recorder::append(&path, 3, 0.01, 1).is_err());
+        assert!(Recorder::append(&path, 2, 0.01, 5).is_err());
         let back = Recording::read(&path).unwrap();
         assert_eq!(back.agents, 2);
         assert_eq!(back.dt_s, 0.01);

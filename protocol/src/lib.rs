@@ -7,9 +7,11 @@
 //! - [`scenario`]: the scenario schema every process reads its part of, and
 //!   [`obstacles`]: its obstacles and cameras;
 //! - [`clock`]: CLOCK_MONOTONIC stamps for headers;
-//! - [`rng`]: the seeded generator behind chaos, noise and placement.
+//! - [`chaos`]: faults on purpose, and [`rng`]: the seeded generator behind
+//!   chaos, noise and placement.
 //!
 //! Every process crate depends on this one; it depends on nothing of ours.
+pub mod chaos;
 pub mod clock;
 pub mod obstacles;
 pub mod rng;

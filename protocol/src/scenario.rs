@@ -127,6 +127,29 @@ pub mod raw {
         pub sensing: Option<Spanned<crate::obstacles::raw::Sensing>>,
         #[serde(default)]
         pub obstacles: Vec<Spanned<crate::obstacles::raw::Obstacle>>,
+        pub supervision: Option<Spanned<Supervision>>,
+        #[serde(default)]
+        pub chaos: Vec<Spanned<crate::chaos::RawFault>>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Supervision {
+        pub agents: Option<Policy>,
+        pub sense: Option<Policy>,
+        pub plant: Option<Policy>,
+        pub hang_timeout_ms: Option<f64>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Policy {
+        pub restart: Option<String>,
+        pub max_restarts: Option<u32>,
+        pub window_s: Option<f64>,
+        pub backoff_ms: Option<f64>,
+        pub backoff_max_ms: Option<f64>,
+        pub min_uptime_s: Option<f64>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -344,6 +367,43 @@ pub struct Scenario {
     pub sensing: SensingSpec,
     /// Empty: no detector process is spawned.
     pub obstacles: Vec<ObstacleSpec>,
+    pub supervision: Supervision,
+    /// Faults on purpose from `[[chaos]]` (`--chaos` adds to them).
+    pub chaos: crate::chaos::ChaosPlan,
+}
+
+/// When the orchestrator restarts a dead process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Restart {
+    Never,
+    /// Only after a death that was not a clean exit.
+    OnFailure,
+    Always,
+}
+
+/// Restart policy of one process kind.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Policy {
+    pub restart: Restart,
+    /// At most this many restarts within `window_s`; one more fails the run.
+    pub max_restarts: u32,
+    pub window_s: f64,
+    /// Delay before restarting a process that died within `min_uptime_s` of
+    /// its start: `backoff_ms · 2^(k−1)` after k such deaths in a row, at
+    /// most `backoff_max_ms`. A process that ran longer restarts at once.
+    pub backoff_ms: f64,
+    pub backoff_max_ms: f64,
+    pub min_uptime_s: f64,
+}
+
+/// `[supervision]`, resolved.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Supervision {
+    pub agents: Policy,
+    pub sense: Policy,
+    pub plant: Policy,
+    /// An alive process silent this long (wall clock) is killed and restarted.
+    pub hang_timeout_ms: f64,
 }
 
 /// Most obstacles a scenario may have (the detector's work per tick is
@@ -368,6 +428,12 @@ pub mod defaults {
     pub const TRANSITION_S: f64 = 2.0;
     pub const FORMATION_TOLERANCE_M: f64 = 0.1;
     pub const SPACING_M: f64 = 0.8;
+    pub const MAX_RESTARTS: u32 = 20;
+    pub const RESTART_WINDOW_S: f64 = 60.0;
+    pub const BACKOFF_MS: f64 = 10.0;
+    pub const BACKOFF_MAX_MS: f64 = 2000.0;
+    pub const MIN_UPTIME_S: f64 = 1.0;
+    pub const HANG_TIMEOUT_MS: f64 = 1000.0;
 }
 
 struct Ctx<'a> {
@@ -1066,6 +1132,14 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         ));
     }
 
+    let supervision = resolve_supervision(cx, raw.supervision.as_ref())?;
+    let mut chaos = crate::chaos::ChaosPlan::default();
+    for (k, c) in raw.chaos.iter().enumerate() {
+        let plan = crate::chaos::parse(&c.get_ref().fault, agents.len())
+            .map_err(|e| cx.at(Some(c.span()), &format!("chaos[{k}].fault"), e.message))?;
+        chaos.extend(plan);
+    }
+
     let scenario = Scenario {
         name: raw.name.unwrap_or_else(|| "unnamed".into()),
         description: raw.description.unwrap_or_default(),
@@ -1087,6 +1161,8 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         phases,
         sensing,
         obstacles,
+        supervision,
+        chaos,
     };
 
     // Geometry: no phase may ask two robots to stand inside each other, and
@@ -1118,6 +1194,72 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         ));
     }
     Ok(scenario)
+}
+
+fn resolve_supervision(
+    cx: &Ctx,
+    raw: Option<&Spanned<raw::Supervision>>,
+) -> Result<Supervision, ScenarioError> {
+    let span = raw.map(|r| r.span());
+    let r = raw.map(|r| r.get_ref());
+    let err = |field: String, msg: String| cx.at(span.clone(), &field, msg);
+    let policy = |p: Option<&raw::Policy>, name: &str, default: Restart| {
+        let f = |k: &str| format!("supervision.{name}.{k}");
+        let restart = match p.and_then(|p| p.restart.as_deref()) {
+            None => default,
+            Some("never") => Restart::Never,
+            Some("on-failure") => Restart::OnFailure,
+            Some("always") => Restart::Always,
+            Some(other) => {
+                return Err(err(
+                    f("restart"),
+                    format!("unknown policy {other:?}: use \"never\", \"on-failure\" or \"always\""),
+                ));
+            }
+        };
+        let num = |v: Option<f64>, k: &str, d: f64, positive: bool| match v {
+            None => Ok(d),
+            Some(x) if x.is_finite() && (x > 0.0 || (!positive && x == 0.0)) => Ok(x),
+            Some(x) => Err(err(
+                f(k),
+                format!("must be {}, got {x}", if positive { "positive" } else { "≥ 0" }),
+            )),
+        };
+        Ok(Policy {
+            restart,
+            max_restarts: p.and_then(|p| p.max_restarts).unwrap_or(defaults::MAX_RESTARTS),
+            window_s: num(p.and_then(|p| p.window_s), "window_s", defaults::RESTART_WINDOW_S, true)?,
+            backoff_ms: num(p.and_then(|p| p.backoff_ms), "backoff_ms", defaults::BACKOFF_MS, false)?,
+            backoff_max_ms: num(
+                p.and_then(|p| p.backoff_max_ms),
+                "backoff_max_ms",
+                defaults::BACKOFF_MAX_MS,
+                false,
+            )?,
+            min_uptime_s: num(
+                p.and_then(|p| p.min_uptime_s),
+                "min_uptime_s",
+                defaults::MIN_UPTIME_S,
+                false,
+            )?,
+        })
+    };
+    let hang = match r.and_then(|r| r.hang_timeout_ms) {
+        None => defaults::HANG_TIMEOUT_MS,
+        Some(x) if x.is_finite() && x > 0.0 => x,
+        Some(x) => {
+            return Err(err(
+                "supervision.hang_timeout_ms".into(),
+                format!("must be positive, got {x}"),
+            ));
+        }
+    };
+    Ok(Supervision {
+        agents: policy(r.and_then(|r| r.agents.as_ref()), "agents", Restart::Always)?,
+        sense: policy(r.and_then(|r| r.sense.as_ref()), "sense", Restart::Always)?,
+        plant: policy(r.and_then(|r| r.plant.as_ref()), "plant", Restart::OnFailure)?,
+        hang_timeout_ms: hang,
+    })
 }
 
 fn horizon_for(k_c: [f64; 2], horizon: Option<f64>) -> [f64; 2] {

@@ -15,7 +15,9 @@ use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::wire::{AgentState, Measurement, Obstacles, SenseDone, Setpoint, WorldState};
+use crate::wire::{
+    AgentState, ChaosRequest, Measurement, Obstacles, PlantStatus, SenseDone, Setpoint, WorldState,
+};
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
 pub type Ipc = ipc::Service;
@@ -245,6 +247,52 @@ impl RunSpec {
                 subscribers: 2,
                 history: 1,
                 buffer: 4,
+            },
+        )
+    }
+
+    /// Plant → orchestrator (supervision, live status): after every tick.
+    pub fn plant_status(&self, node: &Node<Ipc>) -> Result<PubSub<PlantStatus>, ServiceError> {
+        self.pubsub(
+            node,
+            "plant/status",
+            Qos {
+                publishers: 1,
+                subscribers: 4,
+                history: 1,
+                buffer: 4,
+            },
+        )
+    }
+
+    /// Orchestrator → a restarted plant: the last world state the dead plant
+    /// published, to resume from without teleporting robots (history 1).
+    pub fn plant_resume(&self, node: &Node<Ipc>) -> Result<PubSub<WorldState>, ServiceError> {
+        self.pubsub(
+            node,
+            "plant/resume",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 1,
+                buffer: 1,
+            },
+        )
+    }
+
+    /// `formica chaos` → orchestrator: faults injected by hand.
+    pub fn chaos_requests(
+        &self,
+        node: &Node<Ipc>,
+    ) -> Result<PubSub<ChaosRequest>, ServiceError> {
+        self.pubsub(
+            node,
+            "chaos",
+            Qos {
+                publishers: 4,
+                subscribers: 1,
+                history: 0,
+                buffer: 16,
             },
         )
     }

@@ -127,6 +127,79 @@ pub const MEAS_HAS_ABSOLUTE: u32 = 1 << 0;
 /// Measurement flag: `neighbours[0]` is this agent's leader.
 pub const MEAS_HAS_LEADER: u32 = 1 << 1;
 
+/// The plant's report after each tick, for the orchestrator's supervision
+/// (who answered when) and live status. Counters are this plant process's
+/// own, since it started.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct PlantStatus {
+    pub header: Header,
+    /// Agents in `last_answer_tick`.
+    pub len: u32,
+    pub _pad: u32,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub stale_setpoints: u64,
+    pub rejected_samples: u64,
+    pub late_ticks: u64,
+    /// Tick of each agent's newest set point; [`NEVER`] before the first.
+    pub last_answer_tick: [u64; MAX_AGENTS],
+}
+const _: () = assert!(core::mem::size_of::<PlantStatus>() == 40 + 40 + 8 * MAX_AGENTS);
+
+/// `PlantStatus::last_answer_tick` of an agent that never answered.
+pub const NEVER: u64 = u64::MAX;
+
+impl Default for PlantStatus {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            len: 0,
+            _pad: 0,
+            ticks: 0,
+            deadline_misses: 0,
+            stale_setpoints: 0,
+            rejected_samples: 0,
+            late_ticks: 0,
+            last_answer_tick: [NEVER; MAX_AGENTS],
+        }
+    }
+}
+
+/// A fault request from `formica chaos` to a running orchestrator: the text
+/// of one fault spec (see `protocol::chaos`), NUL-padded.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct ChaosRequest {
+    pub header: Header,
+    pub len: u32,
+    pub _pad: u32,
+    pub text: [u8; 216],
+}
+const _: () = assert!(core::mem::size_of::<ChaosRequest>() == 256);
+
+impl ChaosRequest {
+    /// `None` if `text` does not fit.
+    pub fn new(header: Header, text: &str) -> Option<Self> {
+        let b = text.as_bytes();
+        if b.len() > 216 {
+            return None;
+        }
+        let mut t = [0u8; 216];
+        t[..b.len()].copy_from_slice(b);
+        Some(Self {
+            header,
+            len: b.len() as u32,
+            _pad: 0,
+            text: t,
+        })
+    }
+
+    pub fn text(&self) -> Option<&str> {
+        std::str::from_utf8(&self.text[..(self.len as usize).min(216)]).ok()
+    }
+}
+
 /// What agent `agent` measures at one tick. Slaves get only relative
 /// positions; the absolute position is filled only for agents on the
 /// reference matrix, as in the paper.
@@ -144,8 +217,12 @@ pub struct Measurement {
     pub neighbours_len: u32,
     pub _pad: u32,
     pub neighbours: [Neighbour; MAX_NEIGHBOURS],
+    /// The slot of this agent's last set point, as the plant received it
+    /// (`valid` = 0 before the first): how a restarted agent resumes.
+    pub slot: Slot,
 }
-const _: () = assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8);
+const _: () =
+    assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 40);
 
 impl Measurement {
     pub fn neighbours(&self) -> &[Neighbour] {
@@ -172,8 +249,34 @@ impl Measurement {
     }
 }
 
+/// What an agent needs to take its slot back after a restart: where it is in
+/// the route and the formation. Every set point carries it, and the plant
+/// echoes the last one it received in the agent's next measurement, so the
+/// slot outlives the agent process on the bus (the plant holds it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Slot {
+    /// The offset the agent tracks: the formation's, or the one an obstacle
+    /// forced (safe point, squeeze, queue).
+    pub tracked_offset_m: [f64; 2],
+    /// Master: index of the waypoint it heads for; slave: its leader's.
+    pub waypoint: u32,
+    /// Completed laps (master).
+    pub lap: u32,
+    /// Formation phase in force.
+    pub phase: u32,
+    /// [`Mode`] code.
+    pub mode: u32,
+    /// Nonzero once the route is done.
+    pub done: u32,
+    /// Nonzero when this holds a real slot (an echo of a set point).
+    pub valid: u32,
+}
+const _: () = assert!(core::mem::size_of::<Slot>() == 40);
+
 /// Velocity set point of one robot, answering one measurement, plus what the
-/// agent was trying to do (for the recording and the formation-error metric).
+/// agent was trying to do (for the recording, the formation-error metric and
+/// slot recovery).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 pub struct Setpoint {
@@ -185,22 +288,16 @@ pub struct Setpoint {
     pub yaw_rate_radps: f64,
     /// The scenario's offset from the leader this tick (the formation asked for).
     pub formation_offset_m: [f64; 2],
-    /// The offset the agent actually tracks: the formation's, or the one an
-    /// obstacle forced (safe point, squeeze, queue).
-    pub tracked_offset_m: [f64; 2],
-    /// [`Mode`] code.
-    pub mode: u32,
-    /// Master: index of the waypoint it heads for; slave: its leader's.
-    pub waypoint: u32,
+    pub slot: Slot,
 }
-const _: () = assert!(core::mem::size_of::<Setpoint>() == 104);
+const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 40);
 
 impl Setpoint {
     pub fn is_finite(&self) -> bool {
         self.velocity_mps.iter().all(|v| v.is_finite())
             && self.yaw_rate_radps.is_finite()
             && self.formation_offset_m.iter().all(|v| v.is_finite())
-            && self.tracked_offset_m.iter().all(|v| v.is_finite())
+            && self.slot.tracked_offset_m.iter().all(|v| v.is_finite())
     }
 }
 
@@ -237,8 +334,12 @@ pub struct AgentState {
     /// master's course line (0 otherwise).
     pub corridor_half_width_m: f64,
     pub _pad: u64,
+    /// Unit direction of the formation's course (the master's line toward
+    /// its waypoint; zero when unknown): followers lay the formation out
+    /// along it, not along a detour.
+    pub course_unit: [f64; 2],
 }
-const _: () = assert!(core::mem::size_of::<AgentState>() == 32 + 24 + 24 + 16 + 32);
+const _: () = assert!(core::mem::size_of::<AgentState>() == 32 + 24 + 24 + 16 + 32 + 16);
 
 impl AgentState {
     pub fn is_finite(&self) -> bool {
@@ -247,6 +348,7 @@ impl AgentState {
             && self.formation_offset_m.iter().all(|v| v.is_finite())
             && self.avoid_shift_m.iter().all(|v| v.is_finite())
             && self.corridor_half_width_m.is_finite()
+            && self.course_unit.iter().all(|v| v.is_finite())
     }
 }
 

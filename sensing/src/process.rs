@@ -78,14 +78,20 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
     let _ = wake_plant.notify_with_custom_event_id(EventId::new(WAKE_HELLO));
 
     let mut last_tick: Option<u64> = None;
+    let mut last_seq = 0u64;
     let mut seq = 0u64;
     let mut out = Obstacles::default();
     while !signals::terminated() {
         // The newest world state only: an older one is already too late.
         let mut newest = None;
         while let Some(sample) = world.receive().context("sense: receive world")? {
-            let tick = sample.payload().header.tick;
-            if last_tick.is_none_or(|t| tick > t) {
+            let h = sample.payload().header;
+            // A sequence number going back is a restarted plant.
+            if h.seq < last_seq {
+                last_tick = h.tick.checked_sub(1);
+            }
+            last_seq = h.seq;
+            if last_tick.is_none_or(|t| h.tick > t) {
                 newest = Some(sample);
             }
         }

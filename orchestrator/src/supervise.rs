@@ -1,0 +1,617 @@
+//! Supervision: the orchestrator's loop over its children while a swarm runs.
+//!
+//! Every ~millisecond it reaps children (a death is seen at once: they are
+//! its children), reads the plant's status (who answered which tick), the
+//! detector's progress and the newest world state, carries out the faults
+//! that are due, and restarts what died by its kind's policy — after
+//! removing the dead node's iceoryx2 resources, with exponential backoff for
+//! a process that keeps dying young, and within a restart budget. A process
+//! that is alive but silent past the hang timeout is killed and restarted
+//! like a dead one. Every fault is recorded with when it was detected, when
+//! the process was restarted and when it answered again.
+//!
+//! Restarted processes find their state on the bus: an agent its slot in
+//! the measurement the plant echoes, the plant the last world state, which
+//! this loop keeps and republishes on `plant/resume` for it.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use protocol::chaos::{self, Fault, FaultKind, Target};
+use protocol::scenario::{Policy, Restart, Scenario};
+use protocol::services::{Ipc, RunSpec};
+use protocol::signals;
+use protocol::wire::{NEVER, PlantStatus, WorldState};
+use serde::Serialize;
+
+use crate::hygiene;
+use crate::spawn::{self, Proc, Role};
+
+/// One fault and what became of it. Times: `*_s` simulated (the plant's
+/// clock), `*_ms` wall-clock latencies measured by this loop.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultRecord {
+    pub target: String,
+    pub kind: &'static str,
+    /// Scheduled, chaos request, or noticed (a crash or hang nobody asked for).
+    pub origin: &'static str,
+    pub at_s: f64,
+    pub detected_s: Option<f64>,
+    pub restarted_s: Option<f64>,
+    pub rejoined_s: Option<f64>,
+    /// From the fault to the death being seen.
+    pub detection_ms: Option<f64>,
+    /// From the death being seen to the first answer of the new process.
+    pub rejoin_ms: Option<f64>,
+    /// Filled from the recording by `metrics`.
+    pub recovered_s: Option<f64>,
+    pub peak_error_m: Option<f64>,
+    pub min_separation_m: Option<f64>,
+    #[serde(skip)]
+    at_wall: Option<Instant>,
+    #[serde(skip)]
+    detected_wall: Option<Instant>,
+    /// Tick the new process must answer beyond to count as rejoined.
+    #[serde(skip)]
+    rejoin_after_tick: Option<u64>,
+    #[serde(skip)]
+    open: bool,
+}
+
+/// What a supervised run reports.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    pub faults: Vec<FaultRecord>,
+    pub restarts: u32,
+    /// Counter totals of plant processes that died (the last one writes
+    /// its own into `plant.json`).
+    pub dead_plant_counters: [u64; 4],
+}
+
+struct Child {
+    role: Role,
+    proc: Option<Proc>,
+    started: Instant,
+    policy: Policy,
+    restarts: VecDeque<Instant>,
+    young_deaths: u32,
+    restart_at: Option<Instant>,
+    /// SIGSTOPped on purpose until then (not a hang).
+    stopped_until: Option<Instant>,
+    /// Wall time of this process's last sign of life.
+    last_progress: Instant,
+    /// Whether it has shown life since it (re)started.
+    alive_seen: bool,
+}
+
+/// How a child is started.
+pub struct Launch {
+    pub exe: PathBuf,
+    pub agent_exe: PathBuf,
+    pub plant_args: Vec<String>,
+    pub sense_args: Option<Vec<String>>,
+    pub agent_args: Box<dyn Fn(usize) -> Vec<String>>,
+}
+
+/// The supervised swarm.
+pub struct Swarm<'a> {
+    s: &'a Scenario,
+    spec: &'a RunSpec,
+    node: &'a Node<Ipc>,
+    launch: Launch,
+    children: Vec<Child>,
+    schedule: VecDeque<Fault>,
+    status: iceoryx2::port::subscriber::Subscriber<Ipc, PlantStatus, ()>,
+    world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
+    sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
+    chaos_in: iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::ChaosRequest, ()>,
+    resume: iceoryx2::port::publisher::Publisher<Ipc, WorldState, ()>,
+    last_world: Box<WorldState>,
+    last_status: Box<PlantStatus>,
+    tick: u64,
+    sense_tick: Option<u64>,
+    outcome: Outcome,
+    /// SIGCONTs due: child index and when.
+    resumes: Vec<(usize, Instant)>,
+}
+
+fn index_of(s: &Scenario, t: Target) -> Option<usize> {
+    match t {
+        Target::Plant => Some(0),
+        Target::Sense => (!s.obstacles.is_empty()).then_some(1),
+        Target::Agent(i) => Some(2 + i),
+    }
+}
+
+impl<'a> Swarm<'a> {
+    pub fn new(
+        s: &'a Scenario,
+        spec: &'a RunSpec,
+        node: &'a Node<Ipc>,
+        launch: Launch,
+        plan: &chaos::ChaosPlan,
+    ) -> Result<Self> {
+        let sub = |what: &str| format!("orchestrator: {what}");
+        let status = spec
+            .plant_status(node)?
+            .subscriber_builder()
+            .create()
+            .with_context(|| sub("plant/status subscriber"))?;
+        let world = spec
+            .world(node)?
+            .subscriber_builder()
+            .create()
+            .with_context(|| sub("world subscriber"))?;
+        let sense_done = if s.obstacles.is_empty() {
+            None
+        } else {
+            Some(
+                spec.sense_done(node)?
+                    .subscriber_builder()
+                    .create()
+                    .with_context(|| sub("sense/done subscriber"))?,
+            )
+        };
+        let chaos_in = spec
+            .chaos_requests(node)?
+            .subscriber_builder()
+            .create()
+            .with_context(|| sub("chaos subscriber"))?;
+        let resume = spec
+            .plant_resume(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("plant/resume publisher"))?;
+        let sup = &s.supervision;
+        let now = Instant::now();
+        let child = |role: Role, policy: Policy| Child {
+            role,
+            proc: None,
+            started: now,
+            policy,
+            restarts: VecDeque::new(),
+            young_deaths: 0,
+            restart_at: None,
+            stopped_until: None,
+            last_progress: now,
+            alive_seen: false,
+        };
+        let mut children = vec![child(Role::Plant, sup.plant), child(Role::Sense, sup.sense)];
+        children.extend((0..s.n_agents()).map(|i| child(Role::Agent(i), sup.agents)));
+        Ok(Self {
+            s,
+            spec,
+            node,
+            launch,
+            children,
+            schedule: plan.schedule(s.n_agents(), s.duration_s).into_iter().filter(|f| !matches!(f.kind, FaultKind::Sensor { .. })).collect(),
+            status,
+            world,
+            sense_done,
+            chaos_in,
+            resume,
+            last_world: Box::default(),
+            last_status: Box::default(),
+            tick: 0,
+            sense_tick: None,
+            outcome: Outcome::default(),
+            resumes: Vec::new(),
+        })
+    }
+
+    fn has_sense(&self) -> bool {
+        !self.s.obstacles.is_empty()
+    }
+
+    fn args_of(&self, idx: usize, resume: bool) -> (PathBuf, Vec<String>) {
+        match self.children[idx].role {
+            Role::Plant => {
+                let mut a = self.launch.plant_args.clone();
+                if resume {
+                    a.push("--resume".into());
+                }
+                (self.launch.exe.clone(), a)
+            }
+            Role::Sense => (
+                self.launch.exe.clone(),
+                self.launch.sense_args.clone().unwrap_or_default(),
+            ),
+            Role::Agent(i) => (self.launch.agent_exe.clone(), (self.launch.agent_args)(i)),
+        }
+    }
+
+    fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
+        let (exe, args) = self.args_of(idx, resume);
+        let role = self.children[idx].role;
+        let p = spawn::spawn(role, &exe, &args)?;
+        let c = &mut self.children[idx];
+        c.proc = Some(p);
+        c.started = Instant::now();
+        c.last_progress = c.started;
+        c.alive_seen = false;
+        c.restart_at = None;
+        Ok(())
+    }
+
+    /// Spawn everything: plant, detector, agents.
+    pub fn start_all(&mut self) -> Result<()> {
+        self.start(0, false)?;
+        if self.has_sense() {
+            self.start(1, false)?;
+        }
+        for i in 0..self.s.n_agents() {
+            self.start(2 + i, false)?;
+        }
+        Ok(())
+    }
+
+    fn sim_s(&self) -> f64 {
+        self.tick as f64 * self.s.dt_s
+    }
+
+    /// Run until the plant has done its ticks (Ok), a restart budget runs
+    /// out or a process may not be restarted (Err), or a termination request.
+    pub fn run(&mut self) -> Result<()> {
+        loop {
+            if signals::terminated() {
+                return Ok(());
+            }
+            self.read_bus();
+            self.take_requests();
+            self.carry_out_faults();
+            self.check_hangs();
+            if let Some(done) = self.reap()? {
+                return done;
+            }
+            self.restart_due()?;
+            // The resume state reaches a restarted plant only when this
+            // publisher looks for new subscribers.
+            let _ = self.resume.update_connections();
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    }
+
+    fn read_bus(&mut self) {
+        let now = Instant::now();
+        while let Ok(Some(sample)) = self.status.receive() {
+            let st = sample.payload();
+            self.tick = st.header.tick;
+            let plant = &mut self.children[0];
+            plant.last_progress = now;
+            plant.alive_seen = true;
+            for i in 0..(st.len as usize).min(self.s.n_agents()) {
+                let t = st.last_answer_tick[i];
+                if t != NEVER && t != self.last_status.last_answer_tick[i] {
+                    let c = &mut self.children[2 + i];
+                    c.last_progress = now;
+                    c.alive_seen = true;
+                    for f in self.outcome.faults.iter_mut().filter(|f| f.open) {
+                        if f.target == Role::Agent(i).to_string()
+                            && f.rejoin_after_tick.is_some_and(|k| t >= k)
+                            && f.rejoined_s.is_none()
+                        {
+                            f.rejoined_s = Some(t as f64 * self.s.dt_s);
+                            f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
+                            f.open = false;
+                        }
+                    }
+                }
+            }
+            // Plant faults rejoin when a new plant reports a tick.
+            for f in self.outcome.faults.iter_mut().filter(|f| f.open && f.target == "plant") {
+                if f.restarted_s.is_some() && self.children[0].alive_seen {
+                    f.rejoined_s = Some(st.header.tick as f64 * self.s.dt_s);
+                    f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
+                    f.open = false;
+                }
+            }
+            *self.last_status = *st;
+        }
+        while let Ok(Some(sample)) = self.world.receive() {
+            let w = sample.payload();
+            let n = (w.len as usize).min(w.robots.len());
+            self.last_world.header = w.header;
+            self.last_world.sim_time_s = w.sim_time_s;
+            self.last_world.len = w.len;
+            self.last_world.robots[..n].copy_from_slice(&w.robots[..n]);
+        }
+        if let Some(sd) = &self.sense_done {
+            while let Ok(Some(sample)) = sd.receive() {
+                self.sense_tick = Some(sample.payload().header.tick);
+                let c = &mut self.children[1];
+                c.last_progress = now;
+                c.alive_seen = true;
+                for f in self.outcome.faults.iter_mut().filter(|f| f.open && f.target == "sense") {
+                    if f.restarted_s.is_some() {
+                        f.rejoined_s = Some(sample.payload().header.tick as f64 * self.s.dt_s);
+                        f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
+                        f.open = false;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Faults injected by hand with `formica chaos`.
+    fn take_requests(&mut self) {
+        while let Ok(Some(sample)) = self.chaos_in.receive() {
+            let Some(text) = sample.payload().text() else {
+                continue;
+            };
+            match chaos::parse(text, self.s.n_agents()) {
+                Ok(plan) => {
+                    for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
+                        if !matches!(f.kind, FaultKind::Sensor { .. }) {
+                            self.schedule.push_front(f);
+                        }
+                    }
+                    let mut v: Vec<Fault> = self.schedule.drain(..).collect();
+                    v.sort_by(|a, b| a.at_s.unwrap_or(0.0).total_cmp(&b.at_s.unwrap_or(0.0)));
+                    self.schedule = v.into();
+                }
+                Err(e) => eprintln!("formica: chaos request refused: {e}"),
+            }
+        }
+    }
+
+    fn carry_out_faults(&mut self) {
+        let now_s = self.sim_s();
+        let now = Instant::now();
+        for (idx, at) in std::mem::take(&mut self.resumes) {
+            if now >= at {
+                if let Some(p) = &self.children[idx].proc {
+                    p.signal(libc::SIGCONT);
+                }
+                let c = &mut self.children[idx];
+                c.stopped_until = None;
+                c.last_progress = now;
+            } else {
+                self.resumes.push((idx, at));
+            }
+        }
+        while self.schedule.front().is_some_and(|f| f.at_s.is_none_or(|t| t <= now_s)) {
+            let f = self.schedule.pop_front().expect("checked");
+            let Some(idx) = index_of(self.s, f.target) else {
+                continue;
+            };
+            let mut rec = new_record(f.target.to_string(), f.kind.name(), "scheduled", now_s);
+            rec.at_wall = Some(now);
+            let alive = self.children[idx]
+                .proc
+                .as_mut()
+                .is_some_and(|p| p.poll().is_none());
+            if !alive {
+                // Already down (being restarted): nothing to do to it.
+                continue;
+            }
+            let p = self.children[idx].proc.as_ref().expect("alive");
+            match f.kind {
+                FaultKind::Kill => p.signal(libc::SIGKILL),
+                FaultKind::Stop { for_s } => {
+                    p.signal(libc::SIGSTOP);
+                    let until = now + Duration::from_secs_f64(for_s);
+                    self.children[idx].stopped_until = Some(until);
+                    self.resumes.push((idx, until));
+                    rec.detected_s = Some(now_s);
+                    rec.detection_ms = Some(0.0);
+                    rec.detected_wall = Some(now);
+                    rec.rejoin_after_tick = Some(self.tick + 1);
+                }
+                FaultKind::Sensor { .. } => continue,
+            }
+            self.outcome.faults.push(rec);
+        }
+    }
+
+    /// Alive but silent past the hang timeout: kill it, the death path
+    /// restarts it.
+    fn check_hangs(&mut self) {
+        let now = Instant::now();
+        let hang = Duration::from_secs_f64(self.s.supervision.hang_timeout_ms / 1e3);
+        // Grace for a process still starting (its first answer may wait on
+        // the start-up barrier of everyone else).
+        let grace = hang.max(Duration::from_secs(10));
+        let plant_limit = hang + Duration::from_secs_f64(self.s.deadline_ms / 1e3);
+        let now_s = self.sim_s();
+        let plant_progressing = now - self.children[0].last_progress < hang;
+        for idx in 0..self.children.len() {
+            let c = &self.children[idx];
+            let Some(p) = &c.proc else { continue };
+            if p.exited.is_some() || c.stopped_until.is_some() {
+                continue;
+            }
+            let silent = now - c.last_progress;
+            let hung = match c.role {
+                // Only blame an agent while the plant is ticking.
+                Role::Agent(_) => plant_progressing && silent > if c.alive_seen { hang } else { grace },
+                // In lockstep the plant waits for the detector: it is hung
+                // when the plant is ahead of it and it stays silent.
+                Role::Sense => {
+                    self.sense_tick.is_some_and(|t| t < self.tick)
+                        && silent > if c.alive_seen { hang } else { grace }
+                }
+                Role::Plant => silent > if c.alive_seen { plant_limit } else { grace + plant_limit },
+            };
+            if hung {
+                p.signal(libc::SIGKILL);
+                let mut rec = new_record(c.role.to_string(), "hang", "noticed", now_s);
+                rec.at_wall = Some(now);
+                self.outcome.faults.push(rec);
+            }
+        }
+    }
+
+    /// Reap dead children. `Some(Ok)` when the plant finished its ticks.
+    fn reap(&mut self) -> Result<Option<Result<()>>> {
+        let now = Instant::now();
+        let now_s = self.sim_s();
+        let mut died = false;
+        for idx in 0..self.children.len() {
+            let Some(p) = self.children[idx].proc.as_mut() else {
+                continue;
+            };
+            let Some(st) = p.poll() else { continue };
+            let role = self.children[idx].role;
+            if role == Role::Plant && st.success() {
+                return Ok(Some(Ok(())));
+            }
+            died = true;
+            self.children[idx].proc = None;
+            // Find the fault this death answers, or record it as noticed.
+            let name = role.to_string();
+            let pos = self
+                .outcome
+                .faults
+                .iter()
+                .rposition(|f| f.open && f.target == name && f.detected_s.is_none());
+            let rec = match pos {
+                Some(k) => &mut self.outcome.faults[k],
+                None => {
+                    let mut r = new_record(name.clone(), "crash", "noticed", now_s);
+                    r.at_wall = Some(now);
+                    self.outcome.faults.push(r);
+                    self.outcome.faults.last_mut().expect("pushed")
+                }
+            };
+            rec.detected_s = Some(now_s);
+            rec.detected_wall = Some(now);
+            rec.detection_ms = rec.at_wall.map(|a| ms(now - a));
+            if role == Role::Plant {
+                let st = &self.last_status;
+                self.outcome.dead_plant_counters[0] += st.deadline_misses;
+                self.outcome.dead_plant_counters[1] += st.stale_setpoints;
+                self.outcome.dead_plant_counters[2] += st.rejected_samples;
+                self.outcome.dead_plant_counters[3] += st.late_ticks;
+            }
+            let c = &mut self.children[idx];
+            let restart = match c.policy.restart {
+                Restart::Never => false,
+                Restart::OnFailure => !st.success(),
+                Restart::Always => true,
+            };
+            if !restart {
+                bail!(
+                    "{role} {} after {:.1} s and its restart policy is {:?}; the run was stopped",
+                    spawn::describe(st),
+                    now_s,
+                    c.policy.restart
+                );
+            }
+            let window = Duration::from_secs_f64(c.policy.window_s);
+            while c.restarts.front().is_some_and(|t| now - *t > window) {
+                c.restarts.pop_front();
+            }
+            if c.restarts.len() as u32 >= c.policy.max_restarts {
+                bail!(
+                    "{role} {} and was restarted {} times within {:.0} s: restart budget exhausted, the run was stopped",
+                    spawn::describe(st),
+                    c.restarts.len(),
+                    c.policy.window_s
+                );
+            }
+            let uptime = now - c.started;
+            let delay = if uptime.as_secs_f64() < c.policy.min_uptime_s {
+                c.young_deaths += 1;
+                let ms = (c.policy.backoff_ms * 2f64.powi(c.young_deaths as i32 - 1))
+                    .min(c.policy.backoff_max_ms);
+                Duration::from_secs_f64(ms / 1e3)
+            } else {
+                c.young_deaths = 0;
+                Duration::ZERO
+            };
+            c.restart_at = Some(now + delay);
+            c.restarts.push_back(now);
+            c.stopped_until = None;
+        }
+        if died {
+            // The dead nodes' ports are freed here, outside every control
+            // loop, and live peers get the notifier-dead event.
+            hygiene::cleanup_dead_nodes(self.spec);
+            self.node.try_cleanup_dead_nodes();
+        }
+        Ok(None)
+    }
+
+    fn restart_due(&mut self) -> Result<()> {
+        let now = Instant::now();
+        for idx in 0..self.children.len() {
+            if self.children[idx].restart_at.is_some_and(|t| now >= t) {
+                let plant = self.children[idx].role == Role::Plant;
+                if plant {
+                    // The new plant resumes from the dead one's last state.
+                    let mut sample = self.resume.loan().context("orchestrator: loan resume")?;
+                    *sample.payload_mut() = *self.last_world;
+                    sample.send().context("orchestrator: publish resume state")?;
+                }
+                self.start(idx, plant)?;
+                self.outcome.restarts += 1;
+                let now_s = self.sim_s();
+                let name = self.children[idx].role.to_string();
+                if let Some(f) = self
+                    .outcome
+                    .faults
+                    .iter_mut()
+                    .rev()
+                    .find(|f| f.open && f.target == name)
+                {
+                    f.restarted_s = Some(now_s);
+                    f.rejoin_after_tick = Some(self.tick);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Stop everything: plant first (it flushes its recording), then the rest.
+    pub fn stop(&mut self, grace: Duration) -> Vec<Role> {
+        for idx in &[0usize] {
+            if let Some(p) = self.children[*idx].proc.as_mut() {
+                p.signal(libc::SIGCONT);
+                p.signal(libc::SIGTERM);
+                let t = Instant::now();
+                while p.poll().is_none() && t.elapsed() < grace {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+        }
+        let mut procs: Vec<Proc> = self.children.iter_mut().filter_map(|c| c.proc.take()).collect();
+        spawn::stop_all(&mut procs, grace)
+    }
+
+    pub fn into_outcome(self) -> Outcome {
+        let mut o = self.outcome;
+        for f in &mut o.faults {
+            f.open = false;
+        }
+        o
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn new_record(target: String, kind: &'static str, origin: &'static str, at_s: f64) -> FaultRecord {
+    FaultRecord {
+        target,
+        kind,
+        origin,
+        at_s,
+        detected_s: None,
+        restarted_s: None,
+        rejoined_s: None,
+        detection_ms: None,
+        rejoin_ms: None,
+        recovered_s: None,
+        peak_error_m: None,
+        min_separation_m: None,
+        at_wall: None,
+        detected_wall: None,
+        rejoin_after_tick: None,
+        open: true,
+    }
+}

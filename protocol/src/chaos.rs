@@ -1,0 +1,424 @@
+//! Faults on purpose: the `--chaos` language, the `[[chaos]]` tables, and
+//! the schedule they resolve to.
+//!
+//! Process faults (the orchestrator carries them out):
+//! - `kill agent 2 at 10s`, `kill sense at 20s`, `kill plant at 25s`;
+//! - `stop agent 1 at 15s for 2s` (SIGSTOP, then SIGCONT);
+//! - `random 0.5/s seed 7 agents` — kills at Poisson times; optionally
+//!   `agents 1,2,5`, `from 5s`, `until 50s`. The same seed gives the same
+//!   times and targets.
+//!
+//! Sensor faults (the agent applies them to what it receives, in PX4's
+//! vocabulary): `noise agent 1 0.05m at 10s for 5s`, `dropout agent 1 0.3 at
+//! 10s for 5s`, `stuck agent 2 at 10s for 3s`, `delay agent 1 0.2s at 10s
+//! for 5s`.
+//!
+//! Several faults are separated by `;`. Times are simulated seconds (in
+//! realtime, seconds since the start). `at` may be left out by `formica
+//! chaos`, which means now.
+
+use serde::Deserialize;
+
+use crate::rng::Rng;
+
+/// What a fault hits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+pub enum Target {
+    Agent(usize),
+    Sense,
+    Plant,
+}
+
+impl std::fmt::Display for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Target::Agent(i) => write!(f, "agent {i}"),
+            Target::Sense => write!(f, "sense"),
+            Target::Plant => write!(f, "plant"),
+        }
+    }
+}
+
+/// A sensor fault on what one agent receives.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum SensorFault {
+    /// Gaussian noise of this σ on every relative position and velocity.
+    Noise { sigma_m: f64 },
+    /// Each measurement is lost with this probability.
+    Dropout { probability: f64 },
+    /// The values freeze at their last good reading.
+    Stuck,
+    /// Readings arrive this late.
+    Delay { delay_s: f64 },
+}
+
+/// One fault.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum FaultKind {
+    Kill,
+    /// SIGSTOP for `for_s`, then SIGCONT.
+    Stop {
+        for_s: f64,
+    },
+    Sensor {
+        fault: SensorFault,
+        for_s: f64,
+    },
+}
+
+impl FaultKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            FaultKind::Kill => "kill",
+            FaultKind::Stop { .. } => "stop",
+            FaultKind::Sensor { fault, .. } => match fault {
+                SensorFault::Noise { .. } => "noise",
+                SensorFault::Dropout { .. } => "dropout",
+                SensorFault::Stuck => "stuck",
+                SensorFault::Delay { .. } => "delay",
+            },
+        }
+    }
+}
+
+/// A scheduled fault: `at_s` `None` means as soon as possible.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Fault {
+    pub target: Target,
+    pub kind: FaultKind,
+    pub at_s: Option<f64>,
+}
+
+/// A random fault process, expanded by [`Random::expand`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Random {
+    pub rate_per_s: f64,
+    pub seed: u64,
+    /// Agent ids; empty means every agent.
+    pub agents: Vec<usize>,
+    pub from_s: f64,
+    pub until_s: Option<f64>,
+}
+
+impl Random {
+    /// Kill times and targets over `[from_s, min(until_s, duration_s))`.
+    pub fn expand(&self, n_agents: usize, duration_s: f64) -> Vec<Fault> {
+        let pool: Vec<usize> = if self.agents.is_empty() {
+            (0..n_agents).collect()
+        } else {
+            self.agents.clone()
+        };
+        let end = self.until_s.unwrap_or(duration_s).min(duration_s);
+        let mut rng = Rng::stream(self.seed, 0xc4a0_5000);
+        let mut out = Vec::new();
+        let mut t = self.from_s;
+        if pool.is_empty() || self.rate_per_s <= 0.0 {
+            return out;
+        }
+        loop {
+            t += rng.exponential(self.rate_per_s);
+            if t >= end {
+                return out;
+            }
+            out.push(Fault {
+                target: Target::Agent(pool[rng.below(pool.len())]),
+                kind: FaultKind::Kill,
+                at_s: Some(t),
+            });
+        }
+    }
+}
+
+/// Everything one spec or table list asks for.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ChaosPlan {
+    pub faults: Vec<Fault>,
+    pub random: Vec<Random>,
+}
+
+impl ChaosPlan {
+    /// Every fault with its time, random ones expanded, in time order
+    /// (stable: equal times keep the order given).
+    pub fn schedule(&self, n_agents: usize, duration_s: f64) -> Vec<Fault> {
+        let mut all: Vec<Fault> = self.faults.clone();
+        for r in &self.random {
+            all.extend(r.expand(n_agents, duration_s));
+        }
+        all.sort_by(|a, b| a.at_s.unwrap_or(0.0).total_cmp(&b.at_s.unwrap_or(0.0)));
+        all
+    }
+
+    pub fn extend(&mut self, other: ChaosPlan) {
+        self.faults.extend(other.faults);
+        self.random.extend(other.random);
+    }
+
+    /// The sensor faults on agent `id`, in time order.
+    pub fn sensor_faults(&self, id: usize) -> Vec<(f64, f64, SensorFault)> {
+        self.faults
+            .iter()
+            .filter_map(|f| match (f.target, f.kind) {
+                (Target::Agent(a), FaultKind::Sensor { fault, for_s }) if a == id => {
+                    Some((f.at_s.unwrap_or(0.0), for_s, fault))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+/// Why a fault spec cannot be read: the offending word and what was expected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("chaos spec {spec:?}: {message}")]
+pub struct ChaosError {
+    pub spec: String,
+    pub message: String,
+}
+
+fn seconds(word: &str) -> Option<f64> {
+    let v: f64 = word.strip_suffix('s').unwrap_or(word).parse().ok()?;
+    (v.is_finite() && v >= 0.0).then_some(v)
+}
+
+fn metres(word: &str) -> Option<f64> {
+    let v: f64 = word.strip_suffix('m').unwrap_or(word).parse().ok()?;
+    (v.is_finite() && v >= 0.0).then_some(v)
+}
+
+/// Parse a `;`-separated list of faults. `n_agents` bounds the agent ids.
+pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
+    let mut plan = ChaosPlan::default();
+    for one in spec.split(';').map(str::trim).filter(|s| !s.is_empty()) {
+        let e = |m: String| ChaosError {
+            spec: one.to_string(),
+            message: m,
+        };
+        let w: Vec<&str> = one.split_whitespace().collect();
+        let mut i = 0;
+        let next = |i: &mut usize, what: &str| -> Result<&str, ChaosError> {
+            let v = w
+                .get(*i)
+                .copied()
+                .ok_or_else(|| e(format!("expected {what} after {:?}", w[..*i].join(" "))))?;
+            *i += 1;
+            Ok(v)
+        };
+        let verb = next(&mut i, "a fault")?;
+        if verb == "random" {
+            let rate_word = next(&mut i, "a rate like 0.5/s")?;
+            let rate_per_s = rate_word
+                .strip_suffix("/s")
+                .and_then(|r| r.parse::<f64>().ok())
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .ok_or_else(|| e(format!("rate {rate_word:?}: write a positive rate like 0.5/s")))?;
+            let mut r = Random {
+                rate_per_s,
+                seed: 0,
+                agents: Vec::new(),
+                from_s: 0.0,
+                until_s: None,
+            };
+            let mut has_targets = false;
+            while i < w.len() {
+                match next(&mut i, "a word")? {
+                    "seed" => {
+                        let v = next(&mut i, "a seed")?;
+                        r.seed = v.parse().map_err(|_| e(format!("seed {v:?}: not an integer")))?;
+                    }
+                    "agents" => {
+                        has_targets = true;
+                        if let Some(list) = w.get(i).filter(|v| v.chars().next().is_some_and(|c| c.is_ascii_digit())) {
+                            i += 1;
+                            for id in list.split(',') {
+                                let a: usize = id.parse().map_err(|_| e(format!("agent id {id:?}")))?;
+                                if a >= n_agents {
+                                    return Err(e(format!("agent {a} does not exist (ids 0..{n_agents})")));
+                                }
+                                r.agents.push(a);
+                            }
+                        }
+                    }
+                    "from" => {
+                        let v = next(&mut i, "a time")?;
+                        r.from_s = seconds(v).ok_or_else(|| e(format!("time {v:?}")))?;
+                    }
+                    "until" => {
+                        let v = next(&mut i, "a time")?;
+                        r.until_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                    }
+                    other => return Err(e(format!("unexpected {other:?}: use seed N, agents [ids], from Ts, until Ts"))),
+                }
+            }
+            if !has_targets {
+                return Err(e("name the targets: `agents` or `agents 1,2`".into()));
+            }
+            plan.random.push(r);
+            continue;
+        }
+        let target = match next(&mut i, "a target")? {
+            "agent" => {
+                let v = next(&mut i, "an agent id")?;
+                let a: usize = v.parse().map_err(|_| e(format!("agent id {v:?}")))?;
+                if a >= n_agents {
+                    return Err(e(format!("agent {a} does not exist (ids 0..{n_agents})")));
+                }
+                Target::Agent(a)
+            }
+            "sense" | "detector" => Target::Sense,
+            "plant" => Target::Plant,
+            other => return Err(e(format!("target {other:?}: use agent N, sense or plant"))),
+        };
+        // The fault's own argument, if it has one.
+        let sensor = match verb {
+            "kill" | "stop" => None,
+            "noise" => {
+                let v = next(&mut i, "a σ like 0.05m")?;
+                Some(SensorFault::Noise {
+                    sigma_m: metres(v).ok_or_else(|| e(format!("σ {v:?}")))?,
+                })
+            }
+            "dropout" => {
+                let v = next(&mut i, "a probability like 0.3")?;
+                let p: f64 = v.parse().map_err(|_| e(format!("probability {v:?}")))?;
+                if !(0.0..=1.0).contains(&p) {
+                    return Err(e(format!("probability {p} is not in [0, 1]")));
+                }
+                Some(SensorFault::Dropout { probability: p })
+            }
+            "stuck" => Some(SensorFault::Stuck),
+            "delay" => {
+                let v = next(&mut i, "a delay like 0.2s")?;
+                Some(SensorFault::Delay {
+                    delay_s: seconds(v).ok_or_else(|| e(format!("delay {v:?}")))?,
+                })
+            }
+            other => {
+                return Err(e(format!(
+                    "unknown fault {other:?}: use kill, stop, noise, dropout, stuck, delay or random"
+                )));
+            }
+        };
+        let mut at_s = None;
+        let mut for_s = None;
+        while i < w.len() {
+            match next(&mut i, "a word")? {
+                "at" => {
+                    let v = next(&mut i, "a time")?;
+                    at_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                }
+                "for" => {
+                    let v = next(&mut i, "a duration")?;
+                    for_s = Some(seconds(v).filter(|d| *d > 0.0).ok_or_else(|| e(format!("duration {v:?}")))?);
+                }
+                other => return Err(e(format!("unexpected {other:?}: use at Ts, for Ts"))),
+            }
+        }
+        let kind = match (verb, sensor) {
+            ("kill", _) => {
+                if for_s.is_some() {
+                    return Err(e("a kill has no duration (the process is restarted)".into()));
+                }
+                FaultKind::Kill
+            }
+            ("stop", _) => FaultKind::Stop {
+                for_s: for_s.ok_or_else(|| e("a stop needs `for Ts`".into()))?,
+            },
+            (_, Some(fault)) => {
+                if !matches!(target, Target::Agent(_)) {
+                    return Err(e("sensor faults hit an agent's measurements: use agent N".into()));
+                }
+                FaultKind::Sensor {
+                    fault,
+                    for_s: for_s.ok_or_else(|| e("a sensor fault needs `for Ts`".into()))?,
+                }
+            }
+            _ => unreachable!("verbs are matched above"),
+        };
+        plan.faults.push(Fault { target, kind, at_s });
+    }
+    Ok(plan)
+}
+
+/// A `[[chaos]]` table: the same faults as the spec language, one per table.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFault {
+    /// The fault in the spec language, e.g. `"kill agent 2 at 10s"`.
+    pub fault: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_issue_examples_parse() {
+        let p = parse(
+            "kill agent 2 at 10s; stop agent 1 at 15s for 2s; kill sense at 20s; kill plant at 25s; random 0.5/s seed 7 agents",
+            4,
+        )
+        .unwrap();
+        assert_eq!(p.faults.len(), 4);
+        assert_eq!(
+            p.faults[1],
+            Fault {
+                target: Target::Agent(1),
+                kind: FaultKind::Stop { for_s: 2.0 },
+                at_s: Some(15.0)
+            }
+        );
+        assert_eq!(p.faults[2].target, Target::Sense);
+        assert_eq!(p.random[0].seed, 7);
+    }
+
+    #[test]
+    fn sensor_faults_parse() {
+        let p = parse(
+            "noise agent 1 0.05m at 10s for 5s; dropout agent 1 0.3 at 1s for 2s; stuck agent 0 at 3s for 1s; delay agent 1 0.2s at 0s for 9s",
+            2,
+        )
+        .unwrap();
+        let f = p.sensor_faults(1);
+        assert_eq!(f.len(), 3);
+        assert_eq!(f[0], (10.0, 5.0, SensorFault::Noise { sigma_m: 0.05 }));
+        assert_eq!(p.sensor_faults(0)[0].2, SensorFault::Stuck);
+    }
+
+    #[test]
+    fn bad_specs_say_what_is_wrong() {
+        for (spec, expect) in [
+            ("kill agent 9 at 1s", "does not exist"),
+            ("explode agent 1", "unknown fault"),
+            ("stop agent 1 at 2s", "needs `for"),
+            ("random fast seed 1 agents", "rate"),
+            ("random 1/s seed 1", "targets"),
+            ("noise plant 0.1m at 1s for 1s", "agent N"),
+            ("kill agent 1 at soon", "time"),
+            ("dropout agent 1 1.5 at 1s for 1s", "[0, 1]"),
+        ] {
+            let err = parse(spec, 3).unwrap_err();
+            assert!(err.to_string().contains(expect), "{spec}: {err}");
+        }
+    }
+
+    #[test]
+    fn random_faults_are_seeded_and_inside_the_window() {
+        let r = Random {
+            rate_per_s: 0.8,
+            seed: 7,
+            agents: vec![],
+            from_s: 2.0,
+            until_s: None,
+        };
+        let a = r.expand(10, 60.0);
+        let b = r.expand(10, 60.0);
+        let c = Random { seed: 8, ..r.clone() }.expand(10, 60.0);
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert!(a.iter().all(|f| (2.0..60.0).contains(&f.at_s.unwrap())));
+        // 0.8/s over 58 s: about 46 kills; a Poisson count far from that
+        // would mean the generator is wrong.
+        assert!((25..70).contains(&a.len()), "{}", a.len());
+        assert!(a.windows(2).all(|w| w[0].at_s <= w[1].at_s));
+    }
+}
