@@ -8,3 +8,4 @@ mod util;
 mod cli_check;
 mod run;
 mod scenarios;
+mod supervise;

@@ -158,8 +158,33 @@ fn usable(o: &ObstacleView) -> Option<(DVec2, f64)> {
 /// The threat window for a circle at course-frame position `q` (relative to
 /// the robot): `rear_extra_m` lengthens how long it counts once alongside.
 fn in_window(q: DVec2, radius: f64, p: &AvoidParams, horizon: f64, rear_extra_m: f64) -> bool {
+    window(q, radius, p, horizon, rear_extra_m, p.margin_m / 2.0)
+}
+
+/// The window an event already under way is kept in: a full margin
+/// laterally instead of half of it, so that an estimate wobbling about the
+/// entry threshold (a box seen partly, then whole) cannot end the event and
+/// start it again every other tick.
+fn in_release_window(
+    q: DVec2,
+    radius: f64,
+    p: &AvoidParams,
+    horizon: f64,
+    rear_extra_m: f64,
+) -> bool {
+    window(q, radius, p, horizon, rear_extra_m, p.margin_m)
+}
+
+fn window(
+    q: DVec2,
+    radius: f64,
+    p: &AvoidParams,
+    horizon: f64,
+    rear_extra_m: f64,
+    lateral_margin_m: f64,
+) -> bool {
     let r = p.robot_radius_m;
-    q.x > -(radius + r) - rear_extra_m && q.x < horizon && q.y.abs() < radius + r + p.margin_m / 2.0
+    q.x > -(radius + r) - rear_extra_m && q.x < horizon && q.y.abs() < radius + r + lateral_margin_m
 }
 
 /// Whether an obstacle threatens a robot moving along `course`: ahead or
@@ -417,7 +442,7 @@ fn squeeze_fits(p: &AvoidParams, layout: &FormationLayout, width_m: f64) -> bool
 }
 
 /// An obstacle in a course frame.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Seen {
     q: DVec2,
     radius: f64,
@@ -443,6 +468,11 @@ struct PairQuery<'a> {
     horizon: f64,
     /// Lateral band (lo, hi) the pair must threaten.
     band: (f64, f64),
+    /// Lateral coordinate of the master's course line: a facing pair has a
+    /// member on either side of it. A slave asks about the formation's gap,
+    /// not about one between an obstacle on the master's course and a group
+    /// off to the slave's side.
+    line_y: f64,
     layout: &'a FormationLayout,
     /// Keep a pair until it is behind the formation's tail (master) or only
     /// behind the robot itself (slave).
@@ -468,7 +498,7 @@ fn facing_pairs(query: &PairQuery) -> (Option<PairPlan>, Vec<(usize, usize)>) {
         for j in i + 1..seen.len() {
             let (a, b) = (seen[i], seen[j]);
             // One each side of the course line; a centre on it counts as left.
-            let (left, right) = match (a.q.y >= 0.0, b.q.y >= 0.0) {
+            let (left, right) = match (a.q.y >= query.line_y, b.q.y >= query.line_y) {
                 (true, false) => (a, b),
                 (false, true) => (b, a),
                 _ => continue,
@@ -556,15 +586,27 @@ fn segment_distance(a: DVec2, b: DVec2, point: DVec2) -> f64 {
     (a + ab * t - point).length()
 }
 
+/// The side strategy 2 steps to when nothing is latched: away from the
+/// centre; a centre on the course line sends the master left (+1).
+fn away_side(o_lateral: f64) -> f64 {
+    if o_lateral > 0.0 { -1.0 } else { 1.0 }
+}
+
 /// Strategy 2 in the master's course frame: the via point beside the circle
-/// `(o, radius)`; see the module docs.
-fn detour(p: &AvoidParams, o: DVec2, radius: f64, reach: f64) -> DVec2 {
-    // Away from O; a centre on the course line sends the master left.
-    let n = if o.y > 0.0 { DVec2::NEG_Y } else { DVec2::Y };
+/// `(o, radius)` on side `side` (+1 left, −1 right); see the module docs.
+fn detour(p: &AvoidParams, o: DVec2, radius: f64, reach: f64, side: f64) -> DVec2 {
+    let n = if side < 0.0 { DVec2::NEG_Y } else { DVec2::Y };
     let inflated = radius + p.robot_radius_m;
     let rho = inflated + p.margin_m;
     let d = o.length();
-    let via = if d <= rho {
+    let via = if d > rho && o.x <= 0.0 && n.y * o.y <= 0.0 {
+        // Alongside or behind, outside the margin circle, already on side n:
+        // run on along the course at the clearance. The paper's point would
+        // lie beside or behind the master and turn it round. Both the
+        // lateral and the longitudinal distance to O grow along the segment,
+        // so it keeps the master's distance d > rho.
+        DVec2::new(p.spacing_m, o.y) + n * rho
+    } else if d <= rho {
         // Inside the margin circle: away from the centre, leaning to side n
         // (never zero: −o/d·n ≥ 0).
         let away = unit(-o).unwrap_or(n);
@@ -604,6 +646,9 @@ fn detour(p: &AvoidParams, o: DVec2, radius: f64, reach: f64) -> DVec2 {
 /// One event at a time: the first passable facing pair along the course, or
 /// the nearest obstacle threatening the master (whichever starts first);
 /// obstacles threatening only slaves leave the master in `Formation`.
+///
+/// This is one tick without memory, [`MasterPlanner::plan`] on a fresh
+/// planner; a controller keeps a [`MasterPlanner`].
 pub fn plan_master(
     p: &AvoidParams,
     course: DVec2,
@@ -611,68 +656,178 @@ pub fn plan_master(
     layout: &FormationLayout,
     obstacles: &[ObstacleView],
 ) -> MasterPlan {
-    let p = p.sanitized();
-    let clear = MasterPlan {
-        mode: Mode::Formation,
-        via: None,
-        corridor_half_width_m: 0.0,
-    };
-    let Some(frame) = Frame::new(course) else {
-        return clear;
-    };
-    let reach = if to_waypoint.is_finite() {
-        to_waypoint.length()
-    } else {
-        f64::INFINITY
-    };
-    let horizon = p.lookahead_m.min(reach);
-    let seen: Vec<Seen> = obstacles
-        .iter()
-        .filter_map(usable)
-        .map(|(center, radius)| Seen {
-            q: frame.to_local(center),
-            radius,
-        })
-        .collect();
-    let (pair, blocked) = facing_pairs(&PairQuery {
-        p: &p,
-        seen: &seen,
-        horizon,
-        band: layout.lateral_extent(p.robot_radius_m),
-        layout,
-        formation_tail: true,
-        lead: p.spacing_m,
-        reach,
-    });
-    let in_pair = |i: usize| pair.is_some_and(|pp| pp.members.0 == i || pp.members.1 == i);
-    let in_blocked = |i: usize| blocked.iter().any(|&(a, b)| a == i || b == i);
-    let mut singles: Vec<Seen> = (0..seen.len())
-        .filter(|&i| !in_pair(i) && !in_blocked(i))
-        .map(|i| seen[i])
-        .collect();
-    singles.extend(
-        blocked
-            .iter()
-            .filter(|&&(a, b)| !in_pair(a) && !in_pair(b))
-            .map(|&(a, b)| enclosing(seen[a], seen[b])),
-    );
-    let threat = singles
-        .iter()
-        .filter(|o| in_window(o.q, o.radius, &p, horizon, 0.0))
-        .min_by(|a, b| (a.q.x - a.radius).total_cmp(&(b.q.x - b.radius)));
-    match (pair, threat) {
-        (Some(pp), t) if t.is_none_or(|t| pp.front <= t.q.x - t.radius) => MasterPlan {
-            mode: pp.mode,
-            via: Some(frame.to_world(pp.via)),
-            corridor_half_width_m: pp.half_width,
-        },
-        (_, Some(t)) => MasterPlan {
-            mode: Mode::AvoidMaster,
-            via: Some(frame.to_world(detour(&p, t.q, t.radius, reach))),
-            corridor_half_width_m: 0.0,
-        },
-        _ => clear,
+    MasterPlanner::default().plan(p, DVec2::ZERO, course, to_waypoint, layout, obstacles)
+}
+
+/// A strategy-2 event under way, in world axes (the course turns as the
+/// master steps aside; the obstacle and the side it chose do not).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Detour {
+    /// The obstacle's centre and radius as last seen.
+    centre: DVec2,
+    radius: f64,
+    /// The side stepped to, a unit normal.
+    side: DVec2,
+}
+
+/// The master's avoidance with memory across ticks; pure (positions and
+/// obstacles come in, nothing is read from a clock).
+///
+/// What it remembers is the strategy-2 event: once the master steps to one
+/// side of an obstacle it keeps that side while the same obstacle (matched by
+/// position) is in the way, and keeps the event until the obstacle leaves the
+/// release window ([`in_release_window`]: a full margin laterally, one robot
+/// radius longer behind). Without it a box seen partly and then whole moves
+/// its virtual centre across the course line, and the master would swap
+/// sides, or drop the event and take it up again every other tick. While an
+/// event is under way, a passable pair (`Pass`) one of whose members is the
+/// obstacle being avoided does not take it over: a group far to the side
+/// that only pairs up with that obstacle must not change the mode. Narrower
+/// pairs (`Squeeze`, `Queue`, a grouped circle) still do: the second member
+/// is close enough to matter.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MasterPlanner {
+    detour: Option<Detour>,
+}
+
+impl MasterPlanner {
+    /// The side of the strategy-2 event under way (a unit normal, world
+    /// axes), if any.
+    pub fn side(&self) -> Option<DVec2> {
+        self.detour.map(|d| d.side)
     }
+
+    /// One tick, as [`plan_master`], for a master at world `position` (only
+    /// differences of positions are used: any fixed origin will do).
+    pub fn plan(
+        &mut self,
+        p: &AvoidParams,
+        position: DVec2,
+        course: DVec2,
+        to_waypoint: DVec2,
+        layout: &FormationLayout,
+        obstacles: &[ObstacleView],
+    ) -> MasterPlan {
+        let p = p.sanitized();
+        let clear = MasterPlan {
+            mode: Mode::Formation,
+            via: None,
+            corridor_half_width_m: 0.0,
+        };
+        let (Some(frame), true) = (Frame::new(course), position.is_finite()) else {
+            self.detour = None;
+            return clear;
+        };
+        let reach = if to_waypoint.is_finite() {
+            to_waypoint.length()
+        } else {
+            f64::INFINITY
+        };
+        let horizon = p.lookahead_m.min(reach);
+        let seen: Vec<Seen> = obstacles
+            .iter()
+            .filter_map(usable)
+            .map(|(center, radius)| Seen {
+                q: frame.to_local(center),
+                radius,
+            })
+            .collect();
+        // The remembered obstacle, in this tick's frame.
+        let latched = self.detour.map(|d| Seen {
+            q: frame.to_local(d.centre - position),
+            radius: d.radius,
+        });
+        let (mut pair, blocked) = facing_pairs(&PairQuery {
+            p: &p,
+            seen: &seen,
+            horizon,
+            band: layout.lateral_extent(p.robot_radius_m),
+            line_y: 0.0,
+            layout,
+            formation_tail: true,
+            lead: p.spacing_m,
+            reach,
+        });
+        if let (Some(pp), Some(l)) = (pair, latched)
+            && pp.mode == Mode::Pass
+            && [pp.members.0, pp.members.1]
+                .iter()
+                .any(|&i| same_obstacle(&seen[i], &l))
+        {
+            pair = None;
+        }
+        let in_pair = |i: usize| pair.is_some_and(|pp| pp.members.0 == i || pp.members.1 == i);
+        let in_blocked = |i: usize| blocked.iter().any(|&(a, b)| a == i || b == i);
+        let mut singles: Vec<Seen> = (0..seen.len())
+            .filter(|&i| !in_pair(i) && !in_blocked(i))
+            .map(|i| seen[i])
+            .collect();
+        singles.extend(
+            blocked
+                .iter()
+                .filter(|&&(a, b)| !in_pair(a) && !in_pair(b))
+                .map(|&(a, b)| enclosing(seen[a], seen[b])),
+        );
+        let front = |o: &Seen| o.q.x - o.radius;
+        let fresh = singles
+            .iter()
+            .filter(|o| in_window(o.q, o.radius, &p, horizon, 0.0))
+            .min_by(|a, b| front(a).total_cmp(&front(b)))
+            .copied();
+        // The event under way goes on while its obstacle is in the release
+        // window, unless another one starts a margin nearer.
+        let kept = latched.and_then(|l| {
+            singles
+                .iter()
+                .filter(|o| same_obstacle(o, &l))
+                .min_by(|a, b| (a.q - l.q).length().total_cmp(&(b.q - l.q).length()))
+                .filter(|o| in_release_window(o.q, o.radius, &p, horizon, p.robot_radius_m))
+                .copied()
+        });
+        let threat = match (kept, fresh) {
+            (Some(k), Some(f)) if front(&f) < front(&k) - p.margin_m => Some((f, None)),
+            (Some(k), _) => Some((k, self.detour.map(|d| frame.to_local(d.side).y))),
+            (None, f) => f.map(|f| (f, None)),
+        };
+        match (pair, threat) {
+            (Some(pp), t) if t.is_none_or(|(t, _)| pp.front <= front(&t)) => {
+                self.detour = None;
+                MasterPlan {
+                    mode: pp.mode,
+                    via: Some(frame.to_world(pp.via)),
+                    corridor_half_width_m: pp.half_width,
+                }
+            }
+            (_, Some((t, side))) => {
+                let side = match side {
+                    Some(y) if y != 0.0 => y.signum(),
+                    _ => away_side(t.q.y),
+                };
+                self.detour = Some(Detour {
+                    centre: position + frame.to_world(t.q),
+                    radius: t.radius,
+                    side: frame.to_world(DVec2::new(0.0, side)),
+                });
+                MasterPlan {
+                    mode: Mode::AvoidMaster,
+                    via: Some(frame.to_world(detour(&p, t.q, t.radius, reach, side))),
+                    corridor_half_width_m: 0.0,
+                }
+            }
+            _ => {
+                self.detour = None;
+                clear
+            }
+        }
+    }
+}
+
+/// Whether circle `o` is the remembered circle `l` seen again: their centres
+/// are closer than the sum of the radii. A box seen partly and then whole
+/// moves its virtual centre by less than its own circle's radius, and the
+/// formation moves a few millimetres a tick.
+fn same_obstacle(o: &Seen, l: &Seen) -> bool {
+    (o.q - l.q).length() < o.radius + l.radius
 }
 
 /// What a slave decides this tick.
@@ -701,6 +856,9 @@ pub struct SlaveInputs<'a> {
     pub leader_mode: Mode,
     /// Leader's broadcast value when `leader_mode` is Squeeze.
     pub corridor_half_width_m: f64,
+    /// The leader's own step aside (strategy 2) as it broadcasts it, world
+    /// axes; `leader_rel` has it subtracted already.
+    pub leader_shift: DVec2,
     pub obstacles: &'a [ObstacleView],
 }
 
@@ -711,57 +869,95 @@ pub struct SlaveInputs<'a> {
 ///    slaves abreast do not cross paths;
 /// 2. leader `Squeeze` → `Squeeze`, this row squeezed into the corridor
 ///    ([`squeezed_lateral`]); a corridor this row cannot fit in is ignored;
-/// 3. a facing pair this slave sees itself that the formation can only pass
-///    squeezed or queued → that mode (keeps the tail of a queue in single
-///    file once the master has lost sight of the gap);
+/// 3. a facing pair this slave sees itself, one member either side of the
+///    master's course line, that the formation can only pass squeezed or
+///    queued → that mode (keeps the tail of a queue in single file once the
+///    master has lost sight of the gap);
 /// 4. an obstacle threatening a member of this slave's row (at its slot,
 ///    kept one robot radius longer behind for followers lagging their slots)
-///    → strategy 1: [`pack_row`] on the row, to the side that needs no move
-///    of the master, runs into no other obstacle, and moves the row least
-///    (ties: toward the master's course line); `AvoidSlave` if this slave or
-///    its leader moves;
+///    → strategy 1, [`SlavePlanner`]: every member of the row packs away
+///    from the obstacle's centre line ([`pack_row`] on each side), the other
+///    way only if that way is blocked; `AvoidSlave` if this slave or its
+///    leader moves;
 /// 5. otherwise `Formation`, the nominal offset.
 ///
-/// A zero course returns `Formation` with the nominal offset.
+/// A zero course returns `Formation` with the nominal offset. This is one
+/// tick without memory, [`SlavePlanner::plan`] on a fresh planner; a
+/// controller keeps a [`SlavePlanner`].
 pub fn plan_slave(p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
-    let p = p.sanitized();
-    let formation = SlavePlan {
-        mode: Mode::Formation,
-        offset: s.nominal_offset,
-    };
-    let Some(course) = unit(s.course) else {
-        return formation;
-    };
-    if !(s.leader_rel.is_finite() && s.nominal_offset.is_finite()) {
-        return formation;
+    SlavePlanner::default().plan(p, s)
+}
+
+/// A strategy-1 event under way: the obstacle as last seen (in the layout
+/// frame anchored at the leader's nominal place) and the side every member
+/// of the row packs to (+1 left, −1 right).
+#[derive(Debug, Clone, PartialEq)]
+struct RowEvent {
+    obstacle: Seen,
+    sides: Vec<(usize, f64)>,
+}
+
+/// A slave's avoidance with memory across ticks; pure.
+///
+/// Strategy 1, as decided here:
+/// - Sides: a member of the threatened row packs away from the obstacle's
+///   centre line (the paper's `u` for a slave outside the obstacle), so no
+///   member is moved across the obstacle; a centre exactly on a member's
+///   line sends it the way the master steps (left for a centre on the
+///   course line). A member packs the other way only if its way is blocked:
+///   it would cross the master's course line (the master's path), or run
+///   into another obstacle.
+/// - The sides are decided once, when the event begins, and kept while the
+///   same obstacle (matched by position) threatens the row within the
+///   release window ([`in_release_window`]). Slaves decide on their own, from
+///   what each sees: a rule that depends only on which side of the obstacle
+///   each member is keeps them in agreement, where comparing the cost of two
+///   packings flips with a few centimetres of estimate.
+/// - Master stepping aside (strategy 2, `leader_shift`): slaves hold their
+///   lateral positions, but in a threatened row the members on the side the
+///   master steps to move out with it, keeping their nominal lateral
+///   distance to the master, so that packing never puts one into the
+///   master's detour.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SlavePlanner {
+    row: Option<RowEvent>,
+}
+
+impl SlavePlanner {
+    /// The side agent `id` packs to in the strategy-1 event under way (+1
+    /// left of the course, −1 right), if any.
+    pub fn side_of(&self, id: usize) -> Option<f64> {
+        self.row
+            .as_ref()
+            .and_then(|e| e.sides.iter().find(|m| m.0 == id).map(|m| m.1))
     }
-    match s.leader_mode {
-        Mode::Queue => {
-            return SlavePlan {
-                mode: Mode::Queue,
-                offset: queue_offset(&p, s, course),
-            };
+
+    /// One tick, as [`plan_slave`].
+    pub fn plan(&mut self, p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
+        let p = p.sanitized();
+        let formation = SlavePlan {
+            mode: Mode::Formation,
+            offset: s.nominal_offset,
+        };
+        let Some(course) = unit(s.course) else {
+            self.row = None;
+            return formation;
+        };
+        if !(s.leader_rel.is_finite() && s.nominal_offset.is_finite()) {
+            self.row = None;
+            return formation;
         }
-        Mode::Squeeze => {
-            if let Some(offset) = squeeze_offset(&p, s, s.corridor_half_width_m) {
-                return SlavePlan {
-                    mode: Mode::Squeeze,
-                    offset,
-                };
-            }
-        }
-        _ => {}
-    }
-    if let Some(pair) = own_pair(&p, s, course) {
-        match pair.mode {
+        match s.leader_mode {
             Mode::Queue => {
+                self.row = None;
                 return SlavePlan {
                     mode: Mode::Queue,
                     offset: queue_offset(&p, s, course),
                 };
             }
             Mode::Squeeze => {
-                if let Some(offset) = squeeze_offset(&p, s, pair.half_width) {
+                if let Some(offset) = squeeze_offset(&p, s, s.corridor_half_width_m) {
+                    self.row = None;
                     return SlavePlan {
                         mode: Mode::Squeeze,
                         offset,
@@ -770,14 +966,35 @@ pub fn plan_slave(p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
             }
             _ => {}
         }
+        if let Some(pair) = own_pair(&p, s, course) {
+            match pair.mode {
+                Mode::Queue => {
+                    self.row = None;
+                    return SlavePlan {
+                        mode: Mode::Queue,
+                        offset: queue_offset(&p, s, course),
+                    };
+                }
+                Mode::Squeeze => {
+                    if let Some(offset) = squeeze_offset(&p, s, pair.half_width) {
+                        self.row = None;
+                        return SlavePlan {
+                            mode: Mode::Squeeze,
+                            offset,
+                        };
+                    }
+                }
+                _ => {}
+            }
+        }
+        if let Some(offset) = strategy1(&p, s, &mut self.row) {
+            return SlavePlan {
+                mode: Mode::AvoidSlave,
+                offset,
+            };
+        }
+        formation
     }
-    if let Some(offset) = strategy1(&p, s) {
-        return SlavePlan {
-            mode: Mode::AvoidSlave,
-            offset,
-        };
-    }
-    formation
 }
 
 /// The queue offset `−course·spacing·(rank(id) − rank(leader))`, reached in
@@ -822,12 +1039,17 @@ fn own_pair(p: &AvoidParams, s: &SlaveInputs, course: DVec2) -> Option<PairPlan>
         .collect();
     // Where the slave is and where its slot is.
     let slot = frame.to_local(s.leader_rel + s.nominal_offset).y;
+    // The master's course line: the leader's place on it is its layout
+    // lateral coordinate.
+    let leader_lateral = s.layout.coords(s.leader_id).map_or(0.0, |q| q.y);
+    let line_y = frame.to_local(s.leader_rel).y - leader_lateral;
     let r = p.robot_radius_m;
     facing_pairs(&PairQuery {
         p,
         seen: &seen,
         horizon: p.lookahead_m,
         band: (slot.min(0.0) - r, slot.max(0.0) + r),
+        line_y,
         layout: s.layout,
         formation_tail: false,
         lead: p.spacing_m,
@@ -936,17 +1158,23 @@ fn fit_within(z: &[f64], lo: f64, hi: f64, s: f64) -> Option<Vec<f64>> {
     Some(x)
 }
 
-/// Strategy 1 for this slave's row; the leader→self offset if this slave or
-/// its leader moves.
-fn strategy1(p: &AvoidParams, s: &SlaveInputs) -> Option<DVec2> {
+/// Strategy 1 for this slave's row (see [`SlavePlanner`]); the leader→self
+/// offset if this slave or its leader moves. `event` is the event under way,
+/// updated.
+fn strategy1(p: &AvoidParams, s: &SlaveInputs, event: &mut Option<RowEvent>) -> Option<DVec2> {
     let layout = s.layout;
     let frame = layout.frame;
     let r = p.robot_radius_m;
-    let leader = layout.coords(s.leader_id)?;
-    layout.coords(s.id)?;
+    let (Some(leader), Some(_), Some(row)) = (
+        layout.coords(s.leader_id),
+        layout.coords(s.id),
+        layout.row_of(s.id, r),
+    ) else {
+        *event = None;
+        return None;
+    };
     // This slave's slot, in the frame anchored at the leader's nominal place.
     let slot = leader + frame.to_local(s.nominal_offset);
-    let row = layout.row_of(s.id, r)?;
     let members: Vec<(usize, DVec2)> = row
         .iter()
         .map(|&j| (j, if j == s.id { slot } else { layout.coords[j] }))
@@ -962,65 +1190,154 @@ fn strategy1(p: &AvoidParams, s: &SlaveInputs) -> Option<DVec2> {
         .collect();
     // Followers lag their slots: keep avoiding one radius longer.
     let threat = |o: &Seen, at: DVec2| in_window(o.q - at, o.radius, p, p.lookahead_m, r);
-    let (target_index, target) = obstacles
-        .iter()
-        .enumerate()
-        .filter(|(_, o)| members.iter().any(|&(_, at)| threat(o, at)))
-        .min_by(|a, b| a.1.q.x.total_cmp(&b.1.q.x))?;
+    let still = |o: &Seen| {
+        members
+            .iter()
+            .any(|&(_, at)| in_release_window(o.q - at, o.radius, p, p.lookahead_m, r))
+    };
+    let fresh = (0..obstacles.len())
+        .filter(|&k| members.iter().any(|&(_, at)| threat(&obstacles[k], at)))
+        .min_by(|&a, &b| obstacles[a].q.x.total_cmp(&obstacles[b].q.x));
+    let kept = event.as_ref().and_then(|e| {
+        (0..obstacles.len())
+            .filter(|&k| same_obstacle(&obstacles[k], &e.obstacle))
+            .min_by(|&a, &b| {
+                let d = |k: usize| (obstacles[k].q - e.obstacle.q).length();
+                d(a).total_cmp(&d(b))
+            })
+            .filter(|&k| still(&obstacles[k]))
+    });
+    let (target_index, latched) = match (kept, fresh) {
+        (Some(k), Some(f)) if obstacles[f].q.x < obstacles[k].q.x - p.margin_m => (f, None),
+        (Some(k), _) => (k, event.as_ref().map(|e| e.sides.clone())),
+        (None, Some(f)) => (f, None),
+        (None, None) => {
+            *event = None;
+            return None;
+        }
+    };
+    let target = obstacles[target_index];
     let lo = target.q.y - target.radius - p.margin_m;
     let hi = target.q.y + target.radius + p.margin_m;
-    // Ties go toward the master's course line.
-    let preferred = if target.q.y > 0.0 { -1.0 } else { 1.0 };
-
-    let choose = |members: &[(usize, DVec2)]| -> Vec<f64> {
-        let ys: Vec<f64> = members.iter().map(|m| m.1.y).collect();
-        let pinned = members.iter().position(|m| m.0 == layout.master);
-        let score = |packed: &[f64]| {
-            let moves_master = pinned.is_some_and(|k| packed[k] != ys[k]);
-            let conflicts = members
-                .iter()
-                .zip(packed)
-                .map(|(&(_, at), &y)| {
-                    obstacles
-                        .iter()
-                        .enumerate()
-                        .filter(|&(k, o)| k != target_index && threat(o, DVec2::new(at.x, y)))
-                        .count()
-                })
-                .sum::<usize>();
-            let moved: f64 = packed.iter().zip(&ys).map(|(a, b)| (a - b).abs()).sum();
-            (moves_master, conflicts, moved)
-        };
-        let first = pack_row(&ys, lo, hi, r, p.spacing_m, preferred);
-        let second = pack_row(&ys, lo, hi, r, p.spacing_m, -preferred);
-        let (a, b) = (score(&first), score(&second));
-        let second_better =
-            (b.0, b.1) < (a.0, a.1) || ((b.0, b.1) == (a.0, a.1) && b.2 < a.2 - 1e-9);
-        if second_better { second } else { first }
+    let master = layout.master;
+    let master_y = layout.coords[master].y;
+    // The master's step aside, laterally; only the master broadcasts one.
+    let step = if s.leader_id == master && s.leader_shift.is_finite() {
+        frame.to_local(s.leader_shift).y
+    } else {
+        0.0
     };
-    let mut row_members = members;
-    let mut packed = choose(&row_members);
-    let pinned = row_members.iter().position(|m| m.0 == layout.master);
-    if let Some(k) = pinned
-        && packed[k] != row_members[k].1.y
+    // Where each member starts from: on the side the master steps to, out
+    // with the master.
+    let base = |j: usize, at: DVec2| {
+        let side = at.y - master_y;
+        if j == master || (step != 0.0 && side * step > 0.0) {
+            at.y + step
+        } else {
+            at.y
+        }
+    };
+    let ys: Vec<f64> = members.iter().map(|&(j, at)| base(j, at)).collect();
+    let blocked = |k: usize, y: f64| {
+        let (j, at) = members[k];
+        if j == master || y == ys[k] {
+            return false;
+        }
+        let own_side = at.y - master_y;
+        let crosses = own_side * (y - master_y) < 0.0;
+        let conflicts = obstacles
+            .iter()
+            .enumerate()
+            .any(|(i, o)| i != target_index && threat(o, DVec2::new(at.x, y)));
+        crosses || conflicts
+    };
+    let sides: Vec<f64> = match latched {
+        Some(latched) => members
+            .iter()
+            .zip(&ys)
+            .map(|(&(j, _), &y)| {
+                latched
+                    .iter()
+                    .find(|m| m.0 == j)
+                    .map_or_else(|| default_side(y, target.q.y), |m| m.1)
+            })
+            .collect(),
+        None => {
+            let mut sides: Vec<f64> = ys.iter().map(|&y| default_side(y, target.q.y)).collect();
+            for k in 0..members.len() {
+                let packed = pack_sides(&ys, &sides, lo, hi, r, p.spacing_m);
+                if blocked(k, packed[k]) {
+                    let mut other = sides.clone();
+                    other[k] = -other[k];
+                    let repacked = pack_sides(&ys, &other, lo, hi, r, p.spacing_m);
+                    if !blocked(k, repacked[k]) {
+                        sides = other;
+                    }
+                }
+            }
+            sides
+        }
+    };
+    *event = Some(RowEvent {
+        obstacle: target,
+        sides: members.iter().zip(&sides).map(|(m, &v)| (m.0, v)).collect(),
+    });
+    let mut packed = pack_sides(&ys, &sides, lo, hi, r, p.spacing_m);
+    let mut ids: Vec<usize> = members.iter().map(|m| m.0).collect();
+    if let Some(k) = ids.iter().position(|&j| j == master)
+        && packed[k] != ys[k]
     {
         // The master is in the way itself (it avoids by strategy 2): pack the
         // slaves without it.
-        row_members.remove(k);
-        packed = choose(&row_members);
+        let mut ys = ys.clone();
+        let mut sides = sides.clone();
+        ys.remove(k);
+        sides.remove(k);
+        ids.remove(k);
+        packed = pack_sides(&ys, &sides, lo, hi, r, p.spacing_m);
     }
-    let y_of = |id: usize| {
-        row_members
-            .iter()
-            .position(|m| m.0 == id)
-            .map(|k| packed[k])
-    };
+    let y_of = |id: usize| ids.iter().position(|&j| j == id).map(|k| packed[k]);
     let own_y = y_of(s.id)?;
-    let leader_y = y_of(s.leader_id).unwrap_or(leader.y);
+    // Offsets are from the leader's place on its line: a master's own step
+    // is its business (already subtracted from `leader_rel`).
+    let leader_y = if s.leader_id == master {
+        leader.y
+    } else {
+        y_of(s.leader_id).unwrap_or(leader.y)
+    };
     if own_y == slot.y && leader_y == leader.y {
         return None;
     }
     Some(frame.to_world(DVec2::new(slot.x, own_y) - DVec2::new(leader.x, leader_y)))
+}
+
+/// The side a member at lateral `y` packs to, away from an obstacle centre
+/// at lateral `o`; a centre on the member's line: the side the master steps
+/// to.
+fn default_side(y: f64, o: f64) -> f64 {
+    if y > o {
+        1.0
+    } else if y < o {
+        -1.0
+    } else {
+        away_side(o)
+    }
+}
+
+/// [`pack_row`] for the members packing left (`sides ≥ 0`) and, apart, for
+/// those packing right; the two groups end on either side of `(lo, hi)`.
+fn pack_sides(ys: &[f64], sides: &[f64], lo: f64, hi: f64, r: f64, spacing: f64) -> Vec<f64> {
+    let mut out = ys.to_vec();
+    for away in [1.0, -1.0] {
+        let idx: Vec<usize> = (0..ys.len())
+            .filter(|&i| (sides[i] >= 0.0) == (away > 0.0))
+            .collect();
+        let group: Vec<f64> = idx.iter().map(|&i| ys[i]).collect();
+        for (k, y) in pack_row(&group, lo, hi, r, spacing, away).into_iter().enumerate() {
+            out[idx[k]] = y;
+        }
+    }
+    out
 }
 
 /// The CONVENTIONS.md strategy-1 construction, exact: `u = unit(sc_other − sc)`;
@@ -1499,6 +1816,7 @@ mod tests {
                     layout: &layout,
                     leader_mode: mode,
                     corridor_half_width_m: f64::NAN,
+                    leader_shift: DVec2::ZERO,
                     obstacles,
                 },
             )
@@ -1529,6 +1847,7 @@ mod tests {
                 layout: &layout,
                 leader_mode: Mode::Formation,
                 corridor_half_width_m: 0.0,
+                leader_shift: DVec2::ZERO,
                 obstacles: &o,
             },
         );
@@ -1571,6 +1890,7 @@ mod tests {
                     layout: &layout,
                     leader_mode: Mode::Formation,
                     corridor_half_width_m: 0.0,
+                    leader_shift: DVec2::ZERO,
                     obstacles: &[ObstacleView {
                         center: o - at,
                         radius_m: 35.0,
@@ -1623,6 +1943,7 @@ mod tests {
                     layout: &layout,
                     leader_mode: Mode::Formation,
                     corridor_half_width_m: 0.0,
+                    leader_shift: DVec2::ZERO,
                     obstacles: &[ObstacleView {
                         center: o - at,
                         radius_m: R_OBS,
@@ -1691,6 +2012,7 @@ mod tests {
                     layout: &layout,
                     leader_mode: Mode::Squeeze,
                     corridor_half_width_m: half_width,
+                    leader_shift: DVec2::ZERO,
                     obstacles: &[],
                 },
             )
@@ -1736,6 +2058,7 @@ mod tests {
                     layout: &layout,
                     leader_mode: Mode::Queue,
                     corridor_half_width_m: 0.0,
+                    leader_shift: DVec2::ZERO,
                     obstacles: &[],
                 },
             )
@@ -1978,6 +2301,7 @@ mod tests {
                         layout: &layout,
                         leader_mode: modes[l],
                         corridor_half_width_m: corridors[l],
+                        leader_shift: DVec2::ZERO,
                         obstacles: &obstacles,
                     },
                 );

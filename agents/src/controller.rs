@@ -30,7 +30,7 @@ use protocol::wire::{
 };
 
 use crate::avoidance::{
-    AvoidParams, FormationLayout, ObstacleView, SlaveInputs, plan_master, plan_slave,
+    AvoidParams, FormationLayout, MasterPlanner, ObstacleView, SlaveInputs, SlavePlanner,
 };
 use crate::formation::{FormationSchedule, Trigger};
 use crate::route::{RouteStatus, RouteTracker};
@@ -138,6 +138,8 @@ pub struct Command {
     pub mode: Mode,
     pub waypoint: u32,
     pub lap: u32,
+    /// Master: waypoints reached in this lap (slot recovery).
+    pub progress: u32,
     pub phase: u32,
     pub turning: bool,
     pub done: bool,
@@ -159,6 +161,8 @@ impl Command {
                 mode: self.mode as u32,
                 done: u32::from(self.done),
                 valid: 1,
+                progress: self.progress,
+                _pad: 0,
             },
         }
     }
@@ -231,6 +235,10 @@ struct Avoid {
     shift: DVec2,
     enter_rate_mps: f64,
     transition_s: f64,
+    /// The planners' memory of the event under way (a side once chosen is
+    /// kept while its obstacle is in the way).
+    master_planner: MasterPlanner,
+    slave_planner: SlavePlanner,
 }
 
 impl Avoid {
@@ -375,6 +383,8 @@ impl Controller {
                 // first seen at camera range, slow enough to stay smooth.
                 enter_rate_mps: 0.5 * a.max_speed_mps,
                 transition_s: s.transition_s,
+                master_planner: MasterPlanner::default(),
+                slave_planner: SlavePlanner::default(),
             }
         });
         Self {
@@ -418,7 +428,13 @@ impl Controller {
             return;
         }
         match &mut self.role {
-            Role::Master { route, .. } => route.resume(slot.waypoint, slot.lap, slot.done != 0),
+            Role::Master { route, .. } => route.resume(
+                slot.waypoint,
+                slot.lap,
+                slot.progress,
+                slot.done != 0,
+                t_s,
+            ),
             Role::Slave { schedule, .. } => schedule.resume(
                 slot.phase as usize,
                 DVec2::from_array(slot.tracked_offset_m),
@@ -448,6 +464,7 @@ impl Controller {
                         mode: Mode::HoldNoLeader,
                         waypoint: st.target_index,
                         lap: st.lap,
+                        progress: route.progress(),
                         phase: 0,
                         turning: false,
                         done: st.done,
@@ -480,7 +497,14 @@ impl Controller {
                     }
                     if !done {
                         let layout = FormationLayout::new(&av.phase_positions[phase], av.course);
-                        let plan = plan_master(&av.params, av.course, to_waypoint, &layout, views);
+                        let plan = av.master_planner.plan(
+                            &av.params,
+                            p,
+                            av.course,
+                            to_waypoint,
+                            &layout,
+                            views,
+                        );
                         mode = plan.mode;
                         corridor = plan.corridor_half_width_m;
                         if let Some(v) = plan.via {
@@ -536,6 +560,7 @@ impl Controller {
                     },
                     waypoint: target_index,
                     lap,
+                    progress: route.progress(),
                     phase: phase as u32,
                     turning,
                     done,
@@ -577,7 +602,7 @@ impl Controller {
                         &av.phase_positions[schedule.active_phase()],
                         av.course,
                     );
-                    let plan = plan_slave(
+                    let plan = av.slave_planner.plan(
                         &av.params,
                         &SlaveInputs {
                             id: self.id,
@@ -588,10 +613,14 @@ impl Controller {
                             layout: &layout,
                             leader_mode: l.mode,
                             corridor_half_width_m: l.corridor_half_width_m,
+                            leader_shift: l.avoid_shift_m,
                             obstacles: views,
                         },
                     );
                     mode = plan.mode;
+                    if mode == Mode::Queue && l.mode != Mode::Queue {
+                        eprintln!("DBG t={} id={} rel={:?} shift={:?} course={:?} views={:?}", obs.t_s, self.id, rel, l.avoid_shift_m, av.course, views);
+                    }
                     corridor = if mode == Mode::Squeeze {
                         l.corridor_half_width_m
                     } else {
@@ -657,6 +686,7 @@ impl Controller {
                     mode,
                     waypoint: l.waypoint,
                     lap: 0,
+                    progress: 0,
                     phase: schedule.active_phase() as u32,
                     turning: l.turning,
                     done: l.done,

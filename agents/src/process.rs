@@ -34,6 +34,37 @@ pub struct AgentConfig {
     pub id: usize,
     /// `--chaos` specs beyond the scenario's `[[chaos]]`.
     pub chaos: Option<String>,
+    /// A misbehaviour on purpose, for the supervision tests.
+    pub fixture: Option<Fixture>,
+}
+
+/// Test fixtures: an agent that misbehaves in a way supervision must handle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fixture {
+    /// Exit with status 101 (as a panicking process does) on the first
+    /// measurement — every time, so the restart budget runs out.
+    CrashOnFirstSample,
+    /// Ignore SIGTERM: the orchestrator must fall back to SIGKILL.
+    IgnoreSigterm,
+    /// Stop answering (alive, silent) at this tick — only a process that
+    /// sees that tick, so a restarted one carries on.
+    HangAtTick(u64),
+}
+
+impl std::str::FromStr for Fixture {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "crash-on-first-sample" => Ok(Self::CrashOnFirstSample),
+            "ignore-sigterm" => Ok(Self::IgnoreSigterm),
+            other => match other.strip_prefix("hang-at-tick:").map(str::parse) {
+                Some(Ok(k)) => Ok(Self::HangAtTick(k)),
+                _ => Err(format!(
+                    "unknown fixture {other:?}: crash-on-first-sample, ignore-sigterm or hang-at-tick:K"
+                )),
+            },
+        }
+    }
 }
 
 /// A sample with the tick it belongs to.
@@ -162,6 +193,9 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let stale_ticks = (s.hold_s / s.dt_s).ceil() as u64 + 1;
     let mut last_seq = 0u64;
     let mut controller = Controller::from_scenario(s, id);
+    if cfg.fixture == Some(Fixture::IgnoreSigterm) {
+        signals::ignore_termination();
+    }
     let mut leader = EarlierBuffer::<AgentState>::default();
     let mut seen = EarlierBuffer::<Obstacles>::default();
     let mut last_tick: Option<u64> = None;
@@ -204,6 +238,13 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         }
         if let Some(m) = newest {
             let k = m.header.tick;
+            match cfg.fixture {
+                Some(Fixture::CrashOnFirstSample) => std::process::exit(101),
+                Some(Fixture::HangAtTick(h)) if h == k => loop {
+                    std::thread::sleep(Duration::from_secs(3600));
+                },
+                _ => {}
+            }
             let t_s = k as f64 * s.dt_s;
             if last_tick.is_none() {
                 // A restarted agent: the plant still holds the slot of its

@@ -50,13 +50,20 @@ impl RouteTracker {
         }
     }
 
-    /// Resume at a given waypoint index and lap (slot recovery after a restart).
-    pub fn resume(&mut self, target_index: u32, lap: u32, done: bool) {
+    /// Resume at a given waypoint index, lap and progress in the lap (slot
+    /// recovery after a restart). The lap's time then counts from `t_s`:
+    /// when it started is not part of the slot.
+    pub fn resume(&mut self, target_index: u32, lap: u32, progress: u32, done: bool, t_s: f64) {
         self.target = (target_index as usize).min(self.waypoints.len() - 1);
         self.lap = lap;
         self.done = done;
-        // Resumed mid-lap: count the lap from here.
-        self.reached_in_lap = if self.target == 0 { 0 } else { 1 };
+        self.reached_in_lap = progress as usize;
+        self.lap_started_s = (progress > 0).then_some(t_s);
+    }
+
+    /// Waypoints reached in the current lap.
+    pub fn progress(&self) -> u32 {
+        self.reached_in_lap as u32
     }
 
     /// Advance with the master's position at time `t_s`.
@@ -161,10 +168,18 @@ mod tests {
     }
 
     #[test]
-    fn resume_restores_target_and_lap() {
+    fn resume_restores_target_lap_and_progress() {
         let mut r = RouteTracker::new(square(), 0.05, 2, true);
-        r.resume(2, 1, false);
+        r.resume(2, 1, 2, false, 10.0);
         let s = r.status();
         assert_eq!((s.target_index, s.lap, s.done), (2, 1, false));
+        // The rest of the lap, then back at waypoint 0: the second lap is
+        // done (a resumed tracker must not start counting the lap afresh).
+        for (k, w) in square().iter().enumerate().skip(2) {
+            r.update(*w, 10.0 + k as f64);
+        }
+        let s = r.update(square()[0], 20.0);
+        assert!(s.done, "{s:?}");
+        assert_eq!(s.lap, 2);
     }
 }

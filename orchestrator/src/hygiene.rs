@@ -101,3 +101,40 @@ pub fn dead_runs(live_dir: &Path) -> Vec<String> {
         })
         .collect()
 }
+
+/// A run's live marker: `/tmp/formica-live/<run>` holding this process's
+/// pid, from before the run's first iceoryx2 file exists until it is gone,
+/// so no other formica process takes the run's files for a dead run's.
+#[derive(Debug)]
+pub struct LiveMarker {
+    path: PathBuf,
+}
+
+impl LiveMarker {
+    pub fn register(run_id: &str) -> Self {
+        let dir = crate::run::live_dir();
+        std::fs::create_dir_all(&dir).ok();
+        let path = dir.join(run_id);
+        std::fs::write(&path, std::process::id().to_string()).ok();
+        Self { path }
+    }
+}
+
+impl Drop for LiveMarker {
+    fn drop(&mut self) {
+        std::fs::remove_file(&self.path).ok();
+    }
+}
+
+/// Remove what dead runs left (a SIGKILLed orchestrator cannot clean up
+/// after itself); every user-facing command starts with this. Returns the
+/// number of files removed.
+pub fn clean_dead_runs() -> usize {
+    let live = crate::run::live_dir();
+    let mut total = 0;
+    for run in dead_runs(&live) {
+        total += sweep(Some(&run)).len();
+        std::fs::remove_file(live.join(&run)).ok();
+    }
+    total
+}

@@ -43,6 +43,13 @@ enum Command {
     Check(check::CheckArgs),
     /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
     Clean,
+    /// Inject a fault into a running swarm, e.g. `formica chaos r1a2b3c4d "kill agent 2"`.
+    Chaos {
+        /// The run id (`formica ps`, or the run directory's metrics.json).
+        run: String,
+        /// Faults in the `--chaos` language; without `at`, now.
+        spec: String,
+    },
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
     Sense(roles::SenseArgs),
     /// (role) The plant process: every robot's dynamics.
@@ -60,10 +67,19 @@ fn main() -> ExitCode {
     protocol::services::quiet_iceoryx2();
     protocol::signals::install();
     let cli = Cli::parse();
+    let role = matches!(
+        cli.command,
+        Command::Plant(_) | Command::Agent(_) | Command::Sense(roles::SenseArgs { command: None, .. })
+    );
+    if !role && !matches!(cli.command, Command::Clean) {
+        // What a SIGKILLed orchestrator left goes before anything else.
+        hygiene::clean_dead_runs();
+    }
     let result = match &cli.command {
         Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
+        Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Sense(cmd) => roles::sense(cmd),
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),

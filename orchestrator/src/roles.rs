@@ -42,6 +42,9 @@ pub struct AgentArgs {
     /// sensor faults on itself.
     #[arg(long)]
     pub chaos: Option<String>,
+    /// A misbehaviour on purpose (supervision tests).
+    #[arg(long, hide = true)]
+    pub fixture: Option<agents::process::Fixture>,
 }
 
 fn load(path: &std::path::Path) -> Result<Scenario> {
@@ -71,6 +74,7 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
         scenario,
         id: a.id,
         chaos: a.chaos.clone(),
+        fixture: a.fixture,
     })?;
     Ok(ExitCode::SUCCESS)
 }
@@ -140,5 +144,34 @@ pub fn clean() -> Result<ExitCode> {
         "formica clean: removed {total} files of {} dead runs",
         dead.len()
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `formica chaos RUN SPEC`: hand a fault to a running swarm's orchestrator.
+pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
+    // Check the words here; the orchestrator checks the agent ids.
+    protocol::chaos::parse(spec, protocol::wire::MAX_AGENTS)
+        .map_err(|e| exit::bad_input(e.to_string()))?;
+    let pid = std::fs::read_to_string(crate::run::live_dir().join(run))
+        .ok()
+        .and_then(|s| s.trim().parse::<i32>().ok());
+    // SAFETY: kill(pid, 0) only checks that the process exists.
+    if pid.is_none_or(|p| unsafe { libc::kill(p, 0) } != 0) {
+        return Err(exit::bad_input(format!(
+            "RUN: no running swarm {run:?} (see `formica ps`)"
+        )));
+    }
+    let rs = protocol::services::RunSpec::new(run, vec![])
+        .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
+    let node = rs.node(&format!("chaos-{}", std::process::id()))?;
+    let publisher = rs.chaos_requests(&node)?.publisher_builder().create()?;
+    let header = protocol::wire::Header::new(0, 1, protocol::wire::PUBLISHER_TOOL, protocol::clock::monotonic_ns());
+    let req = protocol::wire::ChaosRequest::new(header, spec)
+        .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;
+    publisher.send_copy(req)?;
+    // A sample lives in its publisher's memory: stay until the orchestrator
+    // (which polls every half millisecond) has surely taken it.
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    println!("sent to {run}: {spec}");
     Ok(ExitCode::SUCCESS)
 }

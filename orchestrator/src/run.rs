@@ -45,6 +45,10 @@ pub struct RunArgs {
     /// "kill agent 2 at 10s; random 0.5/s seed 7 agents".
     #[arg(long)]
     pub chaos: Option<String>,
+    /// A misbehaving agent for the supervision tests: `ID:FIXTURE` with
+    /// FIXTURE crash-on-first-sample, ignore-sigterm or hang-at-tick:K.
+    #[arg(long, hide = true)]
+    pub agent_fixture: Option<String>,
     /// How long tick 0 waits for every agent to start (s).
     #[arg(long, default_value_t = 60.0, hide = true)]
     pub startup_timeout: f64,
@@ -106,6 +110,9 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     std::fs::create_dir_all(&out)
         .with_context(|| format!("create run directory {}", out.display()))?;
+    // The run id, for `formica chaos RUN` from another terminal.
+    std::fs::write(out.join("run_id"), format!("{run_id}\n"))
+        .with_context(|| format!("write {}", out.join("run_id").display()))?;
     let scenario_copy = out.join("scenario.toml");
     std::fs::copy(&args.scenario, &scenario_copy)
         .with_context(|| format!("copy the scenario into {}", out.display()))?;
@@ -150,10 +157,9 @@ fn run_processes(
     // The orchestrator's own node: it registers the run with iceoryx2 and
     // holds descriptors without close-on-exec — the reason children mark
     // every inherited descriptor close-on-exec before they exec.
+    // The marker first: from the first file on, the run is known to be alive.
+    let live = hygiene::LiveMarker::register(run_id);
     let node = spec.node("orchestrator")?;
-    std::fs::create_dir_all(live_dir()).ok();
-    let live_file = live_dir().join(run_id);
-    std::fs::write(&live_file, std::process::id().to_string()).ok();
     let exe = spawn::self_exe()?;
     let agent_exe = args.agent_exe.clone().unwrap_or_else(|| exe.clone());
     let scenario_arg = scenario_path.display().to_string();
@@ -181,6 +187,7 @@ fn run_processes(
         ]);
         let agent_common = common("agent");
         let chaos_arg = args.chaos.clone();
+        let fixture = parse_fixture(args.agent_fixture.as_deref(), s.n_agents())?;
         let launch = Launch {
             exe: exe.clone(),
             agent_exe: agent_exe.clone(),
@@ -191,6 +198,11 @@ fn run_processes(
                 a.extend(["--id".into(), i.to_string()]);
                 if let Some(c) = &chaos_arg {
                     a.extend(["--chaos".into(), c.clone()]);
+                }
+                if let Some((id, f)) = &fixture
+                    && *id == i
+                {
+                    a.extend(["--fixture".into(), f.clone()]);
                 }
                 a
             }),
@@ -227,8 +239,23 @@ fn run_processes(
     drop(node);
     hygiene::cleanup_dead_nodes(&spec);
     hygiene::sweep(Some(run_id));
-    std::fs::remove_file(&live_file).ok();
+    drop(live);
     result
+}
+
+fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>> {
+    let Some(arg) = arg else { return Ok(None) };
+    let (id, f) = arg
+        .split_once(':')
+        .ok_or_else(|| crate::exit::bad_input("--agent-fixture: give ID:FIXTURE"))?;
+    let id: usize = id
+        .parse()
+        .ok()
+        .filter(|i| *i < n)
+        .ok_or_else(|| crate::exit::bad_input(format!("--agent-fixture: no agent {id:?}")))?;
+    f.parse::<agents::process::Fixture>()
+        .map_err(|e| crate::exit::bad_input(format!("--agent-fixture: {e}")))?;
+    Ok(Some((id, f.to_string())))
 }
 
 fn tracing_warn(msg: &str) {

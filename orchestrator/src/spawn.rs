@@ -29,7 +29,7 @@ impl std::fmt::Display for Role {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Role::Plant => write!(f, "plant"),
-            Role::Sense => write!(f, "detector"),
+            Role::Sense => write!(f, "sense"),
             Role::Agent(i) => write!(f, "agent {i}"),
         }
     }

@@ -86,6 +86,8 @@ struct Child {
     last_progress: Instant,
     /// Whether it has shown life since it (re)started.
     alive_seen: bool,
+    /// SIGKILLed by this loop and not reaped yet.
+    doomed: bool,
 }
 
 /// How a child is started.
@@ -104,7 +106,8 @@ pub struct Swarm<'a> {
     node: &'a Node<Ipc>,
     launch: Launch,
     children: Vec<Child>,
-    schedule: VecDeque<Fault>,
+    /// Faults to carry out, in time order, with where they came from.
+    schedule: VecDeque<(Fault, &'static str)>,
     status: iceoryx2::port::subscriber::Subscriber<Ipc, PlantStatus, ()>,
     world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
@@ -179,6 +182,7 @@ impl<'a> Swarm<'a> {
             stopped_until: None,
             last_progress: now,
             alive_seen: false,
+            doomed: false,
         };
         let mut children = vec![child(Role::Plant, sup.plant), child(Role::Sense, sup.sense)];
         children.extend((0..s.n_agents()).map(|i| child(Role::Agent(i), sup.agents)));
@@ -188,7 +192,12 @@ impl<'a> Swarm<'a> {
             node,
             launch,
             children,
-            schedule: plan.schedule(s.n_agents(), s.duration_s).into_iter().filter(|f| !matches!(f.kind, FaultKind::Sensor { .. })).collect(),
+            schedule: plan
+                .schedule(s.n_agents(), s.duration_s)
+                .into_iter()
+                .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
+                .map(|f| (f, "scheduled"))
+                .collect(),
             status,
             world,
             sense_done,
@@ -233,6 +242,7 @@ impl<'a> Swarm<'a> {
         c.started = Instant::now();
         c.last_progress = c.started;
         c.alive_seen = false;
+        c.doomed = false;
         c.restart_at = None;
         Ok(())
     }
@@ -345,12 +355,14 @@ impl<'a> Swarm<'a> {
             match chaos::parse(text, self.s.n_agents()) {
                 Ok(plan) => {
                     for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
-                        if !matches!(f.kind, FaultKind::Sensor { .. }) {
-                            self.schedule.push_front(f);
+                        if matches!(f.kind, FaultKind::Sensor { .. }) {
+                            eprintln!("formica: chaos request: sensor faults are set at start (--chaos)");
+                        } else {
+                            self.schedule.push_front((f, "request"));
                         }
                     }
-                    let mut v: Vec<Fault> = self.schedule.drain(..).collect();
-                    v.sort_by(|a, b| a.at_s.unwrap_or(0.0).total_cmp(&b.at_s.unwrap_or(0.0)));
+                    let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
+                    v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
                     self.schedule = v.into();
                 }
                 Err(e) => eprintln!("formica: chaos request refused: {e}"),
@@ -373,12 +385,16 @@ impl<'a> Swarm<'a> {
                 self.resumes.push((idx, at));
             }
         }
-        while self.schedule.front().is_some_and(|f| f.at_s.is_none_or(|t| t <= now_s)) {
-            let f = self.schedule.pop_front().expect("checked");
+        while self
+            .schedule
+            .front()
+            .is_some_and(|(f, _)| f.at_s.is_none_or(|t| t <= now_s))
+        {
+            let (f, origin) = self.schedule.pop_front().expect("checked");
             let Some(idx) = index_of(self.s, f.target) else {
                 continue;
             };
-            let mut rec = new_record(f.target.to_string(), f.kind.name(), "scheduled", now_s);
+            let mut rec = new_record(f.target.to_string(), f.kind.name(), origin, now_s);
             rec.at_wall = Some(now);
             let alive = self.children[idx]
                 .proc
@@ -390,7 +406,10 @@ impl<'a> Swarm<'a> {
             }
             let p = self.children[idx].proc.as_ref().expect("alive");
             match f.kind {
-                FaultKind::Kill => p.signal(libc::SIGKILL),
+                FaultKind::Kill => {
+                    p.signal(libc::SIGKILL);
+                    self.children[idx].doomed = true;
+                }
                 FaultKind::Stop { for_s } => {
                     p.signal(libc::SIGSTOP);
                     let until = now + Duration::from_secs_f64(for_s);
@@ -421,7 +440,7 @@ impl<'a> Swarm<'a> {
         for idx in 0..self.children.len() {
             let c = &self.children[idx];
             let Some(p) = &c.proc else { continue };
-            if p.exited.is_some() || c.stopped_until.is_some() {
+            if p.exited.is_some() || c.stopped_until.is_some() || c.doomed {
                 continue;
             }
             let silent = now - c.last_progress;
@@ -438,7 +457,9 @@ impl<'a> Swarm<'a> {
             };
             if hung {
                 p.signal(libc::SIGKILL);
-                let mut rec = new_record(c.role.to_string(), "hang", "noticed", now_s);
+                let name = c.role.to_string();
+                self.children[idx].doomed = true;
+                let mut rec = new_record(name, "hang", "noticed", now_s);
                 rec.at_wall = Some(now);
                 self.outcome.faults.push(rec);
             }

@@ -5,8 +5,9 @@
 //! - `kill agent 2 at 10s`, `kill sense at 20s`, `kill plant at 25s`;
 //! - `stop agent 1 at 15s for 2s` (SIGSTOP, then SIGCONT);
 //! - `random 0.5/s seed 7 agents` — kills at Poisson times; optionally
-//!   `agents 1,2,5`, `from 5s`, `until 50s`. The same seed gives the same
-//!   times and targets.
+//!   `agents 1,2,5`, `from 5s`, `until 50s`, and `count 50` for exactly 50
+//!   kills at uniform times in the window (the rate is then ignored). The
+//!   same seed gives the same times and targets.
 //!
 //! Sensor faults (the agent applies them to what it receives, in PX4's
 //! vocabulary): `noise agent 1 0.05m at 10s for 5s`, `dropout agent 1 0.3 at
@@ -98,6 +99,9 @@ pub struct Random {
     pub agents: Vec<usize>,
     pub from_s: f64,
     pub until_s: Option<f64>,
+    /// Exactly this many kills, at uniform random times in the window (a
+    /// Poisson process conditioned on its count), instead of a rate.
+    pub count: Option<usize>,
 }
 
 impl Random {
@@ -112,7 +116,22 @@ impl Random {
         let mut rng = Rng::stream(self.seed, 0xc4a0_5000);
         let mut out = Vec::new();
         let mut t = self.from_s;
-        if pool.is_empty() || self.rate_per_s <= 0.0 {
+        if pool.is_empty() || end <= self.from_s {
+            return out;
+        }
+        if let Some(count) = self.count {
+            let mut times: Vec<f64> = (0..count).map(|_| rng.uniform(self.from_s, end)).collect();
+            times.sort_by(f64::total_cmp);
+            return times
+                .into_iter()
+                .map(|at| Fault {
+                    target: Target::Agent(pool[rng.below(pool.len())]),
+                    kind: FaultKind::Kill,
+                    at_s: Some(at),
+                })
+                .collect();
+        }
+        if self.rate_per_s <= 0.0 {
             return out;
         }
         loop {
@@ -217,6 +236,7 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 agents: Vec::new(),
                 from_s: 0.0,
                 until_s: None,
+                count: None,
             };
             let mut has_targets = false;
             while i < w.len() {
@@ -246,7 +266,11 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                         let v = next(&mut i, "a time")?;
                         r.until_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
                     }
-                    other => return Err(e(format!("unexpected {other:?}: use seed N, agents [ids], from Ts, until Ts"))),
+                    "count" => {
+                        let v = next(&mut i, "a number of kills")?;
+                        r.count = Some(v.parse().map_err(|_| e(format!("count {v:?}: not a whole number")))?);
+                    }
+                    other => return Err(e(format!("unexpected {other:?}: use seed N, agents [ids], from Ts, until Ts, count N"))),
                 }
             }
             if !has_targets {
@@ -409,7 +433,15 @@ mod tests {
             agents: vec![],
             from_s: 2.0,
             until_s: None,
+            count: None,
         };
+        let exact = Random {
+            count: Some(50),
+            ..r.clone()
+        }
+        .expand(10, 60.0);
+        assert_eq!(exact.len(), 50);
+        assert!(exact.iter().all(|f| (2.0..60.0).contains(&f.at_s.unwrap())));
         let a = r.expand(10, 60.0);
         let b = r.expand(10, 60.0);
         let c = Random { seed: 8, ..r.clone() }.expand(10, 60.0);

@@ -428,7 +428,7 @@ pub mod defaults {
     pub const TRANSITION_S: f64 = 2.0;
     pub const FORMATION_TOLERANCE_M: f64 = 0.1;
     pub const SPACING_M: f64 = 0.8;
-    pub const MAX_RESTARTS: u32 = 20;
+    pub const MAX_RESTARTS: u32 = 10;
     pub const RESTART_WINDOW_S: f64 = 60.0;
     pub const BACKOFF_MS: f64 = 10.0;
     pub const BACKOFF_MAX_MS: f64 = 2000.0;

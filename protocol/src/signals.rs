@@ -70,3 +70,10 @@ pub fn die_with_parent(expected_parent: i32) -> bool {
     // SAFETY: getppid has no preconditions.
     unsafe { libc::getppid() == expected_parent }
 }
+
+/// Ignore SIGTERM from now on (a test fixture for a process that will not
+/// stop when asked; only SIGKILL ends it).
+pub fn ignore_termination() {
+    // SAFETY: setting a signal's disposition to ignore has no preconditions.
+    unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
+}

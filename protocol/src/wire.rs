@@ -44,6 +44,8 @@ const _: () = assert!(core::mem::size_of::<Header>() == 32);
 pub const PUBLISHER_PLANT: u32 = u32::MAX;
 /// Publisher id of the detector process.
 pub const PUBLISHER_SENSE: u32 = u32::MAX - 1;
+/// Publisher id of `formica chaos` and the orchestrator.
+pub const PUBLISHER_TOOL: u32 = u32::MAX - 2;
 
 impl Header {
     pub fn new(tick: u64, seq: u64, publisher: u32, publish_ns: u64) -> Self {
@@ -222,7 +224,7 @@ pub struct Measurement {
     pub slot: Slot,
 }
 const _: () =
-    assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 40);
+    assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 48);
 
 impl Measurement {
     pub fn neighbours(&self) -> &[Neighbour] {
@@ -271,8 +273,11 @@ pub struct Slot {
     pub done: u32,
     /// Nonzero when this holds a real slot (an echo of a set point).
     pub valid: u32,
+    /// Master: waypoints reached in the current lap.
+    pub progress: u32,
+    pub _pad: u32,
 }
-const _: () = assert!(core::mem::size_of::<Slot>() == 40);
+const _: () = assert!(core::mem::size_of::<Slot>() == 48);
 
 /// Velocity set point of one robot, answering one measurement, plus what the
 /// agent was trying to do (for the recording, the formation-error metric and
@@ -290,7 +295,7 @@ pub struct Setpoint {
     pub formation_offset_m: [f64; 2],
     pub slot: Slot,
 }
-const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 40);
+const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 48);
 
 impl Setpoint {
     pub fn is_finite(&self) -> bool {
