@@ -189,7 +189,9 @@ fn self_intersecting_polygon() {
 #[test]
 fn box_with_no_size() {
     check_bad(
-        &format!("{GOOD}\n[[obstacles]]\nbox = {{ center_m = [3.0, 0.0], size_m = [0.0, 0.36] }}\n"),
+        &format!(
+            "{GOOD}\n[[obstacles]]\nbox = {{ center_m = [3.0, 0.0], size_m = [0.0, 0.36] }}\n"
+        ),
         &["obstacles[0].box.size_m"],
     );
 }

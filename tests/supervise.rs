@@ -17,7 +17,11 @@ fn run_id(dir: &TempDir) -> String {
 
 fn assert_clean(dir: &TempDir) {
     let id = run_id(dir);
-    assert!(util::leftovers(&id).is_empty(), "leftovers: {:?}", util::leftovers(&id));
+    assert!(
+        util::leftovers(&id).is_empty(),
+        "leftovers: {:?}",
+        util::leftovers(&id)
+    );
     assert!(
         util::processes_with(&id).is_empty(),
         "processes left: {:?}",
@@ -48,7 +52,9 @@ fn positions(dir: &TempDir) -> Vec<(u64, Vec<[f64; 2]>)> {
             let p = (0..n)
                 .map(|r| {
                     let o = 8 + r * 120;
-                    let v = |k: usize| f64::from_le_bytes(f[o + 8 * k..o + 8 * k + 8].try_into().unwrap());
+                    let v = |k: usize| {
+                        f64::from_le_bytes(f[o + 8 * k..o + 8 * k + 8].try_into().unwrap())
+                    };
                     [v(0), v(1)]
                 })
                 .collect();
@@ -78,8 +84,13 @@ fn killed_agents_get_their_slot_back() {
     }
     assert_eq!(m["restarts"], 3);
     assert_eq!(m["unrecovered"], 0);
-    let lap = m["lap_time_s"].as_f64().expect("the lap is still completed");
-    assert!((lap - 73.77).abs() < 3.0, "lap {lap} s (73.77 s without faults)");
+    let lap = m["lap_time_s"]
+        .as_f64()
+        .expect("the lap is still completed");
+    assert!(
+        (lap - 73.77).abs() < 3.0,
+        "lap {lap} s (73.77 s without faults)"
+    );
     assert_eq!(m["agents"][0]["restarts"], 1);
 }
 
@@ -108,7 +119,11 @@ fn plant_and_detector_restarts_do_not_teleport_robots() {
     for w in frames.windows(2) {
         for (a, b) in w[0].1.iter().zip(&w[1].1) {
             let step = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-            assert!(step < 0.6 * 0.01 * 1.5, "jump of {step} m at tick {}", w[1].0);
+            assert!(
+                step < 0.6 * 0.01 * 1.5,
+                "jump of {step} m at tick {}",
+                w[1].0
+            );
         }
     }
     assert!(m["min_clearance_m"].as_f64().unwrap() > 0.0);
@@ -150,7 +165,14 @@ fn an_agent_that_crashes_every_time_exhausts_its_budget() {
     let scenario = small(&dir);
     let out = dir.join("run").display().to_string();
     let o = util::formica_run(
-        &["run", &scenario, "--out", &out, "--agent-fixture", "1:crash-on-first-sample"],
+        &[
+            "run",
+            &scenario,
+            "--out",
+            &out,
+            "--agent-fixture",
+            "1:crash-on-first-sample",
+        ],
         WATCHDOG,
     );
     assert_eq!(o.status.code(), Some(1), "{}", util::stderr(&o));
@@ -232,20 +254,39 @@ fn a_sigkilled_orchestrator_leaves_nothing_after_the_next_command() {
         .unwrap();
     // Wait until the swarm is up (its plant reports ticks into the recording).
     let t = std::time::Instant::now();
-    while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len()) < 24 + 8 * (8 + 3 * 120) {
-        assert!(t.elapsed() < Duration::from_secs(60), "the run never started");
+    while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len())
+        < 24 + 8 * (8 + 3 * 120)
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the run never started"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
-    let id = std::fs::read_to_string(out.join("run_id")).unwrap().trim().to_string();
+    let id = std::fs::read_to_string(out.join("run_id"))
+        .unwrap()
+        .trim()
+        .to_string();
     child.kill().unwrap();
     child.wait().unwrap();
     // Children die with their parent (PDEATHSIG); give the kernel a moment.
     let t = std::time::Instant::now();
     while !util::processes_with(&id).is_empty() {
-        assert!(t.elapsed() < Duration::from_secs(10), "{:?}", util::processes_with(&id));
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "{:?}",
+            util::processes_with(&id)
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
-    let o = util::formica_run(&["check", "--plant", "ugv-x", "--gain", "-0.28", "-q"], WATCHDOG);
+    let o = util::formica_run(
+        &["check", "--plant", "ugv-x", "--gain", "-0.28", "-q"],
+        WATCHDOG,
+    );
     assert!(o.status.success(), "{}", util::stderr(&o));
-    assert!(util::leftovers(&id).is_empty(), "{:?}", util::leftovers(&id));
+    assert!(
+        util::leftovers(&id).is_empty(),
+        "{:?}",
+        util::leftovers(&id)
+    );
 }

@@ -3,12 +3,15 @@
 //!
 //! Data flow, once per tick: the detector hands every robot the obstacle
 //! virtual circles it sees ([`ObstacleView`], relative to the robot, world
-//! axes). The master calls [`plan_master`] and heads for
+//! axes). The master asks its [`MasterPlanner`] and heads for
 //! [`MasterPlan::via`] instead of its waypoint while an obstacle is in the
 //! way; it broadcasts the mode (and, in `Squeeze`, the corridor). Every slave
-//! calls [`plan_slave`] with its leader's broadcast and holds
+//! asks its [`SlavePlanner`] with its leader's broadcast and holds
 //! [`SlavePlan::offset`] from its leader. The controller smooths offset
-//! changes; nothing here keeps state between ticks.
+//! changes. The planners remember only the event under way (which obstacle,
+//! which side), so that a decision once taken holds while the estimate it
+//! was taken on wobbles; [`plan_master`] and [`plan_slave`] are one tick of
+//! a fresh planner.
 //!
 //! # Frames
 //! Everything is decided in a *course frame*: x along the unit course, y to
@@ -26,13 +29,20 @@
 //! - Threat ([`threatens`]): ahead or alongside (`−(R + r) < t < lookahead`)
 //!   and laterally closer than `R + r + margin/2`, while every construction
 //!   keeps `margin`: the half margin is hysteresis, so a robot that reached its
-//!   safe point is not re-threatened by the point itself.
+//!   safe point is not re-threatened by the point itself. An event under way
+//!   lasts while its obstacle is within a full margin laterally and one robot
+//!   radius longer behind (the release window): a box seen partly, then
+//!   whole, moves its virtual circle by centimetres, and must not end and
+//!   restart the event.
 //! - Master, one obstacle (strategy 2, [`Mode::AvoidMaster`]): the paper's
 //!   point `O + (R + r + margin)·n` when the straight segment to it stays
 //!   outside the inflated circle `R + r`; otherwise the tangent point of the
 //!   circle `R + r + margin` on the same side, pushed further along the tangent
 //!   (every point of a tangent line lies outside the circle). Inside that
 //!   circle: straight away from the centre, leaning to the chosen side.
+//!   Alongside, outside it: on along the course at the clearance. The side
+//!   `n` is away from the centre when the event begins and is kept (see
+//!   [`MasterPlanner`]).
 //! - Master, two facing obstacles: `Pass`, `Squeeze` or `Queue` by the
 //!   passage width across the course ([`gap_mode`]); the via is C, the
 //!   midpoint of A and B (where the segment O1–O2 meets the circles; for equal
@@ -45,17 +55,23 @@
 //!   smallest circle enclosing both) and avoided by strategy 2. The master
 //!   keeps the pair's mode until the pair is behind the formation's tail (its
 //!   depth, or the queue's length, plus one robot radius for followers
-//!   lagging their slots).
-//! - Slaves: `Queue`, then `Squeeze` inherited from the leader; then a facing
-//!   pair the slave sees itself (which keeps a tail in single file after a
-//!   master with a short-range camera has lost sight of the gap); then
-//!   strategy 1 ([`Mode::AvoidSlave`]), the row packing of [`pack_row`];
-//!   otherwise the nominal offset.
+//!   lagging their slots). A passable pair does not take over a strategy-2
+//!   event round one of its members.
+//! - Slaves: `Queue`, then `Squeeze` inherited from the leader; then, to
+//!   stay squeezed or queued, a facing pair the slave sees itself (which
+//!   keeps a tail in single file after a master with a short-range camera
+//!   has lost sight of the gap); then strategy 1 ([`Mode::AvoidSlave`]): the
+//!   row opens up round the obstacle, each member packing away from its
+//!   centre line ([`pack_row`] per side), the other way only if that way
+//!   crosses the master's course line or runs into another obstacle; members
+//!   on the side the master steps to move out with it. Otherwise the nominal
+//!   offset. See [`SlavePlanner`].
 //!
 //! Limitations: one event at a time (the nearest obstacle or pair); the
 //! master's strategy 2 assumes it leads its row (slaves sharing the master's
 //! row treat it as immovable); rows closer than `2r` longitudinally may
-//! touch when squeezed.
+//! touch when squeezed; a slave of a slave does not see the master's step
+//! aside; a restarted agent starts without the event under way.
 
 use glam::DVec2;
 use protocol::wire::Mode;
@@ -673,18 +689,22 @@ struct Detour {
 /// The master's avoidance with memory across ticks; pure (positions and
 /// obstacles come in, nothing is read from a clock).
 ///
-/// What it remembers is the strategy-2 event: once the master steps to one
-/// side of an obstacle it keeps that side while the same obstacle (matched by
-/// position) is in the way, and keeps the event until the obstacle leaves the
-/// release window ([`in_release_window`]: a full margin laterally, one robot
-/// radius longer behind). Without it a box seen partly and then whole moves
-/// its virtual centre across the course line, and the master would swap
-/// sides, or drop the event and take it up again every other tick. While an
-/// event is under way, a passable pair (`Pass`) one of whose members is the
-/// obstacle being avoided does not take it over: a group far to the side
-/// that only pairs up with that obstacle must not change the mode. Narrower
-/// pairs (`Squeeze`, `Queue`, a grouped circle) still do: the second member
-/// is close enough to matter.
+/// What it remembers is the strategy-2 event: the obstacle (matched by
+/// position from tick to tick) and the side the master steps to. The event
+/// lasts until the obstacle leaves the release window (a full margin
+/// laterally, one robot radius longer behind than the entry window). The
+/// side is away from the centre when the event begins and is kept unless the
+/// centre shows a full margin over on the side stepped to, where the other
+/// side is cheaper by two margins (the first glimpse of a box is the sliver
+/// nearest the master, straight ahead); switching back needs the same the
+/// other way, a band of two margins. Without memory the centre of a box seen
+/// partly and then whole wanders across the course line, and the master
+/// would swap sides, or drop the event and take it up again, every other
+/// tick. While an event is under way, a passable pair (`Pass`) one of whose
+/// members is the obstacle being avoided does not take it over: a group far
+/// to the side that only pairs up with that obstacle must not change the
+/// mode. Narrower pairs (`Squeeze`, `Queue`, a grouped circle) still do: the
+/// second member is close enough to matter.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct MasterPlanner {
     detour: Option<Detour>,
@@ -800,7 +820,12 @@ impl MasterPlanner {
             }
             (_, Some((t, side))) => {
                 let side = match side {
-                    Some(y) if y != 0.0 => y.signum(),
+                    // The first glimpse of a box is the sliver nearest the
+                    // master, straight ahead: once it shows the centre a
+                    // margin over on the side stepped to, step the other way.
+                    // Switching back needs the centre a margin over on that
+                    // side: a band of two margins, no ping-pong.
+                    Some(y) if y != 0.0 && y.signum() * t.q.y <= p.margin_m => y.signum(),
                     _ => away_side(t.q.y),
                 };
                 self.detour = Some(Detour {
@@ -869,10 +894,12 @@ pub struct SlaveInputs<'a> {
 ///    slaves abreast do not cross paths;
 /// 2. leader `Squeeze` → `Squeeze`, this row squeezed into the corridor
 ///    ([`squeezed_lateral`]); a corridor this row cannot fit in is ignored;
-/// 3. a facing pair this slave sees itself, one member either side of the
+/// 3. while this slave is already squeezed or queued (its mode of the tick
+///    before): a facing pair it sees itself, one member either side of the
 ///    master's course line, that the formation can only pass squeezed or
 ///    queued → that mode (keeps the tail of a queue in single file once the
-///    master has lost sight of the gap);
+///    master has lost sight of the gap; it never starts one, or a far group
+///    and an obstacle the slave sees partly would queue it on their own);
 /// 4. an obstacle threatening a member of this slave's row (at its slot,
 ///    kept one robot radius longer behind for followers lagging their slots)
 ///    → strategy 1, [`SlavePlanner`]: every member of the row packs away
@@ -889,12 +916,13 @@ pub fn plan_slave(p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
 }
 
 /// A strategy-1 event under way: the obstacle as last seen (in the layout
-/// frame anchored at the leader's nominal place) and the side every member
-/// of the row packs to (+1 left, −1 right).
+/// frame anchored at the leader's nominal place) and, for every member of
+/// the row, the side it packs to (+1 left, −1 right) and the lateral it was
+/// packed to last.
 #[derive(Debug, Clone, PartialEq)]
 struct RowEvent {
     obstacle: Seen,
-    sides: Vec<(usize, f64)>,
+    sides: Vec<(usize, f64, f64)>,
 }
 
 /// A slave's avoidance with memory across ticks; pure.
@@ -909,10 +937,14 @@ struct RowEvent {
 ///   into another obstacle.
 /// - The sides are decided once, when the event begins, and kept while the
 ///   same obstacle (matched by position) threatens the row within the
-///   release window ([`in_release_window`]). Slaves decide on their own, from
-///   what each sees: a rule that depends only on which side of the obstacle
-///   each member is keeps them in agreement, where comparing the cost of two
-///   packings flips with a few centimetres of estimate.
+///   release window (see the module docs). While the event lasts a member
+///   only ever moves further away from the obstacle, so that an estimate
+///   growing and shrinking as more of a box comes into view cannot move a
+///   slave to and fro, or in and out of `AvoidSlave`, at the obstacle's
+///   edge. Slaves decide on their own, from what each sees: a rule that
+///   depends only on which side of the obstacle each member is keeps them
+///   in agreement, where comparing the cost of two packings flips with a few
+///   centimetres of estimate.
 /// - Master stepping aside (strategy 2, `leader_shift`): slaves hold their
 ///   lateral positions, but in a threatened row the members on the side the
 ///   master steps to move out with it, keeping their nominal lateral
@@ -921,6 +953,8 @@ struct RowEvent {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SlavePlanner {
     row: Option<RowEvent>,
+    /// Squeezed or queued the tick before.
+    in_pair: bool,
 }
 
 impl SlavePlanner {
@@ -934,6 +968,12 @@ impl SlavePlanner {
 
     /// One tick, as [`plan_slave`].
     pub fn plan(&mut self, p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
+        let plan = self.decide(p, s);
+        self.in_pair = matches!(plan.mode, Mode::Queue | Mode::Squeeze);
+        plan
+    }
+
+    fn decide(&mut self, p: &AvoidParams, s: &SlaveInputs) -> SlavePlan {
         let p = p.sanitized();
         let formation = SlavePlan {
             mode: Mode::Formation,
@@ -966,7 +1006,7 @@ impl SlavePlanner {
             }
             _ => {}
         }
-        if let Some(pair) = own_pair(&p, s, course) {
+        if let Some(pair) = own_pair(&p, s, course).filter(|_| self.in_pair) {
             match pair.mode {
                 Mode::Queue => {
                     self.row = None;
@@ -1251,16 +1291,16 @@ fn strategy1(p: &AvoidParams, s: &SlaveInputs, event: &mut Option<RowEvent>) -> 
             .any(|(i, o)| i != target_index && threat(o, DVec2::new(at.x, y)));
         crosses || conflicts
     };
-    let sides: Vec<f64> = match latched {
-        Some(latched) => members
+    let previous = |j: usize| {
+        latched
+            .as_ref()
+            .and_then(|l| l.iter().find(|m| m.0 == j).copied())
+    };
+    let sides: Vec<f64> = match &latched {
+        Some(_) => members
             .iter()
             .zip(&ys)
-            .map(|(&(j, _), &y)| {
-                latched
-                    .iter()
-                    .find(|m| m.0 == j)
-                    .map_or_else(|| default_side(y, target.q.y), |m| m.1)
-            })
+            .map(|(&(j, _), &y)| previous(j).map_or_else(|| default_side(y, target.q.y), |m| m.1))
             .collect(),
         None => {
             let mut sides: Vec<f64> = ys.iter().map(|&y| default_side(y, target.q.y)).collect();
@@ -1278,24 +1318,34 @@ fn strategy1(p: &AvoidParams, s: &SlaveInputs, event: &mut Option<RowEvent>) -> 
             sides
         }
     };
-    *event = Some(RowEvent {
-        obstacle: target,
-        sides: members.iter().zip(&sides).map(|(m, &v)| (m.0, v)).collect(),
-    });
     let mut packed = pack_sides(&ys, &sides, lo, hi, r, p.spacing_m);
     let mut ids: Vec<usize> = members.iter().map(|m| m.0).collect();
+    let mut kept_sides = sides.clone();
     if let Some(k) = ids.iter().position(|&j| j == master)
         && packed[k] != ys[k]
     {
         // The master is in the way itself (it avoids by strategy 2): pack the
         // slaves without it.
         let mut ys = ys.clone();
-        let mut sides = sides.clone();
         ys.remove(k);
-        sides.remove(k);
+        kept_sides.remove(k);
         ids.remove(k);
-        packed = pack_sides(&ys, &sides, lo, hi, r, p.spacing_m);
+        packed = pack_sides(&ys, &kept_sides, lo, hi, r, p.spacing_m);
     }
+    // Only ever further away while the event lasts.
+    for (k, &j) in ids.iter().enumerate() {
+        if let Some((_, side, last)) = previous(j) {
+            packed[k] = side * (side * packed[k]).max(side * last);
+        }
+    }
+    *event = Some(RowEvent {
+        obstacle: target,
+        sides: ids
+            .iter()
+            .zip(kept_sides.iter().zip(&packed))
+            .map(|(&j, (&side, &y))| (j, side, y))
+            .collect(),
+    });
     let y_of = |id: usize| ids.iter().position(|&j| j == id).map(|k| packed[k]);
     let own_y = y_of(s.id)?;
     // Offsets are from the leader's place on its line: a master's own step
@@ -1333,7 +1383,10 @@ fn pack_sides(ys: &[f64], sides: &[f64], lo: f64, hi: f64, r: f64, spacing: f64)
             .filter(|&i| (sides[i] >= 0.0) == (away > 0.0))
             .collect();
         let group: Vec<f64> = idx.iter().map(|&i| ys[i]).collect();
-        for (k, y) in pack_row(&group, lo, hi, r, spacing, away).into_iter().enumerate() {
+        for (k, y) in pack_row(&group, lo, hi, r, spacing, away)
+            .into_iter()
+            .enumerate()
+        {
             out[idx[k]] = y;
         }
     }
@@ -1913,14 +1966,50 @@ mod tests {
         );
     }
 
+    /// Agent `id` at its nominal place `at` behind a master at the origin of
+    /// its course line (stepped aside by `shift`), seeing `obstacles` given
+    /// in that frame.
+    fn slave_at<'a>(
+        id: usize,
+        at: DVec2,
+        layout: &'a FormationLayout,
+        shift: DVec2,
+        obstacles: &'a [ObstacleView],
+    ) -> SlaveInputs<'a> {
+        SlaveInputs {
+            id,
+            leader_id: 0,
+            leader_rel: -at,
+            course: layout.course(),
+            nominal_offset: at,
+            layout,
+            leader_mode: Mode::Formation,
+            corridor_half_width_m: 0.0,
+            leader_shift: shift,
+            obstacles,
+        }
+    }
+
+    /// Obstacles given in the master's frame, as seen from `at`.
+    fn seen_from(at: DVec2, obstacles: &[(DVec2, f64)]) -> Vec<ObstacleView> {
+        obstacles
+            .iter()
+            .map(|&(c, radius_m)| ObstacleView {
+                center: c - at,
+                radius_m,
+            })
+            .collect()
+    }
+
     #[test]
-    fn row_mates_agree_on_a_packing() {
+    fn a_row_splits_at_the_obstacle_centre_line() {
         // A row of three behind the master, an obstacle just left of the
-        // middle one. The left one is not threatened (0.7 ≥ R + r + m/2) but
-        // its circle meets the blocked interval (0.7 < R + r + m), so moving
-        // right would shift the whole row (3.9 m in all): the middle one goes
-        // left of the obstacle and pushes the left one out (1.5 m); the right
-        // one stays. Each computes this on its own.
+        // middle one: every member packs away from the obstacle's centre
+        // line, so the middle one goes right and pushes the right one out;
+        // the left one, whose circle meets the blocked interval (0.8 − r <
+        // 0.1 + R + m), steps left. Nobody crosses the obstacle. (Packing
+        // the whole row to its cheaper side sent the middle one across it.)
+        // Each computes this on its own.
         let p = params();
         let nominal = vec![
             DVec2::ZERO,
@@ -1930,44 +2019,351 @@ mod tests {
         ];
         let layout = FormationLayout::new(&nominal, DVec2::X);
         let o = DVec2::new(1.0, 0.1);
-        let mut placed = Vec::new();
-        for (id, &at) in nominal.iter().enumerate().skip(1) {
-            let plan = plan_slave(
-                &p,
-                &SlaveInputs {
-                    id,
-                    leader_id: 0,
-                    leader_rel: -at,
-                    course: DVec2::X,
-                    nominal_offset: at,
-                    layout: &layout,
-                    leader_mode: Mode::Formation,
-                    corridor_half_width_m: 0.0,
-                    leader_shift: DVec2::ZERO,
-                    obstacles: &[ObstacleView {
-                        center: o - at,
-                        radius_m: R_OBS,
-                    }],
-                },
-            );
-            let expected = if id == 3 {
-                Mode::Formation
-            } else {
-                Mode::AvoidSlave
-            };
-            assert_eq!(plan.mode, expected, "id {id}");
-            placed.push(plan.offset);
-        }
         let k = R_OBS + p.margin_m + p.robot_radius_m;
-        assert!(close(placed[0], DVec2::new(-0.8, o.y + k + p.spacing_m)));
-        assert!(close(placed[1], DVec2::new(-0.8, o.y + k)));
-        assert!(close(placed[2], nominal[3]));
-        for (i, a) in placed.iter().enumerate() {
-            assert!((a.y - o.y).abs() >= k - p.margin_m / 2.0 - 1e-9);
-            for b in &placed[i + 1..] {
-                assert!((a.y - b.y).abs() >= p.spacing_m - 1e-9);
-            }
+        let expected = [o.y + k, o.y - k, o.y - k - p.spacing_m];
+        for (id, &at) in nominal.iter().enumerate().skip(1) {
+            let seen = seen_from(at, &[(o, R_OBS)]);
+            let plan = plan_slave(&p, &slave_at(id, at, &layout, DVec2::ZERO, &seen));
+            assert_eq!(plan.mode, Mode::AvoidSlave, "id {id}");
+            assert!(
+                close(plan.offset, DVec2::new(-0.8, expected[id - 1])),
+                "id {id}: {}",
+                plan.offset
+            );
+            assert!(
+                (plan.offset.y - o.y) * (at.y - o.y) > 0.0,
+                "id {id} crossed"
+            );
         }
+        // The paper's triangle with the obstacle between the slaves, a little
+        // right of the master's course: the slaves open up around it.
+        let nominal = triangle();
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let o = DVec2::new(0.7, -0.05);
+        for (id, side) in [(1, 1.0), (2, -1.0)] {
+            let at = nominal[id];
+            let seen = seen_from(at, &[(o, R_OBS)]);
+            let plan = plan_slave(&p, &slave_at(id, at, &layout, DVec2::ZERO, &seen));
+            assert_eq!(plan.mode, Mode::AvoidSlave);
+            assert!(close(plan.offset, DVec2::new(-0.8, o.y + side * k)), "{id}");
+        }
+    }
+
+    #[test]
+    fn a_member_packs_the_other_way_only_if_its_way_is_blocked() {
+        let p = params();
+        let k = R_OBS + p.margin_m + p.robot_radius_m;
+        // Between the master's course line and the obstacle: away from the
+        // obstacle is across the master's path, so it goes round outside.
+        let nominal = vec![DVec2::ZERO, DVec2::new(-0.8, 0.3), DVec2::new(-0.8, -1.0)];
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let o = DVec2::new(1.0, 0.5);
+        let at = nominal[1];
+        let seen = seen_from(at, &[(o, R_OBS)]);
+        let mut planner = SlavePlanner::default();
+        let plan = planner.plan(&p, &slave_at(1, at, &layout, DVec2::ZERO, &seen));
+        assert_eq!(plan.mode, Mode::AvoidSlave);
+        assert!(
+            close(plan.offset, DVec2::new(-0.8, o.y + k)),
+            "{}",
+            plan.offset
+        );
+        assert_eq!(planner.side_of(1), Some(1.0));
+        // Right of the obstacle, the way out right runs into a second one:
+        // left of the first instead.
+        let nominal = vec![DVec2::ZERO, DVec2::new(-0.8, 1.5), DVec2::new(-0.8, -1.2)];
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let at = nominal[2];
+        let first = DVec2::new(1.0, -1.0);
+        let second = DVec2::new(1.0, -2.3);
+        let seen = seen_from(at, &[(first, R_OBS), (second, R_OBS)]);
+        let plan = plan_slave(&p, &slave_at(2, at, &layout, DVec2::ZERO, &seen));
+        assert_eq!(plan.mode, Mode::AvoidSlave);
+        assert!(
+            close(plan.offset, DVec2::new(-0.8, first.y + k)),
+            "{}",
+            plan.offset
+        );
+        // Without the second one: right, away from the first.
+        let seen = seen_from(at, &[(first, R_OBS)]);
+        let plan = plan_slave(&p, &slave_at(2, at, &layout, DVec2::ZERO, &seen));
+        assert!(
+            close(plan.offset, DVec2::new(-0.8, first.y - k)),
+            "{}",
+            plan.offset
+        );
+    }
+
+    #[test]
+    fn a_slave_keeps_its_side_and_never_moves_back_during_an_event() {
+        let p = params();
+        let k = R_OBS + p.margin_m + p.robot_radius_m;
+        let nominal = vec![DVec2::ZERO, DVec2::new(-0.8, 1.2), DVec2::new(-0.8, -0.6)];
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let at = nominal[1];
+        let mut planner = SlavePlanner::default();
+        let plan_with = |planner: &mut SlavePlanner, o: DVec2, radius: f64| {
+            let seen = seen_from(at, &[(o, radius)]);
+            planner.plan(&p, &slave_at(1, at, &layout, DVec2::ZERO, &seen))
+        };
+        // Seen first just right of the slave's line: it packs left.
+        let first = plan_with(&mut planner, DVec2::new(1.0, 1.15), R_OBS);
+        assert_eq!(first.mode, Mode::AvoidSlave);
+        assert!(close(first.offset, DVec2::new(-0.8, 1.15 + k)));
+        // Seen whole, its centre is just left of the line: without memory
+        // the slave would cross it to the right; it keeps left.
+        let o = DVec2::new(0.99, 1.25);
+        let fresh = plan_slave(
+            &p,
+            &slave_at(1, at, &layout, DVec2::ZERO, &seen_from(at, &[(o, R_OBS)])),
+        );
+        assert!(fresh.offset.y < o.y);
+        let kept = plan_with(&mut planner, o, R_OBS);
+        assert!(
+            close(kept.offset, DVec2::new(-0.8, o.y + k)),
+            "{}",
+            kept.offset
+        );
+        // A smaller estimate does not bring it back toward the obstacle.
+        let smaller = plan_with(&mut planner, DVec2::new(0.98, 1.22), 0.25);
+        assert_eq!(smaller.offset, kept.offset);
+        // Behind the row: the event is over.
+        let mut o = DVec2::new(0.98, 1.22);
+        while o.x > -2.0 {
+            o.x -= 0.1;
+            let plan = plan_with(&mut planner, o, R_OBS);
+            assert!(
+                plan.mode == Mode::Formation || plan.offset == kept.offset,
+                "{o}"
+            );
+        }
+        let over = plan_with(&mut planner, o, R_OBS);
+        assert_eq!(over.mode, Mode::Formation);
+        assert_eq!(planner.side_of(1), None);
+    }
+
+    #[test]
+    fn a_slave_event_is_kept_within_the_release_window() {
+        let p = params();
+        let nominal = triangle();
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let at = nominal[1];
+        let entry = R_OBS + p.robot_radius_m + p.margin_m / 2.0;
+        let mut planner = SlavePlanner::default();
+        let plan_with = |planner: &mut SlavePlanner, lateral: f64| {
+            let seen = seen_from(at, &[(DVec2::new(1.0, at.y + lateral), R_OBS)]);
+            planner.plan(&p, &slave_at(1, at, &layout, DVec2::ZERO, &seen))
+        };
+        let in_band = entry + p.margin_m / 4.0;
+        assert_eq!(
+            plan_with(&mut SlavePlanner::default(), in_band).mode,
+            Mode::Formation
+        );
+        assert_eq!(plan_with(&mut planner, entry - 0.01).mode, Mode::AvoidSlave);
+        assert_eq!(plan_with(&mut planner, in_band).mode, Mode::AvoidSlave);
+        assert_eq!(
+            plan_with(&mut planner, entry + p.margin_m).mode,
+            Mode::Formation
+        );
+    }
+
+    #[test]
+    fn a_slave_on_the_side_the_master_steps_to_keeps_its_distance() {
+        let p = params();
+        let nominal = triangle();
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        // Right of the course, in the way of the right slave: the master has
+        // stepped 0.4 m left of its line.
+        let o = DVec2::new(0.7, -0.3);
+        let shift = DVec2::new(0.0, 0.4);
+        let at = nominal[1];
+        let seen = seen_from(at, &[(o, R_OBS)]);
+        let plan = plan_slave(&p, &slave_at(1, at, &layout, shift, &seen));
+        assert_eq!(plan.mode, Mode::AvoidSlave);
+        // Out with the master: the nominal lateral distance to it is kept.
+        assert!(close(plan.offset, at + shift), "{}", plan.offset);
+        // The master not stepping aside, the left slave is not in the way.
+        let plan = plan_slave(&p, &slave_at(1, at, &layout, DVec2::ZERO, &seen));
+        assert_eq!(plan.mode, Mode::Formation);
+        // The right slave holds its line and packs right, away from both.
+        let at = nominal[2];
+        let seen = seen_from(at, &[(o, R_OBS)]);
+        let plan = plan_slave(&p, &slave_at(2, at, &layout, shift, &seen));
+        let k = R_OBS + p.margin_m + p.robot_radius_m;
+        assert!(
+            close(plan.offset, DVec2::new(-0.8, o.y - k)),
+            "{}",
+            plan.offset
+        );
+    }
+
+    #[test]
+    fn a_slave_continues_a_queue_but_never_starts_one() {
+        let p = params();
+        let nominal = triangle();
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let at = nominal[1];
+        let y = 0.85 / 2.0 + R_OBS;
+        let seen = seen_from(
+            at,
+            &[(DVec2::new(1.0, y), R_OBS), (DVec2::new(1.0, -y), R_OBS)],
+        );
+        let mut planner = SlavePlanner::default();
+        let mut inputs = slave_at(1, at, &layout, DVec2::ZERO, &seen);
+        assert_ne!(planner.plan(&p, &inputs).mode, Mode::Queue);
+        inputs.leader_mode = Mode::Queue;
+        assert_eq!(planner.plan(&p, &inputs).mode, Mode::Queue);
+        // The master has lost sight of the gap: the slave sees it and keeps
+        // to the file.
+        inputs.leader_mode = Mode::Formation;
+        assert_eq!(planner.plan(&p, &inputs).mode, Mode::Queue);
+        // Two obstacles on the same side of the master's course are no gap
+        // of the formation's, even if they straddle this slave's line.
+        let nominal = vec![DVec2::ZERO, DVec2::new(-0.8, 1.2), DVec2::new(-0.8, -0.6)];
+        let layout = FormationLayout::new(&nominal, DVec2::X);
+        let at = nominal[1];
+        let seen = seen_from(
+            at,
+            &[(DVec2::new(1.5, 0.4), 0.2), (DVec2::new(1.5, 2.2), 0.2)],
+        );
+        let mut inputs = slave_at(1, at, &layout, DVec2::ZERO, &seen);
+        let mut planner = SlavePlanner::default();
+        inputs.leader_mode = Mode::Queue;
+        assert_eq!(planner.plan(&p, &inputs).mode, Mode::Queue);
+        inputs.leader_mode = Mode::Formation;
+        assert_ne!(planner.plan(&p, &inputs).mode, Mode::Queue);
+    }
+
+    #[test]
+    fn the_master_keeps_its_side_while_the_estimate_crosses_the_course() {
+        let p = params();
+        let layout = FormationLayout::new(&triangle(), DVec2::X);
+        let goal = DVec2::new(6.0, 0.0);
+        let mut master = MasterPlanner::default();
+        let plan_at = |master: &mut MasterPlanner, o: DVec2| {
+            master.plan(
+                &p,
+                DVec2::ZERO,
+                DVec2::X,
+                goal,
+                &layout,
+                &[obstacle(o.x, o.y, R_OBS)],
+            )
+        };
+        let left = plan_at(&mut master, DVec2::new(2.0, -0.01));
+        assert_eq!(left.mode, Mode::AvoidMaster);
+        assert!(left.via.unwrap().y > 0.0);
+        assert_eq!(master.side(), Some(DVec2::Y));
+        // Just left of the course now: alone, that means right.
+        let o = DVec2::new(1.99, 0.03);
+        assert!(
+            plan_master(&p, DVec2::X, goal, &layout, &[obstacle(o.x, o.y, R_OBS)])
+                .via
+                .unwrap()
+                .y
+                < 0.0
+        );
+        let kept = plan_at(&mut master, o);
+        assert!(kept.via.unwrap().y > 0.0, "{:?}", kept.via);
+        // A margin over to the left: the right is cheaper by two margins.
+        let moved = plan_at(&mut master, DVec2::new(1.98, p.margin_m + 0.01));
+        assert!(moved.via.unwrap().y < 0.0);
+        assert_eq!(master.side(), Some(DVec2::NEG_Y));
+        // And back needs a margin the other way.
+        assert!(plan_at(&mut master, DVec2::new(1.97, -0.04)).via.unwrap().y < 0.0);
+        // The same side in world axes while the course turns.
+        let turned = DVec2::from_angle(0.2);
+        let plan = master.plan(
+            &p,
+            DVec2::ZERO,
+            turned,
+            turned * 6.0,
+            &FormationLayout::new(&triangle(), turned),
+            &[ObstacleView {
+                center: turned * 1.9,
+                radius_m: R_OBS,
+            }],
+        );
+        assert!(Frame::new(turned).unwrap().to_local(plan.via.unwrap()).y < 0.0);
+    }
+
+    #[test]
+    fn the_master_keeps_an_event_until_the_obstacle_is_clear() {
+        let p = params();
+        let layout = FormationLayout::new(&triangle(), DVec2::X);
+        let goal = DVec2::new(6.0, 0.0);
+        let rho = R_OBS + p.robot_radius_m + p.margin_m;
+        let entry = rho - p.margin_m / 2.0;
+        let mut master = MasterPlanner::default();
+        let mut plan_at = |o: DVec2| {
+            master.plan(
+                &p,
+                DVec2::ZERO,
+                DVec2::X,
+                goal,
+                &layout,
+                &[obstacle(o.x, o.y, R_OBS)],
+            )
+        };
+        assert_eq!(plan_at(DVec2::new(1.5, -0.3)).mode, Mode::AvoidMaster);
+        // Stepped left: the obstacle is outside the entry band but inside the
+        // release band.
+        let o = DVec2::new(1.0, -(entry + p.margin_m / 4.0));
+        let fresh = plan_master(&p, DVec2::X, goal, &layout, &[obstacle(o.x, o.y, R_OBS)]);
+        assert_eq!(fresh.mode, Mode::Formation);
+        let kept = plan_at(o);
+        assert_eq!(kept.mode, Mode::AvoidMaster);
+        // Alongside, outside the margin circle: on along the course, not
+        // back to the paper's point beside (or behind) the master.
+        for x in [0.5, 0.0, -0.2] {
+            assert_eq!(plan_at(DVec2::new(x, -0.7)).mode, Mode::AvoidMaster);
+        }
+        let o = DVec2::new(-0.2, -0.7);
+        assert!(o.length() > rho);
+        let along = plan_at(o);
+        let via = along.via.unwrap();
+        assert!(via.x > 0.5, "{via}");
+        assert!(segment_distance(DVec2::ZERO, via, o) >= R_OBS + p.robot_radius_m);
+        // Kept one robot radius further behind than the entry window.
+        let rear = R_OBS + p.robot_radius_m;
+        assert_eq!(plan_at(DVec2::new(-0.6, -0.7)).mode, Mode::AvoidMaster);
+        assert_eq!(
+            plan_at(DVec2::new(-rear - 0.01, -0.7)).mode,
+            Mode::AvoidMaster
+        );
+        assert_eq!(
+            plan_at(DVec2::new(-rear - p.robot_radius_m - 0.01, -0.7)).mode,
+            Mode::Formation
+        );
+        assert_eq!(master.side(), None);
+    }
+
+    #[test]
+    fn a_passable_pair_does_not_take_over_a_detour() {
+        // An obstacle just left of the course and, far to the right, a second
+        // one abreast of it: a passable gap, which alone reads as `Pass` (its
+        // near member shadows the formation). Once the master is stepping
+        // round the near one, the far one changes nothing.
+        let p = params();
+        let layout = FormationLayout::new(&triangle(), DVec2::X);
+        let goal = DVec2::new(6.0, 0.0);
+        let near = obstacle(1.5, 0.2, R_OBS);
+        let far = obstacle(1.5, -2.6, R_OBS);
+        let both = [near, far];
+        assert_eq!(
+            plan_master(&p, DVec2::X, goal, &layout, &both).mode,
+            Mode::Pass
+        );
+        let mut master = MasterPlanner::default();
+        let alone = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &[near]);
+        assert_eq!(alone.mode, Mode::AvoidMaster);
+        let plan = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &both);
+        assert_eq!(plan, alone);
+        // A narrow pair still does: its second member matters.
+        let close_by = obstacle(1.5, -1.4, R_OBS);
+        let plan = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &[near, close_by]);
+        assert_eq!(plan.mode, Mode::Queue);
+        assert_eq!(master.side(), None);
     }
 
     #[test]
@@ -2242,6 +2638,13 @@ mod tests {
         let mut vel = vec![DVec2::ZERO; n];
         let mut modes = vec![Mode::Formation; n];
         let mut corridors = vec![0.0; n];
+        let mut master = MasterPlanner::default();
+        let mut slaves = vec![SlavePlanner::default(); n];
+        // Strategy 2 as the controller does it: from the first step aside,
+        // the master broadcasts how far it is off the course line it left
+        // and that line's course; its followers subtract the step.
+        let mut anchor: Option<(DVec2, DVec2)> = None;
+        let mut shift = DVec2::ZERO;
         let mut outcome = Outcome {
             master_modes: Vec::new(),
             slave_modes: Vec::new(),
@@ -2278,30 +2681,38 @@ mod tests {
             let mut target = vec![DVec2::ZERO; n];
             let mut next_modes = modes.clone();
             let mut next_corridors = corridors.clone();
-            let plan = plan_master(&p, course, to_goal, &layout, &sensed(pos[0]));
+            let plan = master.plan(&p, pos[0], course, to_goal, &layout, &sensed(pos[0]));
             target[0] = plan.via.unwrap_or(to_goal);
             next_modes[0] = plan.mode;
             next_corridors[0] = plan.corridor_half_width_m;
+            if plan.mode == Mode::AvoidMaster && anchor.is_none() {
+                anchor = Some((pos[0], course));
+            }
+            let line_course = anchor.map_or(course, |a| a.1);
+            let line_layout = FormationLayout::new(&case.nominal, line_course);
             for i in 1..n {
                 let l = case.leaders[i];
-                let leader_course = if vel[l].length() > 1e-3 {
+                let leader_course = if l == 0 {
+                    line_course
+                } else if vel[l].length() > 1e-3 {
                     vel[l].normalize()
                 } else {
                     course
                 };
+                let leader_shift = if l == 0 { shift } else { DVec2::ZERO };
                 let obstacles = sensed(pos[i]);
-                let sp = plan_slave(
+                let sp = slaves[i].plan(
                     &p,
                     &SlaveInputs {
                         id: i,
                         leader_id: l,
-                        leader_rel: pos[l] - pos[i],
+                        leader_rel: pos[l] - leader_shift - pos[i],
                         course: leader_course,
                         nominal_offset: case.nominal[i] - case.nominal[l],
-                        layout: &layout,
+                        layout: if l == 0 { &line_layout } else { &layout },
                         leader_mode: modes[l],
                         corridor_half_width_m: corridors[l],
-                        leader_shift: DVec2::ZERO,
+                        leader_shift,
                         obstacles: &obstacles,
                     },
                 );
@@ -2311,7 +2722,7 @@ mod tests {
                 } else {
                     0.0
                 };
-                target[i] = pos[l] + sp.offset - pos[i];
+                target[i] = pos[l] - leader_shift + sp.offset - pos[i];
             }
             modes = next_modes;
             corridors = next_corridors;
@@ -2319,6 +2730,10 @@ mod tests {
                 let max = if i == 0 { v_master } else { v_slave };
                 vel[i] = saturate(target[i] * gain, max);
                 pos[i] += vel[i] * dt;
+            }
+            if let Some((a, c)) = anchor {
+                let d = pos[0] - a;
+                shift = d - c * d.dot(c);
             }
             let r = p.robot_radius_m;
             for i in 0..n {
@@ -2388,6 +2803,44 @@ mod tests {
         let outcome = simulate(&line);
         assert_safe("line", &outcome);
         assert!(outcome.master_modes.contains(&Mode::AvoidMaster));
+    }
+
+    /// How many times the mode changes in `modes`.
+    fn changes(modes: impl IntoIterator<Item = Mode>) -> usize {
+        let mut count = 0;
+        let mut last = Mode::Formation;
+        for m in modes {
+            if m != last {
+                count += 1;
+                last = m;
+            }
+        }
+        count
+    }
+
+    #[test]
+    fn closed_loop_obstacle_between_the_slaves_near_the_master_course() {
+        // The paper's Test 3: one obstacle somewhere near the master's
+        // course, between the slaves. The master steps aside (strategy 2),
+        // the slaves open up around the obstacle (strategy 1), each agent
+        // takes the event up once and drops it once.
+        for lateral in [-0.25, -0.1, -0.02, 0.0, 0.03, 0.12, 0.25] {
+            let outcome = simulate(&triangle_case(vec![(DVec2::new(3.5, lateral), R_OBS)]));
+            assert_safe(&format!("lateral {lateral}"), &outcome);
+            assert!(
+                outcome.master_modes.contains(&Mode::AvoidMaster),
+                "{lateral}"
+            );
+            assert!(outcome.slave_modes.contains(&Mode::AvoidSlave), "{lateral}");
+            assert!(
+                changes(outcome.master_modes.iter().copied()) <= 2,
+                "{lateral}"
+            );
+            for slave in 0..2 {
+                let own = outcome.slave_modes.iter().skip(slave).step_by(2).copied();
+                assert!(changes(own) <= 2, "{lateral}: slave {}", slave + 1);
+            }
+        }
     }
 
     #[test]

@@ -428,13 +428,9 @@ impl Controller {
             return;
         }
         match &mut self.role {
-            Role::Master { route, .. } => route.resume(
-                slot.waypoint,
-                slot.lap,
-                slot.progress,
-                slot.done != 0,
-                t_s,
-            ),
+            Role::Master { route, .. } => {
+                route.resume(slot.waypoint, slot.lap, slot.progress, slot.done != 0, t_s)
+            }
             Role::Slave { schedule, .. } => schedule.resume(
                 slot.phase as usize,
                 DVec2::from_array(slot.tracked_offset_m),
@@ -618,9 +614,6 @@ impl Controller {
                         },
                     );
                     mode = plan.mode;
-                    if mode == Mode::Queue && l.mode != Mode::Queue {
-                        eprintln!("DBG t={} id={} rel={:?} shift={:?} course={:?} views={:?}", obs.t_s, self.id, rel, l.avoid_shift_m, av.course, views);
-                    }
                     corridor = if mode == Mode::Squeeze {
                         l.corridor_half_width_m
                     } else {
@@ -647,7 +640,8 @@ impl Controller {
                         av.tracked = Some(next);
                         tracked = next;
                         // Feed the tracked offset's own motion forward.
-                        let ahead = approach(next, plan.offset, av.rate_mps * horizon_s.max_element());
+                        let ahead =
+                            approach(next, plan.offset, av.rate_mps * horizon_s.max_element());
                         f_ahead = f + (ahead - next);
                     }
                 }
@@ -667,11 +661,7 @@ impl Controller {
                         } else {
                             0.0
                         };
-                        (
-                            *k_c * e,
-                            yaw_rate,
-                            if l.done { Mode::Done } else { mode },
-                        )
+                        (*k_c * e, yaw_rate, if l.done { Mode::Done } else { mode })
                     }
                     None => (DVec2::ZERO, 0.0, Mode::HoldNoLeader),
                 };

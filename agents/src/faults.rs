@@ -89,7 +89,12 @@ impl SensorFaults {
             match fault {
                 SensorFault::Delay { delay_s } => {
                     // The newest reading at least `delay_s` old.
-                    if let Some(r) = self.history.iter().rev().find(|r| r.t_s <= t - delay_s + 1e-9) {
+                    if let Some(r) = self
+                        .history
+                        .iter()
+                        .rev()
+                        .find(|r| r.t_s <= t - delay_s + 1e-9)
+                    {
                         out = Reading { t_s: t, ..*r };
                     } else if let Some(first) = self.history.front() {
                         out = Reading { t_s: t, ..*first };
@@ -189,7 +194,11 @@ mod tests {
         let a = run(&mut SensorFaults::new(&faults, 3, 1), 100);
         let b = run(&mut SensorFaults::new(&faults, 3, 1), 100);
         assert_eq!(a, b);
-        let held = a.iter().enumerate().filter(|(k, x)| **x != *k as f64).count();
+        let held = a
+            .iter()
+            .enumerate()
+            .filter(|(k, x)| **x != *k as f64)
+            .count();
         assert!((20..80).contains(&held), "{held} of 100 held");
         // A held reading is always an earlier one.
         assert!(a.iter().enumerate().all(|(k, x)| *x <= k as f64));

@@ -18,6 +18,7 @@ use anyhow::{Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::clock::monotonic_ns;
+use protocol::latency::{LatencyBook, Link};
 use protocol::scenario::Scenario;
 use protocol::services::{self, Ipc, RunSpec};
 use protocol::signals;
@@ -36,6 +37,8 @@ pub struct AgentConfig {
     pub chaos: Option<String>,
     /// A misbehaviour on purpose, for the supervision tests.
     pub fixture: Option<Fixture>,
+    /// The run directory: the latency histograms go to its `latency/`.
+    pub out_dir: Option<std::path::PathBuf>,
 }
 
 /// Test fixtures: an agent that misbehaves in a way supervision must handle.
@@ -200,6 +203,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let mut seen = EarlierBuffer::<Obstacles>::default();
     let mut last_tick: Option<u64> = None;
     let mut seq = 0u64;
+    let mut book = LatencyBook::new();
 
     while !signals::terminated() {
         // Newest measurement only: an older one is already answered too late.
@@ -209,6 +213,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             .with_context(|| ctx("receive measurement"))?
         {
             let m = *sample.payload();
+            book.record(Link::Measurement, m.header.publish_ns, monotonic_ns());
             // A sequence number going back is a restarted plant: its ticks
             // resume where the dead one's were, maybe at one we answered.
             let new_plant = m.header.seq < last_seq;
@@ -223,6 +228,11 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         if let Some(ls) = &leader_sub {
             while let Some(sample) = ls.receive().with_context(|| ctx("receive leader state"))? {
                 if sample.payload().is_finite() {
+                    book.record(
+                        Link::Leader,
+                        sample.payload().header.publish_ns,
+                        monotonic_ns(),
+                    );
                     leader.push(*sample.payload());
                 }
             }
@@ -232,6 +242,11 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 // The detector never publishes an invalid circle; a sample
                 // that has one anyway is dropped whole.
                 if sample.payload().is_valid() {
+                    book.record(
+                        Link::Obstacles,
+                        sample.payload().header.publish_ns,
+                        monotonic_ns(),
+                    );
                     seen.push(*sample.payload());
                 }
             }
@@ -277,7 +292,8 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                     m.header.publish_ns,
                 ))
                 .with_context(|| ctx("publish setpoint"))?;
-            let _ = wake_plant.notify();
+            let _ = wake_plant
+                .notify_with_custom_event_id(EventId::new(services::WAKE_AGENT_BASE + id));
             last_tick = Some(k);
         }
         // Wait for the next wake-up; the timeout only bounds how long a
@@ -288,6 +304,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         );
         // Consume the notifications, or the WaitSet would wake at once again.
         let _ = wake_me.try_wait(|_| {});
+    }
+    if let Some(dir) = &cfg.out_dir {
+        book.write(&dir.join("latency"), &format!("agent-{id}"))
+            .with_context(|| ctx("write latency histograms"))?;
     }
     Ok(())
 }

@@ -69,7 +69,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let role = matches!(
         cli.command,
-        Command::Plant(_) | Command::Agent(_) | Command::Sense(roles::SenseArgs { command: None, .. })
+        Command::Plant(_)
+            | Command::Agent(_)
+            | Command::Sense(roles::SenseArgs { command: None, .. })
     );
     if !role && !matches!(cli.command, Command::Clean) {
         // What a SIGKILLed orchestrator left goes before anything else.

@@ -68,6 +68,12 @@ pub struct Metrics {
     pub unrecovered: u32,
     /// Files of this run left in /dev/shm and iceoryx2's directory after it.
     pub shm_leftovers: usize,
+    /// Per link (`measurement`, `obstacles`, `leader`, `setpoint`) and the
+    /// plant's `loop`: hop latency percentiles in µs, over every process
+    /// that exited cleanly (a killed process takes its histograms along).
+    pub latency_us: std::collections::BTreeMap<&'static str, protocol::latency::LinkSummary>,
+    /// CPU time by process kind (s), and per agent as % of the run's wall time.
+    pub cpu: CpuStats,
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
@@ -81,6 +87,53 @@ pub struct ModeChange {
     pub tick: u64,
     pub t_s: f64,
     pub mode: &'static str,
+}
+
+/// CPU time of the run's processes.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct CpuStats {
+    pub plant_s: f64,
+    pub sense_s: f64,
+    pub agents_s: f64,
+    pub per_agent_pct: f64,
+}
+
+/// Merge the latency files the run's processes left in `DIR/latency/`.
+pub fn latency_from_dir(
+    dir: &std::path::Path,
+    agents: usize,
+    wall_s: f64,
+) -> (
+    std::collections::BTreeMap<&'static str, protocol::latency::LinkSummary>,
+    CpuStats,
+) {
+    use protocol::latency::{LatencyBook, LatencyFile};
+    let mut book = LatencyBook::new();
+    let mut cpu = CpuStats::default();
+    let entries = std::fs::read_dir(dir.join("latency"))
+        .into_iter()
+        .flatten()
+        .flatten();
+    for e in entries {
+        let Ok(text) = std::fs::read_to_string(e.path()) else {
+            continue;
+        };
+        let Ok(f) = serde_json::from_str::<LatencyFile>(&text) else {
+            continue;
+        };
+        book.merge(&LatencyBook::from_file(&f));
+        if f.process == "plant" {
+            cpu.plant_s += f.cpu_s;
+        } else if f.process == "sense" {
+            cpu.sense_s += f.cpu_s;
+        } else {
+            cpu.agents_s += f.cpu_s;
+        }
+    }
+    if agents > 0 && wall_s > 0.0 {
+        cpu.per_agent_pct = 100.0 * cpu.agents_s / agents as f64 / wall_s;
+    }
+    (book.summary().into_iter().collect(), cpu)
 }
 
 /// A stretch of ticks in which at least one agent was in an avoidance mode.
@@ -337,6 +390,8 @@ pub fn compute(
         restarts: c.restarts,
         unrecovered,
         shm_leftovers: 0,
+        latency_us: Default::default(),
+        cpu: CpuStats::default(),
         deadline_misses: c.deadline_misses,
         stale_setpoints: c.stale_setpoints,
         rejected_samples: c.rejected_samples,

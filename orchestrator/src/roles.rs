@@ -45,6 +45,9 @@ pub struct AgentArgs {
     /// A misbehaviour on purpose (supervision tests).
     #[arg(long, hide = true)]
     pub fixture: Option<agents::process::Fixture>,
+    /// The run directory (latency histograms are written there).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 fn load(path: &std::path::Path) -> Result<Scenario> {
@@ -75,6 +78,7 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
         id: a.id,
         chaos: a.chaos.clone(),
         fixture: a.fixture,
+        out_dir: a.out.clone(),
     })?;
     Ok(ExitCode::SUCCESS)
 }
@@ -165,7 +169,12 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
     let publisher = rs.chaos_requests(&node)?.publisher_builder().create()?;
-    let header = protocol::wire::Header::new(0, 1, protocol::wire::PUBLISHER_TOOL, protocol::clock::monotonic_ns());
+    let header = protocol::wire::Header::new(
+        0,
+        1,
+        protocol::wire::PUBLISHER_TOOL,
+        protocol::clock::monotonic_ns(),
+    );
     let req = protocol::wire::ChaosRequest::new(header, spec)
         .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;
     publisher.send_copy(req)?;

@@ -45,6 +45,14 @@ pub struct RunArgs {
     /// "kill agent 2 at 10s; random 0.5/s seed 7 agents".
     #[arg(long)]
     pub chaos: Option<String>,
+    /// Where processes run: same-core (one CPU, cheapest wake-ups), spread
+    /// (agents over every CPU) or auto (same core up to 8 agents).
+    #[arg(long, value_enum, default_value_t = spawn::Placement::Auto)]
+    pub placement: spawn::Placement,
+    /// Run the plant and detector at this SCHED_FIFO priority (1–99) where
+    /// permitted.
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub rt_priority: Option<i32>,
     /// A misbehaving agent for the supervision tests: `ID:FIXTURE` with
     /// FIXTURE crash-on-first-sample, ignore-sigterm or hang-at-tick:K.
     #[arg(long, hide = true)]
@@ -100,7 +108,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     }
     if args.in_process && !plan.faults.is_empty() || args.in_process && !plan.random.is_empty() {
         return Err(crate::exit::bad_input(
-            "--in-process: faults need processes to kill; drop --in-process or the chaos".to_string(),
+            "--in-process: faults need processes to kill; drop --in-process or the chaos"
+                .to_string(),
         ));
     }
     let run_id = new_run_id();
@@ -110,6 +119,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     std::fs::create_dir_all(&out)
         .with_context(|| format!("create run directory {}", out.display()))?;
+    // A reused directory must not mix an earlier run's histograms in.
+    let _ = std::fs::remove_dir_all(out.join("latency"));
     // The run id, for `formica chaos RUN` from another terminal.
     std::fs::write(out.join("run_id"), format!("{run_id}\n"))
         .with_context(|| format!("write {}", out.join("run_id").display()))?;
@@ -130,6 +141,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
+    (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
     if !quiet {
@@ -185,7 +197,8 @@ fn run_processes(
             "--startup-timeout".into(),
             format!("{}", args.startup_timeout),
         ]);
-        let agent_common = common("agent");
+        let mut agent_common = common("agent");
+        agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();
         let fixture = parse_fixture(args.agent_fixture.as_deref(), s.n_agents())?;
         let launch = Launch {
@@ -193,6 +206,8 @@ fn run_processes(
             agent_exe: agent_exe.clone(),
             plant_args,
             sense_args: (!s.obstacles.is_empty()).then(|| common("sense")),
+            placement: args.placement,
+            rt_priority: args.rt_priority,
             agent_args: Box::new(move |i| {
                 let mut a = agent_common.clone();
                 a.extend(["--id".into(), i.to_string()]);
@@ -210,7 +225,9 @@ fn run_processes(
         let mut swarm = Swarm::new(s, &spec, &node, launch, plan)?;
         let started = swarm.start_all();
         let outcome = started.and_then(|()| swarm.run());
-        let killed = swarm.stop(Duration::from_secs(2));
+        // Hundreds of processes leaving at once take a while to unregister.
+        let grace = Duration::from_secs(2) + Duration::from_millis(10) * s.n_agents() as u32;
+        let killed = swarm.stop(grace);
         if !killed.is_empty() {
             tracing_warn(&format!(
                 "stopped with SIGKILL after the grace period: {killed:?}"
@@ -273,7 +290,22 @@ fn print_summary(m: &Metrics, out: &Path) {
         m.clock,
         if m.in_process { ", in-process" } else { "" }
     );
-    for a in &m.agents {
+    // A swarm's agents summarised beyond the first few.
+    const LISTED: usize = 8;
+    if m.agents.len() > LISTED {
+        let worst = m
+            .agents
+            .iter()
+            .filter_map(|a| a.formation_error_m.as_ref().map(|e| (a.id, e.max)))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((id, e)) = worst {
+            println!(
+                "  {} agents; worst formation error max {e:.4} m (agent {id}); first {LISTED}:",
+                m.agents.len()
+            );
+        }
+    }
+    for a in m.agents.iter().take(LISTED) {
         if let Some(e) = &a.formation_error_m {
             println!(
                 "  agent {} ({}, {}): formation error max {:.4} m, rms {:.4} m",
@@ -315,6 +347,18 @@ fn print_summary(m: &Metrics, out: &Path) {
             f(rm),
             f(rx),
             m.shm_leftovers
+        );
+    }
+    if let Some(l) = m.latency_us.get("loop") {
+        let hop = m.latency_us.get("measurement");
+        println!(
+            "  latency: loop p50 {:.1} µs p99 {:.1} µs max {:.0} µs; measurement hop p50 {:.1} µs p99 {:.1} µs; CPU {:.1} % per agent",
+            l.p50,
+            l.p99,
+            l.max,
+            hop.map_or(f64::NAN, |h| h.p50),
+            hop.map_or(f64::NAN, |h| h.p99),
+            m.cpu.per_agent_pct
         );
     }
     if let Some(c) = m.min_clearance_m {

@@ -96,8 +96,51 @@ fn signal_name(s: i32) -> &'static str {
     }
 }
 
+/// Where children run and at what priority.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Placement {
+    /// Every process on CPU 0: a wake-up stays on one core (~8 µs here,
+    /// against ~80 µs across cores), but one core does all the work.
+    SameCore,
+    /// The plant and detector on CPU 0, agents round-robin over the others
+    /// and CPU 0: all cores work, every wake-up crosses cores.
+    Spread,
+    /// Same core up to 8 agents, else the kernel's own placement.
+    #[default]
+    Auto,
+}
+
+/// How one child is started: CPU and real-time priority.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Placing {
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority (1–99), if any.
+    pub rt_priority: Option<i32>,
+}
+
+impl Placement {
+    /// Where child `index` (plant 0, sense 1, agents from 2) of a run with
+    /// `agents` agents goes.
+    pub fn cpu_of(self, role: Role, agents: usize) -> Option<usize> {
+        let cpus = online_cpus();
+        match self {
+            Placement::SameCore => Some(0),
+            Placement::Auto if agents <= 8 => Some(0),
+            Placement::Auto => None,
+            Placement::Spread => match role {
+                Role::Plant | Role::Sense => Some(0),
+                Role::Agent(i) => Some((i + 1) % cpus.max(1)),
+            },
+        }
+    }
+}
+
+fn online_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// Start `exe args...` as a child of this process.
-pub fn spawn(role: Role, exe: &Path, args: &[String]) -> Result<Proc> {
+pub fn spawn(role: Role, exe: &Path, args: &[String], placing: Placing) -> Result<Proc> {
     let parent = std::process::id() as i32;
     let mut cmd = Command::new(exe);
     cmd.args(args)
@@ -121,6 +164,21 @@ pub fn spawn(role: Role, exe: &Path, args: &[String]) -> Result<Proc> {
                 libc::_exit(1);
             }
             libc::setpgid(0, 0);
+            if let Some(cpu) = placing.cpu {
+                // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET and
+                // sched_setaffinity only touch it and this process.
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+            }
+            if let Some(prio) = placing.rt_priority {
+                // Where not permitted this fails and the child runs as usual;
+                // `formica bench` reports what it got.
+                let param = libc::sched_param {
+                    sched_priority: prio,
+                };
+                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+            }
             Ok(())
         });
     }

@@ -97,6 +97,10 @@ pub struct Launch {
     pub plant_args: Vec<String>,
     pub sense_args: Option<Vec<String>>,
     pub agent_args: Box<dyn Fn(usize) -> Vec<String>>,
+    pub placement: spawn::Placement,
+    /// SCHED_FIFO priority for the plant and detector (agents stay normal:
+    /// hundreds of real-time processes on two cores would starve the rest).
+    pub rt_priority: Option<i32>,
 }
 
 /// The supervised swarm.
@@ -236,7 +240,14 @@ impl<'a> Swarm<'a> {
     fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
         let (exe, args) = self.args_of(idx, resume);
         let role = self.children[idx].role;
-        let p = spawn::spawn(role, &exe, &args)?;
+        let placing = spawn::Placing {
+            cpu: self.launch.placement.cpu_of(role, self.s.n_agents()),
+            rt_priority: match role {
+                Role::Plant | Role::Sense => self.launch.rt_priority,
+                Role::Agent(_) => None,
+            },
+        };
+        let p = spawn::spawn(role, &exe, &args, placing)?;
         let c = &mut self.children[idx];
         c.proc = Some(p);
         c.started = Instant::now();
@@ -312,7 +323,12 @@ impl<'a> Swarm<'a> {
                 }
             }
             // Plant faults rejoin when a new plant reports a tick.
-            for f in self.outcome.faults.iter_mut().filter(|f| f.open && f.target == "plant") {
+            for f in self
+                .outcome
+                .faults
+                .iter_mut()
+                .filter(|f| f.open && f.target == "plant")
+            {
                 if f.restarted_s.is_some() && self.children[0].alive_seen {
                     f.rejoined_s = Some(st.header.tick as f64 * self.s.dt_s);
                     f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
@@ -335,7 +351,12 @@ impl<'a> Swarm<'a> {
                 let c = &mut self.children[1];
                 c.last_progress = now;
                 c.alive_seen = true;
-                for f in self.outcome.faults.iter_mut().filter(|f| f.open && f.target == "sense") {
+                for f in self
+                    .outcome
+                    .faults
+                    .iter_mut()
+                    .filter(|f| f.open && f.target == "sense")
+                {
                     if f.restarted_s.is_some() {
                         f.rejoined_s = Some(sample.payload().header.tick as f64 * self.s.dt_s);
                         f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
@@ -356,7 +377,9 @@ impl<'a> Swarm<'a> {
                 Ok(plan) => {
                     for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
                         if matches!(f.kind, FaultKind::Sensor { .. }) {
-                            eprintln!("formica: chaos request: sensor faults are set at start (--chaos)");
+                            eprintln!(
+                                "formica: chaos request: sensor faults are set at start (--chaos)"
+                            );
                         } else {
                             self.schedule.push_front((f, "request"));
                         }
@@ -446,14 +469,23 @@ impl<'a> Swarm<'a> {
             let silent = now - c.last_progress;
             let hung = match c.role {
                 // Only blame an agent while the plant is ticking.
-                Role::Agent(_) => plant_progressing && silent > if c.alive_seen { hang } else { grace },
+                Role::Agent(_) => {
+                    plant_progressing && silent > if c.alive_seen { hang } else { grace }
+                }
                 // In lockstep the plant waits for the detector: it is hung
                 // when the plant is ahead of it and it stays silent.
                 Role::Sense => {
                     self.sense_tick.is_some_and(|t| t < self.tick)
                         && silent > if c.alive_seen { hang } else { grace }
                 }
-                Role::Plant => silent > if c.alive_seen { plant_limit } else { grace + plant_limit },
+                Role::Plant => {
+                    silent
+                        > if c.alive_seen {
+                            plant_limit
+                        } else {
+                            grace + plant_limit
+                        }
+                }
             };
             if hung {
                 p.signal(libc::SIGKILL);
@@ -566,7 +598,9 @@ impl<'a> Swarm<'a> {
                     // The new plant resumes from the dead one's last state.
                     let mut sample = self.resume.loan().context("orchestrator: loan resume")?;
                     *sample.payload_mut() = *self.last_world;
-                    sample.send().context("orchestrator: publish resume state")?;
+                    sample
+                        .send()
+                        .context("orchestrator: publish resume state")?;
                 }
                 self.start(idx, plant)?;
                 self.outcome.restarts += 1;
@@ -599,7 +633,11 @@ impl<'a> Swarm<'a> {
                 }
             }
         }
-        let mut procs: Vec<Proc> = self.children.iter_mut().filter_map(|c| c.proc.take()).collect();
+        let mut procs: Vec<Proc> = self
+            .children
+            .iter_mut()
+            .filter_map(|c| c.proc.take())
+            .collect();
         spawn::stop_all(&mut procs, grace)
     }
 

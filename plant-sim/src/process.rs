@@ -23,8 +23,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
 use protocol::clock::{monotonic_ns, sleep_until_ns};
+use protocol::latency::{LatencyBook, Link};
 use protocol::scenario::{Clock, Scenario};
-use protocol::services::{Event, Ipc, RunSpec, WAKE_HELLO, WAKE_MEASUREMENT};
+use protocol::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use protocol::signals;
 use protocol::wire::{
     Header, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone, Setpoint,
@@ -78,6 +79,8 @@ struct Ports {
     sense: Option<SensePorts>,
     wake_me: Listener<Ipc>,
     status: Publisher<Ipc, PlantStatus, ()>,
+    /// Agents whose set point service to drain on the next pass.
+    ready: Vec<bool>,
 }
 
 struct SensePorts {
@@ -122,6 +125,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut applied = vec![Applied::default(); n];
     let mut commands = vec![[0.0; 3]; n];
     let mut seq = 0u64;
+    let mut book = LatencyBook::new();
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
@@ -167,6 +171,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             wait_until,
             cfg.clock,
             &mut stats,
+            &mut book,
         );
         if !answered && cfg.clock == Clock::Lockstep {
             stats.deadline_misses += 1;
@@ -217,6 +222,8 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         publish_status(&ports, &stats, &latest, k, &mut seq)?;
     }
     recorder.finish().context("plant: flush trajectory")?;
+    book.write(&cfg.out_dir.join("latency"), "plant")
+        .context("plant: write latency histograms")?;
     stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
     std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
@@ -288,6 +295,7 @@ fn open_ports(
         .create()
         .context("plant: plant/status publisher")?;
     Ok(Ports {
+        ready: vec![true; n],
         status,
         world,
         measurements,
@@ -393,7 +401,10 @@ fn resume(
             return Ok(w.header.tick);
         }
         if monotonic_ns() >= until || signals::terminated() {
-            anyhow::bail!("plant: no resume state within {:.1} s", timeout.as_secs_f64());
+            anyhow::bail!(
+                "plant: no resume state within {:.1} s",
+                timeout.as_secs_f64()
+            );
         }
         // The orchestrator refreshes its connections every few ms.
         std::thread::sleep(Duration::from_millis(1));
@@ -463,15 +474,24 @@ fn collect(
     until_ns: u64,
     clock: Clock,
     stats: &mut PlantStats,
+    book: &mut LatencyBook,
 ) -> bool {
     let mut answered = latest
         .iter()
         .filter(|l| l.tick == k && l.setpoint.is_some())
         .count();
+    // The first pass looks at everyone; later ones only at who woke us.
+    ports.ready.iter_mut().for_each(|r| *r = true);
     loop {
         for (i, sub) in ports.setpoints.iter().enumerate() {
+            if !std::mem::take(&mut ports.ready[i]) {
+                continue;
+            }
             while let Ok(Some(sample)) = sub.receive() {
                 let sp = *sample.payload();
+                let now = monotonic_ns();
+                book.record(Link::Setpoint, sp.header.publish_ns, now);
+                book.record(Link::Loop, sp.answers_ns, now);
                 if !sp.is_finite() {
                     stats.rejected_samples += 1;
                     continue;
@@ -509,8 +529,18 @@ fn collect(
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
         let mut hello = false;
+        let ready = &mut ports.ready;
         let _ = ports.wake_me.timed_wait(
-            |e| hello |= e.id.as_value() == WAKE_HELLO,
+            |e| {
+                let id = e.id.as_value();
+                hello |= id == WAKE_HELLO;
+                if let Some(r) = id
+                    .checked_sub(WAKE_AGENT_BASE)
+                    .and_then(|i| ready.get_mut(i))
+                {
+                    *r = true;
+                }
+            },
             Duration::from_nanos(until_ns - now),
         );
         if hello {

@@ -80,12 +80,22 @@ impl Recorder {
     /// that tick and later (recorded by the dead plant before it died, or
     /// torn by the crash) are cut, so the recording stays one frame per tick.
     pub fn append(path: &Path, agents: usize, dt_s: f64, first_tick: u64) -> io::Result<Self> {
-        let bad = |m: String| io::Error::new(io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+        let bad = |m: String| {
+            io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: {m}", path.display()),
+            )
+        };
         let mut head = [0u8; 24];
-        let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(path)?;
         f.read_exact(&mut head)?;
         if &head[..4] != MAGIC || u32_at(&head, 4) != VERSION {
-            return Err(bad("not a formica trajectory recording of this version".into()));
+            return Err(bad(
+                "not a formica trajectory recording of this version".into()
+            ));
         }
         if u32_at(&head, 8) as usize != agents || f64_at(&head, 16) != dt_s {
             return Err(bad("recorded for another scenario".into()));

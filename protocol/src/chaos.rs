@@ -229,7 +229,11 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 .strip_suffix("/s")
                 .and_then(|r| r.parse::<f64>().ok())
                 .filter(|r| r.is_finite() && *r > 0.0)
-                .ok_or_else(|| e(format!("rate {rate_word:?}: write a positive rate like 0.5/s")))?;
+                .ok_or_else(|| {
+                    e(format!(
+                        "rate {rate_word:?}: write a positive rate like 0.5/s"
+                    ))
+                })?;
             let mut r = Random {
                 rate_per_s,
                 seed: 0,
@@ -243,16 +247,24 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 match next(&mut i, "a word")? {
                     "seed" => {
                         let v = next(&mut i, "a seed")?;
-                        r.seed = v.parse().map_err(|_| e(format!("seed {v:?}: not an integer")))?;
+                        r.seed = v
+                            .parse()
+                            .map_err(|_| e(format!("seed {v:?}: not an integer")))?;
                     }
                     "agents" => {
                         has_targets = true;
-                        if let Some(list) = w.get(i).filter(|v| v.chars().next().is_some_and(|c| c.is_ascii_digit())) {
+                        if let Some(list) = w
+                            .get(i)
+                            .filter(|v| v.chars().next().is_some_and(|c| c.is_ascii_digit()))
+                        {
                             i += 1;
                             for id in list.split(',') {
-                                let a: usize = id.parse().map_err(|_| e(format!("agent id {id:?}")))?;
+                                let a: usize =
+                                    id.parse().map_err(|_| e(format!("agent id {id:?}")))?;
                                 if a >= n_agents {
-                                    return Err(e(format!("agent {a} does not exist (ids 0..{n_agents})")));
+                                    return Err(e(format!(
+                                        "agent {a} does not exist (ids 0..{n_agents})"
+                                    )));
                                 }
                                 r.agents.push(a);
                             }
@@ -268,9 +280,16 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                     }
                     "count" => {
                         let v = next(&mut i, "a number of kills")?;
-                        r.count = Some(v.parse().map_err(|_| e(format!("count {v:?}: not a whole number")))?);
+                        r.count = Some(
+                            v.parse()
+                                .map_err(|_| e(format!("count {v:?}: not a whole number")))?,
+                        );
                     }
-                    other => return Err(e(format!("unexpected {other:?}: use seed N, agents [ids], from Ts, until Ts, count N"))),
+                    other => {
+                        return Err(e(format!(
+                            "unexpected {other:?}: use seed N, agents [ids], from Ts, until Ts, count N"
+                        )));
+                    }
                 }
             }
             if !has_targets {
@@ -332,7 +351,11 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 }
                 "for" => {
                     let v = next(&mut i, "a duration")?;
-                    for_s = Some(seconds(v).filter(|d| *d > 0.0).ok_or_else(|| e(format!("duration {v:?}")))?);
+                    for_s = Some(
+                        seconds(v)
+                            .filter(|d| *d > 0.0)
+                            .ok_or_else(|| e(format!("duration {v:?}")))?,
+                    );
                 }
                 other => return Err(e(format!("unexpected {other:?}: use at Ts, for Ts"))),
             }
@@ -349,7 +372,9 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             },
             (_, Some(fault)) => {
                 if !matches!(target, Target::Agent(_)) {
-                    return Err(e("sensor faults hit an agent's measurements: use agent N".into()));
+                    return Err(e(
+                        "sensor faults hit an agent's measurements: use agent N".into()
+                    ));
                 }
                 FaultKind::Sensor {
                     fault,
@@ -444,7 +469,11 @@ mod tests {
         assert!(exact.iter().all(|f| (2.0..60.0).contains(&f.at_s.unwrap())));
         let a = r.expand(10, 60.0);
         let b = r.expand(10, 60.0);
-        let c = Random { seed: 8, ..r.clone() }.expand(10, 60.0);
+        let c = Random {
+            seed: 8,
+            ..r.clone()
+        }
+        .expand(10, 60.0);
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert!(a.iter().all(|f| (2.0..60.0).contains(&f.at_s.unwrap())));

@@ -13,6 +13,7 @@
 //! Every process crate depends on this one; it depends on nothing of ours.
 pub mod chaos;
 pub mod clock;
+pub mod latency;
 pub mod obstacles;
 pub mod rng;
 pub mod scenario;

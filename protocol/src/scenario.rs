@@ -1213,7 +1213,9 @@ fn resolve_supervision(
             Some(other) => {
                 return Err(err(
                     f("restart"),
-                    format!("unknown policy {other:?}: use \"never\", \"on-failure\" or \"always\""),
+                    format!(
+                        "unknown policy {other:?}: use \"never\", \"on-failure\" or \"always\""
+                    ),
                 ));
             }
         };
@@ -1222,14 +1224,29 @@ fn resolve_supervision(
             Some(x) if x.is_finite() && (x > 0.0 || (!positive && x == 0.0)) => Ok(x),
             Some(x) => Err(err(
                 f(k),
-                format!("must be {}, got {x}", if positive { "positive" } else { "≥ 0" }),
+                format!(
+                    "must be {}, got {x}",
+                    if positive { "positive" } else { "≥ 0" }
+                ),
             )),
         };
         Ok(Policy {
             restart,
-            max_restarts: p.and_then(|p| p.max_restarts).unwrap_or(defaults::MAX_RESTARTS),
-            window_s: num(p.and_then(|p| p.window_s), "window_s", defaults::RESTART_WINDOW_S, true)?,
-            backoff_ms: num(p.and_then(|p| p.backoff_ms), "backoff_ms", defaults::BACKOFF_MS, false)?,
+            max_restarts: p
+                .and_then(|p| p.max_restarts)
+                .unwrap_or(defaults::MAX_RESTARTS),
+            window_s: num(
+                p.and_then(|p| p.window_s),
+                "window_s",
+                defaults::RESTART_WINDOW_S,
+                true,
+            )?,
+            backoff_ms: num(
+                p.and_then(|p| p.backoff_ms),
+                "backoff_ms",
+                defaults::BACKOFF_MS,
+                false,
+            )?,
             backoff_max_ms: num(
                 p.and_then(|p| p.backoff_max_ms),
                 "backoff_max_ms",
@@ -1257,7 +1274,11 @@ fn resolve_supervision(
     Ok(Supervision {
         agents: policy(r.and_then(|r| r.agents.as_ref()), "agents", Restart::Always)?,
         sense: policy(r.and_then(|r| r.sense.as_ref()), "sense", Restart::Always)?,
-        plant: policy(r.and_then(|r| r.plant.as_ref()), "plant", Restart::OnFailure)?,
+        plant: policy(
+            r.and_then(|r| r.plant.as_ref()),
+            "plant",
+            Restart::OnFailure,
+        )?,
         hang_timeout_ms: hang,
     })
 }

@@ -37,6 +37,10 @@ pub const WAKE_STOP: usize = 3;
 pub const WAKE_HELLO: usize = 4;
 /// On the plant's wake-up event: the detector answered a tick.
 pub const WAKE_SENSE_DONE: usize = 5;
+/// On the plant's wake-up event: agent `i` published a set point, id
+/// `WAKE_AGENT_BASE + i` — so the plant drains only the agents that
+/// answered, not all N on every wake-up (which is O(N²) a tick).
+pub const WAKE_AGENT_BASE: usize = 16;
 
 /// Headroom for restarts: a dead port's slot is only freed once its node is
 /// cleaned up, so a restarted process briefly needs a second one.
@@ -148,6 +152,7 @@ impl RunSpec {
         suffix: &str,
         notifiers: usize,
         listeners: usize,
+        max_event_id: usize,
     ) -> Result<Event, ServiceError> {
         let name = self.service_name(suffix);
         let service_name = ServiceName::new(&name).map_err(|e| open_err(&name, e))?;
@@ -156,7 +161,7 @@ impl RunSpec {
             .max_notifiers(notifiers + RESTART_SLACK)
             .max_listeners(listeners + RESTART_SLACK)
             .max_nodes(notifiers + listeners + 2 * RESTART_SLACK + 1)
-            .event_id_max_value(16)
+            .event_id_max_value(max_event_id)
             .open_or_create()
             .map_err(|e| open_err(&name, e))
     }
@@ -281,10 +286,7 @@ impl RunSpec {
     }
 
     /// `formica chaos` → orchestrator: faults injected by hand.
-    pub fn chaos_requests(
-        &self,
-        node: &Node<Ipc>,
-    ) -> Result<PubSub<ChaosRequest>, ServiceError> {
+    pub fn chaos_requests(&self, node: &Node<Ipc>) -> Result<PubSub<ChaosRequest>, ServiceError> {
         self.pubsub(
             node,
             "chaos",
@@ -314,17 +316,23 @@ impl RunSpec {
     /// Wakes agent `i`: plant (measurement ready), detector (obstacles ready),
     /// orchestrator (stop).
     pub fn agent_wake(&self, node: &Node<Ipc>, agent: usize) -> Result<Event, ServiceError> {
-        self.event(node, &format!("agent/{agent}/wake"), 3, 1)
+        self.event(node, &format!("agent/{agent}/wake"), 3, 1, 16)
     }
 
     /// Wakes the plant: an agent published a set point.
     pub fn plant_wake(&self, node: &Node<Ipc>) -> Result<Event, ServiceError> {
-        self.event(node, "plant/wake", self.agents + 2, 1)
+        self.event(
+            node,
+            "plant/wake",
+            self.agents + 2,
+            1,
+            WAKE_AGENT_BASE + self.agents,
+        )
     }
 
     /// Wakes the detector: the plant published a world state.
     pub fn sense_wake(&self, node: &Node<Ipc>) -> Result<Event, ServiceError> {
-        self.event(node, "sense/wake", 2, 1)
+        self.event(node, "sense/wake", 2, 1, 16)
     }
 }
 

@@ -1,0 +1,244 @@
+//! Latency profiling inside every run: HDR histograms per link kind, kept by
+//! each receiving process, written to the run directory when it exits and
+//! merged by the orchestrator into `metrics.json`'s `latency_us`.
+//!
+//! A hop is measured from the sample header's `publish_ns` (CLOCK_MONOTONIC
+//! of the same host) to the moment the receiver takes it — so it includes
+//! the wake-up, which is what a control loop pays. The plant also records
+//! the whole loop: a measurement published → the set point answering it
+//! received. Recording does not allocate and makes no syscall (the clock is
+//! the vDSO); histograms are created once, at start.
+
+use std::path::Path;
+
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+/// What a latency is measured over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Link {
+    /// Plant → agent: its measurement.
+    Measurement,
+    /// Detector → agent: its obstacles.
+    Obstacles,
+    /// Leader → follower: the leader's broadcast.
+    Leader,
+    /// Agent → plant: the set point.
+    Setpoint,
+    /// Plant: measurement published → the set point answering it received.
+    Loop,
+}
+
+impl Link {
+    pub const ALL: [Link; 5] = [
+        Link::Measurement,
+        Link::Obstacles,
+        Link::Leader,
+        Link::Setpoint,
+        Link::Loop,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Link::Measurement => "measurement",
+            Link::Obstacles => "obstacles",
+            Link::Leader => "leader",
+            Link::Setpoint => "setpoint",
+            Link::Loop => "loop",
+        }
+    }
+}
+
+/// Longest latency a histogram holds (longer ones are recorded as this).
+const MAX_NS: u64 = 60_000_000_000;
+
+/// One process's histograms, one per link.
+#[derive(Debug, Clone)]
+pub struct LatencyBook {
+    hists: [Histogram<u64>; 5],
+}
+
+impl Default for LatencyBook {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl LatencyBook {
+    pub fn new() -> Self {
+        // 1 ns to 60 s at 3 significant digits: ~0.1 % resolution.
+        let h = || Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid bounds");
+        Self {
+            hists: [h(), h(), h(), h(), h()],
+        }
+    }
+
+    fn index(link: Link) -> usize {
+        Link::ALL.iter().position(|l| *l == link).expect("listed")
+    }
+
+    /// Record the latency from `published_ns` to `now_ns` (0 if the clock
+    /// readings are out of order).
+    pub fn record(&mut self, link: Link, published_ns: u64, now_ns: u64) {
+        let ns = now_ns.saturating_sub(published_ns).max(1);
+        self.hists[Self::index(link)].saturating_record(ns);
+    }
+
+    pub fn histogram(&self, link: Link) -> &Histogram<u64> {
+        &self.hists[Self::index(link)]
+    }
+
+    /// Add another book's counts to this one.
+    pub fn merge(&mut self, other: &LatencyBook) {
+        for (a, b) in self.hists.iter_mut().zip(&other.hists) {
+            a.add(b).expect("same bounds");
+        }
+    }
+
+    /// The percentile summary of every link with samples.
+    pub fn summary(&self) -> Vec<(&'static str, LinkSummary)> {
+        Link::ALL
+            .iter()
+            .filter(|l| !self.histogram(**l).is_empty())
+            .map(|l| (l.name(), LinkSummary::of(self.histogram(*l))))
+            .collect()
+    }
+
+    /// The file a process leaves: its histograms and CPU time.
+    pub fn to_file(&self, process: &str, cpu_s: f64) -> LatencyFile {
+        LatencyFile {
+            process: process.to_string(),
+            cpu_s,
+            links: Link::ALL
+                .iter()
+                .map(|l| {
+                    let h = self.histogram(*l);
+                    (
+                        l.name().to_string(),
+                        h.iter_recorded()
+                            .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                            .collect(),
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    pub fn from_file(f: &LatencyFile) -> Self {
+        let mut book = Self::new();
+        for (name, values) in &f.links {
+            if let Some(l) = Link::ALL.iter().find(|l| l.name() == name) {
+                let h = &mut book.hists[Self::index(*l)];
+                for &(v, n) in values {
+                    h.saturating_record_n(v.clamp(1, MAX_NS), n);
+                }
+            }
+        }
+        book
+    }
+
+    /// Write this process's file into `dir` (created if missing) as
+    /// `<process>-<pid>.json`, so a restarted process does not overwrite it.
+    pub fn write(&self, dir: &Path, process: &str) -> std::io::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        let f = self.to_file(process, cpu_time_s());
+        let path = dir.join(format!("{process}-{}.json", std::process::id()));
+        std::fs::write(path, serde_json::to_string(&f).expect("serialises"))
+    }
+}
+
+/// What one process leaves in `DIR/latency/`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LatencyFile {
+    pub process: String,
+    /// User + system CPU time of the process, s.
+    pub cpu_s: f64,
+    /// Per link: (value ns, count) of every recorded bucket.
+    pub links: Vec<(String, Vec<(u64, u64)>)>,
+}
+
+/// One link's percentiles, in µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LinkSummary {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl LinkSummary {
+    pub fn of(h: &Histogram<u64>) -> Self {
+        let us = |ns: u64| ns as f64 / 1e3;
+        Self {
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.5)),
+            p90: us(h.value_at_quantile(0.9)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            max: us(h.max()),
+        }
+    }
+}
+
+/// User + system CPU time of this process so far, s.
+pub fn cpu_time_s() -> f64 {
+    // SAFETY: getrusage writes into the struct we pass; zeroed is valid.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: RUSAGE_SELF with a valid pointer.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_of_a_known_spread() {
+        let mut b = LatencyBook::new();
+        for us in 1..=1000u64 {
+            b.record(Link::Loop, 0, us * 1000);
+        }
+        let s = LinkSummary::of(b.histogram(Link::Loop));
+        assert_eq!(s.count, 1000);
+        // Three significant digits: within 0.1 % of the exact ranks.
+        assert!((s.p50 - 500.0).abs() <= 0.6, "{s:?}");
+        assert!((s.p99 - 990.0).abs() <= 1.0, "{s:?}");
+        assert!((s.max - 1000.0).abs() <= 1.0, "{s:?}");
+    }
+
+    #[test]
+    fn merging_adds_counts_and_keeps_the_tails() {
+        let mut a = LatencyBook::new();
+        let mut b = LatencyBook::new();
+        for _ in 0..99 {
+            a.record(Link::Measurement, 0, 10_000);
+        }
+        b.record(Link::Measurement, 0, 5_000_000);
+        a.merge(&b);
+        let s = LinkSummary::of(a.histogram(Link::Measurement));
+        assert_eq!(s.count, 100);
+        assert!((s.p50 - 10.0).abs() < 0.1);
+        assert!((s.max - 5000.0).abs() < 5.0);
+    }
+
+    #[test]
+    fn a_file_round_trip_keeps_every_bucket() {
+        let mut a = LatencyBook::new();
+        for ns in [900, 12_345, 12_345, 7_000_000, 80_000_000_000] {
+            a.record(Link::Setpoint, 0, ns);
+        }
+        let text = serde_json::to_string(&a.to_file("plant", 1.5)).unwrap();
+        let back = LatencyBook::from_file(&serde_json::from_str(&text).unwrap());
+        assert_eq!(
+            LinkSummary::of(back.histogram(Link::Setpoint)),
+            LinkSummary::of(a.histogram(Link::Setpoint))
+        );
+        // Out of order clocks record the floor, not a wrapped huge value.
+        a.record(Link::Leader, 10, 5);
+        assert_eq!(a.histogram(Link::Leader).max(), 1);
+    }
+}
