@@ -188,3 +188,38 @@ fn children_do_not_inherit_descriptors() {
         "inherited descriptors: {fds:?}"
     );
 }
+
+#[test]
+fn bench_quick_reports_every_figure() {
+    let o = util::formica_run(&["bench", "--quick", "--json"], WATCHDOG);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench JSON");
+    let finite = |v: &serde_json::Value, what: &str| {
+        let x = v.as_f64().unwrap_or_else(|| panic!("{what} missing: {r}"));
+        assert!(x.is_finite(), "{what} = {x}");
+    };
+    for k in [
+        "pubsub_busy_one_way_us",
+        "event_round_trip_same_core_us",
+        "event_round_trip_cross_core_us",
+    ] {
+        finite(&r["floor"][k], k);
+    }
+    finite(&r["formica"]["hop_us"]["p50"], "hop p50");
+    finite(&r["formica"]["hop_us"]["p99"], "hop p99");
+    finite(&r["formica"]["loop_us"]["p50"], "loop p50");
+    finite(&r["formica"]["loop_us"]["p99"], "loop p99");
+    finite(&r["formica"]["ratio_to_floor"], "ratio");
+    finite(&r["uds_round_trip_us"], "uds");
+    let s = &r["swarms"][0];
+    for k in ["p50", "p99", "max"] {
+        finite(&s["loop_us"][k], k);
+    }
+    finite(&s["miss_rate"], "miss rate");
+    finite(&s["cpu_per_agent_pct"], "cpu");
+    assert_eq!(r["lockstep"].as_array().unwrap().len(), 2);
+    for l in r["lockstep"].as_array().unwrap() {
+        finite(&l["ticks_per_s"], "ticks/s");
+        finite(&l["in_process_ticks_per_s"], "in-process ticks/s");
+    }
+}

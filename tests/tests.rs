@@ -6,6 +6,7 @@
 mod util;
 
 mod cli_check;
+mod obstacles;
 mod run;
 mod scenarios;
 mod supervise;

@@ -6,6 +6,7 @@
 //! (`plant_sim::process`, `sensing::process`, `agents::process`), this
 //! binary only parses arguments and dispatches.
 
+mod bench;
 mod certify;
 mod check;
 mod exit;
@@ -43,6 +44,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
     Clean,
+    /// Measure: the iceoryx2 floor, formica's hop and loop, swarms, lockstep speed.
+    Bench(bench::BenchArgs),
     /// Inject a fault into a running swarm, e.g. `formica chaos r1a2b3c4d "kill agent 2"`.
     Chaos {
         /// The run id (`formica ps`, or the run directory's metrics.json).
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
+        Command::Bench(args) => bench::run(args).map(|()| ExitCode::SUCCESS),
         Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Sense(cmd) => roles::sense(cmd),
         Command::Plant(args) => roles::plant(args),

@@ -106,7 +106,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
             .map_err(|e| crate::exit::bad_input(format!("--chaos: {e}")))?;
         plan.extend(extra);
     }
-    if args.in_process && !plan.faults.is_empty() || args.in_process && !plan.random.is_empty() {
+    if args.in_process && !(plan.faults.is_empty() && plan.random.is_empty()) {
         return Err(crate::exit::bad_input(
             "--in-process: faults need processes to kill; drop --in-process or the chaos"
                 .to_string(),
@@ -241,8 +241,13 @@ fn run_processes(
         .context("parse plant.json")?;
         let get = |k: &str| stats[k].as_u64().unwrap_or(0);
         let dead = supervised.dead_plant_counters;
+        // The plant's own ticking time; across a plant restart, the whole run.
+        let ticking = stats["wall_s"].as_f64().filter(|_| {
+            supervised.dead_plant_counters == [0; 4]
+                && !supervised.faults.iter().any(|f| f.target == "plant")
+        });
         Ok(Counters {
-            wall_s: started_at.elapsed().as_secs_f64(),
+            wall_s: ticking.unwrap_or_else(|| started_at.elapsed().as_secs_f64()),
             deadline_misses: get("deadline_misses") + dead[0],
             stale_setpoints: get("stale_setpoints") + dead[1],
             rejected_samples: get("rejected_samples") + dead[2],

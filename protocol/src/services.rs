@@ -13,6 +13,10 @@
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::wire::{
@@ -59,6 +63,29 @@ fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
     ServiceError::Open {
         name: name.to_string(),
         reason: format!("{e:?}"),
+    }
+}
+
+/// How long an opener waits for a service another process is still
+/// creating. At swarm sizes the plant creates thousands of services while
+/// hundreds of agents open theirs; iceoryx2 reports "hangs in creation" to
+/// an opener that comes too early, which is a reason to wait, not to fail.
+const CREATION_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
+
+fn retry_in_creation<T, E: core::fmt::Debug>(
+    name: &str,
+    mut open: impl FnMut() -> Result<T, E>,
+    transient: impl Fn(&E) -> bool,
+) -> Result<T, ServiceError> {
+    let start = std::time::Instant::now();
+    loop {
+        match open() {
+            Ok(t) => return Ok(t),
+            Err(e) if transient(&e) && start.elapsed() < CREATION_WAIT => {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            Err(e) => return Err(open_err(name, e)),
+        }
     }
 }
 
@@ -134,16 +161,26 @@ impl RunSpec {
     ) -> Result<PubSub<T>, ServiceError> {
         let name = self.service_name(suffix);
         let service_name = ServiceName::new(&name).map_err(|e| open_err(&name, e))?;
-        node.service_builder(&service_name)
-            .publish_subscribe::<T>()
-            .max_publishers(q.publishers + RESTART_SLACK)
-            .max_subscribers(q.subscribers + RESTART_SLACK)
-            .max_nodes(q.publishers + q.subscribers + 2 * RESTART_SLACK + 1)
-            .history_size(q.history)
-            .subscriber_max_buffer_size(q.buffer)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| open_err(&name, e))
+        let open = || {
+            node.service_builder(&service_name)
+                .publish_subscribe::<T>()
+                .max_publishers(q.publishers + RESTART_SLACK)
+                .max_subscribers(q.subscribers + RESTART_SLACK)
+                .max_nodes(q.publishers + q.subscribers + 2 * RESTART_SLACK + 1)
+                .history_size(q.history)
+                .subscriber_max_buffer_size(q.buffer)
+                .enable_safe_overflow(true)
+                .open_or_create()
+        };
+        retry_in_creation(&name, open, |e| {
+            matches!(
+                e,
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::HangsInCreation
+                        | PublishSubscribeOpenError::InternalFailure
+                )
+            )
+        })
     }
 
     fn event(
@@ -156,14 +193,23 @@ impl RunSpec {
     ) -> Result<Event, ServiceError> {
         let name = self.service_name(suffix);
         let service_name = ServiceName::new(&name).map_err(|e| open_err(&name, e))?;
-        node.service_builder(&service_name)
-            .event()
-            .max_notifiers(notifiers + RESTART_SLACK)
-            .max_listeners(listeners + RESTART_SLACK)
-            .max_nodes(notifiers + listeners + 2 * RESTART_SLACK + 1)
-            .event_id_max_value(max_event_id)
-            .open_or_create()
-            .map_err(|e| open_err(&name, e))
+        let open = || {
+            node.service_builder(&service_name)
+                .event()
+                .max_notifiers(notifiers + RESTART_SLACK)
+                .max_listeners(listeners + RESTART_SLACK)
+                .max_nodes(notifiers + listeners + 2 * RESTART_SLACK + 1)
+                .event_id_max_value(max_event_id)
+                .open_or_create()
+        };
+        retry_in_creation(&name, open, |e| {
+            matches!(
+                e,
+                EventOpenOrCreateError::EventOpenError(
+                    EventOpenError::HangsInCreation | EventOpenError::InternalFailure
+                )
+            )
+        })
     }
 
     /// True poses of every robot, per tick. Plant → detector, recorder, and the
