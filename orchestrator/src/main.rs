@@ -44,6 +44,8 @@ enum Command {
     Check(check::CheckArgs),
     /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
     Clean,
+    /// List the swarms running on this machine (run id, pid, uptime, processes).
+    Ps,
     /// Measure: the iceoryx2 floor, formica's hop and loop, swarms, lockstep speed.
     Bench(bench::BenchArgs),
     /// Inject a fault into a running swarm, e.g. `formica chaos r1a2b3c4d "kill agent 2"`.
@@ -84,6 +86,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
+        Command::Ps => roles::ps(),
         Command::Bench(args) => bench::run(args).map(|()| ExitCode::SUCCESS),
         Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Sense(cmd) => roles::sense(cmd),

@@ -184,3 +184,74 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     println!("sent to {run}: {spec}");
     Ok(ExitCode::SUCCESS)
 }
+
+/// `formica ps`: the swarms running on this machine.
+pub fn ps() -> Result<ExitCode> {
+    let live = crate::run::live_dir();
+    let mut rows = Vec::new();
+    for e in std::fs::read_dir(&live).into_iter().flatten().flatten() {
+        let run = e.file_name().to_string_lossy().to_string();
+        let Some(pid) = std::fs::read_to_string(e.path())
+            .ok()
+            .and_then(|s| s.trim().parse::<i32>().ok())
+        else {
+            continue;
+        };
+        // SAFETY: kill(pid, 0) only checks that the process exists.
+        if unsafe { libc::kill(pid, 0) } != 0 {
+            continue;
+        }
+        let cmdline: Vec<String> = std::fs::read(format!("/proc/{pid}/cmdline"))
+            .map(|b| {
+                b.split(|c| *c == 0)
+                    .map(|s| String::from_utf8_lossy(s).to_string())
+                    .collect()
+            })
+            .unwrap_or_default();
+        // The orchestrator's own command: `formica run SCENARIO …` or `formica bench …`.
+        let what = match cmdline.iter().position(|a| a == "run") {
+            Some(i) => cmdline[i + 1..]
+                .iter()
+                .find(|a| !a.starts_with('-'))
+                .cloned()
+                .unwrap_or_default(),
+            None => cmdline.get(1).cloned().unwrap_or_default(),
+        };
+        let needle = format!("--run\0{run}\0");
+        let processes = std::fs::read_dir("/proc")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|p| {
+                std::fs::read(p.path().join("cmdline"))
+                    .map(|c| c.windows(needle.len()).any(|w| w == needle.as_bytes()))
+                    .unwrap_or(false)
+            })
+            .count();
+        rows.push((run, pid, uptime_s(pid), processes, what));
+    }
+    rows.sort_by(|a, b| a.0.cmp(&b.0));
+    println!("{:<12} {:>8} {:>9} {:>10}  SCENARIO", "RUN", "PID", "UPTIME", "PROCESSES");
+    for (run, pid, up, n, what) in rows {
+        let up = up.map_or("?".into(), |s| format!("{:.0} s", s));
+        println!("{run:<12} {pid:>8} {up:>9} {n:>10}  {what}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Seconds since process `pid` started (from /proc).
+fn uptime_s(pid: i32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may hold spaces) start at ')'.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let start_ticks: f64 = rest.split_whitespace().nth(19)?.parse().ok()?;
+    let boot_s: f64 = std::fs::read_to_string("/proc/uptime")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(boot_s - start_ticks / hz)
+}

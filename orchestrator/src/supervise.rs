@@ -88,6 +88,9 @@ struct Child {
     alive_seen: bool,
     /// SIGKILLed by this loop and not reaped yet.
     doomed: bool,
+    /// ... on purpose (a chaos kill): its death is not a crash loop, so it
+    /// neither counts toward backoff nor waits for it.
+    killed_on_purpose: bool,
 }
 
 /// How a child is started.
@@ -187,6 +190,7 @@ impl<'a> Swarm<'a> {
             last_progress: now,
             alive_seen: false,
             doomed: false,
+            killed_on_purpose: false,
         };
         let mut children = vec![child(Role::Plant, sup.plant), child(Role::Sense, sup.sense)];
         children.extend((0..s.n_agents()).map(|i| child(Role::Agent(i), sup.agents)));
@@ -254,6 +258,7 @@ impl<'a> Swarm<'a> {
         c.last_progress = c.started;
         c.alive_seen = false;
         c.doomed = false;
+        c.killed_on_purpose = false;
         c.restart_at = None;
         Ok(())
     }
@@ -423,7 +428,7 @@ impl<'a> Swarm<'a> {
                 .proc
                 .as_mut()
                 .is_some_and(|p| p.poll().is_none());
-            if !alive {
+            if !alive || self.children[idx].doomed {
                 // Already down (being restarted): nothing to do to it.
                 continue;
             }
@@ -432,6 +437,7 @@ impl<'a> Swarm<'a> {
                 FaultKind::Kill => {
                     p.signal(libc::SIGKILL);
                     self.children[idx].doomed = true;
+                    self.children[idx].killed_on_purpose = true;
                 }
                 FaultKind::Stop { for_s } => {
                     p.signal(libc::SIGSTOP);
@@ -554,11 +560,7 @@ impl<'a> Swarm<'a> {
                     c.policy.restart
                 );
             }
-            let window = Duration::from_secs_f64(c.policy.window_s);
-            while c.restarts.front().is_some_and(|t| now - *t > window) {
-                c.restarts.pop_front();
-            }
-            if c.restarts.len() as u32 >= c.policy.max_restarts {
+            if !budget_left(&c.policy, &mut c.restarts, now) {
                 bail!(
                     "{role} {} and was restarted {} times within {:.0} s: restart budget exhausted, the run was stopped",
                     spawn::describe(st),
@@ -566,16 +568,13 @@ impl<'a> Swarm<'a> {
                     c.policy.window_s
                 );
             }
-            let uptime = now - c.started;
-            let delay = if uptime.as_secs_f64() < c.policy.min_uptime_s {
-                c.young_deaths += 1;
-                let ms = (c.policy.backoff_ms * 2f64.powi(c.young_deaths as i32 - 1))
-                    .min(c.policy.backoff_max_ms);
-                Duration::from_secs_f64(ms / 1e3)
-            } else {
-                c.young_deaths = 0;
-                Duration::ZERO
-            };
+            let (delay, young) = backoff(
+                &c.policy,
+                (now - c.started).as_secs_f64(),
+                c.young_deaths,
+                c.killed_on_purpose,
+            );
+            c.young_deaths = young;
             c.restart_at = Some(now + delay);
             c.restarts.push_back(now);
             c.stopped_until = None;
@@ -650,6 +649,30 @@ impl<'a> Swarm<'a> {
     }
 }
 
+/// Whether a restart fits the budget: fewer than `max_restarts` within the
+/// last `window_s` (older restarts are forgotten here).
+fn budget_left(policy: &Policy, restarts: &mut VecDeque<Instant>, now: Instant) -> bool {
+    let window = Duration::from_secs_f64(policy.window_s);
+    while restarts.front().is_some_and(|t| now - *t > window) {
+        restarts.pop_front();
+    }
+    (restarts.len() as u32) < policy.max_restarts
+}
+
+/// The wait before restarting a process that died after `uptime_s`, and the
+/// new count of deaths in a row younger than `min_uptime_s`. A process that
+/// keeps dying young is a crash loop: `backoff_ms · 2^(k−1)`, capped at
+/// `backoff_max_ms`. One that ran longer, or that was killed on purpose,
+/// restarts at once and resets the count.
+fn backoff(policy: &Policy, uptime_s: f64, young: u32, on_purpose: bool) -> (Duration, u32) {
+    if on_purpose || uptime_s >= policy.min_uptime_s {
+        return (Duration::ZERO, 0);
+    }
+    let k = young + 1;
+    let ms = (policy.backoff_ms * 2f64.powi(k as i32 - 1)).min(policy.backoff_max_ms);
+    (Duration::from_secs_f64(ms / 1e3), k)
+}
+
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -672,5 +695,54 @@ fn new_record(target: String, kind: &'static str, origin: &'static str, at_s: f6
         detected_wall: None,
         rejoin_after_tick: None,
         open: true,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy() -> Policy {
+        Policy {
+            restart: Restart::Always,
+            max_restarts: 3,
+            window_s: 10.0,
+            backoff_ms: 10.0,
+            backoff_max_ms: 50.0,
+            min_uptime_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn backoff_doubles_for_a_crash_loop_and_is_capped() {
+        let p = policy();
+        let mut young = 0;
+        let mut delays = Vec::new();
+        for _ in 0..5 {
+            let (d, y) = backoff(&p, 0.1, young, false);
+            young = y;
+            delays.push(d.as_millis());
+        }
+        assert_eq!(delays, [10, 20, 40, 50, 50]);
+        // A process that ran for a while restarts at once and resets.
+        assert_eq!(backoff(&p, 5.0, young, false), (Duration::ZERO, 0));
+        // A kill on purpose is not a crash loop.
+        assert_eq!(backoff(&p, 0.1, 4, true), (Duration::ZERO, 0));
+    }
+
+    #[test]
+    fn the_budget_counts_restarts_within_the_window_only() {
+        let p = policy();
+        let t0 = Instant::now();
+        let mut r: VecDeque<Instant> = VecDeque::new();
+        for k in 0..3 {
+            assert!(budget_left(&p, &mut r, t0 + Duration::from_secs(k)));
+            r.push_back(t0 + Duration::from_secs(k));
+        }
+        // Three within 10 s: the fourth is refused …
+        assert!(!budget_left(&p, &mut r, t0 + Duration::from_secs(3)));
+        // … until the first has left the window.
+        assert!(budget_left(&p, &mut r, t0 + Duration::from_secs(11)));
+        assert_eq!(r.len(), 2);
     }
 }

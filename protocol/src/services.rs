@@ -435,6 +435,48 @@ mod tests {
         assert_eq!(spec.config().global.prefix.as_bytes(), b"fm_rtest_");
     }
 
+    /// Headers survive the trip through shared memory: what the receiver
+    /// reads is what the publisher stamped, and the stamp is a CLOCK_MONOTONIC
+    /// time before the receive (so hop latencies are never negative).
+    #[test]
+    fn headers_survive_a_round_trip_through_shared_memory() {
+        quiet_iceoryx2();
+        let id = format!("u{}", std::process::id());
+        let spec = RunSpec::new(&id, vec![0]).unwrap();
+        {
+            let node = spec.node("header-test").unwrap();
+            let service = spec.setpoint(&node, 0).unwrap();
+            let sub = service.subscriber_builder().create().unwrap();
+            let publisher = service.publisher_builder().create().unwrap();
+            let sent = Setpoint {
+                header: crate::wire::Header::new(42, 7, 3, crate::clock::monotonic_ns()),
+                answers_ns: 123,
+                ..Default::default()
+            };
+            publisher.send_copy(sent).unwrap();
+            let got = *sub.receive().unwrap().expect("a sample").payload();
+            assert_eq!(got.header, sent.header);
+            assert_eq!(got.answers_ns, 123);
+            assert!(got.header.publish_ns <= crate::clock::monotonic_ns());
+        }
+        // Leave nothing behind (iceoryx2 keeps a per-prefix file on purpose).
+        for root in ["/dev/shm", "/tmp/iceoryx2"] {
+            remove_prefixed(std::path::Path::new(root), &format!("{FILE_PREFIX}{id}_"));
+        }
+    }
+
+    fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+        let Ok(rd) = std::fs::read_dir(dir) else { return };
+        for e in rd.flatten() {
+            let p = e.path();
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+            } else if p.is_dir() {
+                remove_prefixed(&p, prefix);
+            }
+        }
+    }
+
     #[test]
     fn new_run_ids_are_valid_and_differ() {
         let a = new_run_id();
