@@ -13,6 +13,7 @@ mod exit;
 mod hygiene;
 mod inprocess;
 mod metrics;
+mod report;
 mod roles;
 mod run;
 mod spawn;
@@ -55,6 +56,8 @@ enum Command {
         /// Faults in the `--chaos` language; without `at`, now.
         spec: String,
     },
+    /// Rebuild DIR/report.html from the run's recording and metrics.
+    Report { dir: std::path::PathBuf },
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
     Sense(roles::SenseArgs),
     /// (role) The plant process: every robot's dynamics.
@@ -89,6 +92,7 @@ fn main() -> ExitCode {
         Command::Ps => roles::ps(),
         Command::Bench(args) => bench::run(args).map(|()| ExitCode::SUCCESS),
         Command::Chaos { run, spec } => roles::chaos(run, spec),
+        Command::Report { dir } => report::run(dir),
         Command::Sense(cmd) => roles::sense(cmd),
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),

@@ -231,7 +231,10 @@ pub fn ps() -> Result<ExitCode> {
         rows.push((run, pid, uptime_s(pid), processes, what));
     }
     rows.sort_by(|a, b| a.0.cmp(&b.0));
-    println!("{:<12} {:>8} {:>9} {:>10}  SCENARIO", "RUN", "PID", "UPTIME", "PROCESSES");
+    println!(
+        "{:<12} {:>8} {:>9} {:>10}  SCENARIO",
+        "RUN", "PID", "UPTIME", "PROCESSES"
+    );
     for (run, pid, up, n, what) in rows {
         let up = up.map_or("?".into(), |s| format!("{:.0} s", s));
         println!("{run:<12} {pid:>8} {up:>9} {n:>10}  {what}");

@@ -466,7 +466,9 @@ mod tests {
     }
 
     fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
-        let Ok(rd) = std::fs::read_dir(dir) else { return };
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
         for e in rd.flatten() {
             let p = e.path();
             if e.file_name().to_string_lossy().starts_with(prefix) {
