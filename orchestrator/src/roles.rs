@@ -179,7 +179,7 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
         .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;
     publisher.send_copy(req)?;
     // A sample lives in its publisher's memory: stay until the orchestrator
-    // (which polls every half millisecond) has surely taken it.
+    // (which polls every millisecond) has surely taken it.
     std::thread::sleep(std::time::Duration::from_millis(100));
     println!("sent to {run}: {spec}");
     Ok(ExitCode::SUCCESS)

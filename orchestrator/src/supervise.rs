@@ -297,7 +297,9 @@ impl<'a> Swarm<'a> {
             // The resume state reaches a restarted plant only when this
             // publisher looks for new subscribers.
             let _ = self.resume.update_connections();
-            std::thread::sleep(Duration::from_micros(500));
+            // A millisecond: deaths are seen within about that, and the swarm
+            // keeps its cores (this loop is the one poller of the run).
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 
