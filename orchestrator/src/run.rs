@@ -207,6 +207,7 @@ fn run_processes(
             plant_args,
             sense_args: (!s.obstacles.is_empty()).then(|| common("sense")),
             placement: args.placement,
+            startup_timeout: Duration::from_secs_f64(args.startup_timeout),
             rt_priority: args.rt_priority,
             agent_args: Box::new(move |i| {
                 let mut a = agent_common.clone();

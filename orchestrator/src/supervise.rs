@@ -101,6 +101,9 @@ pub struct Launch {
     pub sense_args: Option<Vec<String>>,
     pub agent_args: Box<dyn Fn(usize) -> Vec<String>>,
     pub placement: spawn::Placement,
+    /// How long the plant's start-up barrier waits (a process that has not
+    /// answered yet is not hung before that).
+    pub startup_timeout: Duration,
     /// SCHED_FIFO priority for the plant and detector (agents stay normal:
     /// hundreds of real-time processes on two cores would starve the rest).
     pub rt_priority: Option<i32>,
@@ -462,9 +465,10 @@ impl<'a> Swarm<'a> {
     fn check_hangs(&mut self) {
         let now = Instant::now();
         let hang = Duration::from_secs_f64(self.s.supervision.hang_timeout_ms / 1e3);
-        // Grace for a process still starting (its first answer may wait on
-        // the start-up barrier of everyone else).
-        let grace = hang.max(Duration::from_secs(10));
+        // Grace for a process still starting: its first answer waits on the
+        // start-up barrier of everyone else, which for a big swarm takes as
+        // long as the plant is told to wait for it.
+        let grace = hang.max(self.launch.startup_timeout);
         let plant_limit = hang + Duration::from_secs_f64(self.s.deadline_ms / 1e3);
         let now_s = self.sim_s();
         let plant_progressing = now - self.children[0].last_progress < hang;

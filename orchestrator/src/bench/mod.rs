@@ -182,8 +182,11 @@ fn swarm(n: usize, rate: f64, b: &BenchArgs, dir: &Path) -> Result<(SwarmResult,
     let seconds = if b.quick { 0.5 } else { b.seconds };
     let path = dir.join(format!("swarm-{n}.toml"));
     std::fs::write(&path, swarm_scenario(n, rate, seconds))?;
-    let m = run::run(&run_args(path, dir.join(format!("swarm-{n}")), b), true)
-        .with_context(|| format!("bench: {n} agents at {rate} Hz"))?;
+    let mut args = run_args(path, dir.join(format!("swarm-{n}")), b);
+    // Starting processes slows down with the swarm (iceoryx2 registers each
+    // node and port): about a second per agent at 1024 on this machine.
+    args.startup_timeout = 120.0 + 1.5 * n as f64;
+    let m = run::run(&args, true).with_context(|| format!("bench: {n} agents at {rate} Hz"))?;
     let l = m.latency_us.get("loop").copied();
     let ticks = m.ticks.max(1);
     Ok((
