@@ -34,12 +34,19 @@ const MAX_PAIR_WORK: f64 = 5e7;
 
 /// `formica report DIR`.
 pub fn run(dir: &Path) -> Result<ExitCode> {
+    let out = write(dir)?;
+    println!("{}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Build `DIR/report.html` from the run directory alone; `formica run`
+/// calls this when a run ends, `formica report` rebuilds it.
+pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
     let inputs = Inputs::load(dir)?;
     let html = render(&inputs);
     let out = dir.join("report.html");
     std::fs::write(&out, html).with_context(|| format!("report: write {}", out.display()))?;
-    println!("{}", out.display());
-    Ok(ExitCode::SUCCESS)
+    Ok(out)
 }
 
 /// What a run directory holds.

@@ -144,6 +144,10 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
+    // The report is a view of what was kept; failing to draw it loses nothing.
+    if let Err(e) = crate::report::write(&out) {
+        tracing_warn(&format!("no report.html: {e:#}"));
+    }
     if !quiet {
         print_summary(&m, &out);
     }
