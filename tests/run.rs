@@ -223,3 +223,24 @@ fn bench_quick_reports_every_figure() {
         finite(&l["in_process_ticks_per_s"], "in-process ticks/s");
     }
 }
+
+#[test]
+fn no_progress_line_when_not_a_terminal() {
+    // The test harness pipes stderr: no carriage-return progress may appear.
+    let dir = TempDir::new("noprogress");
+    let out = dir.path().display().to_string();
+    let o = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "--duration",
+            "3",
+            "--out",
+            &out,
+        ],
+        WATCHDOG,
+    );
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    assert!(!util::stderr(&o).contains('\r'), "{:?}", util::stderr(&o));
+    assert!(!String::from_utf8_lossy(&o.stdout).contains('\r'));
+}

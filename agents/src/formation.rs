@@ -43,7 +43,9 @@ impl FormationSchedule {
             from: initial,
             to: initial,
             started_s: f64::NEG_INFINITY,
-            last_waypoint: None,
+            // A route starts by heading for waypoint 0: that is not "starting to
+            // head for" it, so a phase at waypoint 0 waits for the return.
+            last_waypoint: Some(0),
             time_fired: vec![false; phases_len],
         }
     }
@@ -152,6 +154,21 @@ mod tests {
         assert_eq!(f.offset(1.0, 2), DVec2::NEG_X);
         assert_eq!(f.offset(2.0, 0), DVec2::NEG_X);
         assert_eq!(f.offset(3.0, 1), DVec2::Y);
+    }
+
+    #[test]
+    fn a_phase_at_waypoint_0_waits_for_the_return() {
+        let mut f = FormationSchedule::new(
+            vec![
+                (Trigger::Time(0.0), DVec2::X),
+                (Trigger::Waypoint(0), DVec2::Y),
+            ],
+            0.0,
+        );
+        // The start heads for waypoint 0 without "starting to head for" it.
+        assert_eq!(f.offset(0.0, 0), DVec2::X);
+        assert_eq!(f.offset(1.0, 1), DVec2::X);
+        assert_eq!(f.offset(2.0, 0), DVec2::Y);
     }
 
     #[test]

@@ -133,7 +133,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let counters = if args.in_process {
         crate::inprocess::run(&scenario, ticks, &out)?
     } else {
-        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args)?
+        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)?
     };
 
     let rec =
@@ -167,6 +167,7 @@ fn run_processes(
     run_id: &str,
     out: &Path,
     args: &RunArgs,
+    quiet: bool,
 ) -> Result<Counters> {
     let started_at = Instant::now();
     let spec = RunSpec::new(run_id, s.follower_counts())?;
@@ -227,7 +228,8 @@ fn run_processes(
                 a
             }),
         };
-        let mut swarm = Swarm::new(s, &spec, &node, launch, plan)?;
+        let progress = crate::supervise::Progress::new(quiet);
+        let mut swarm = Swarm::new(s, &spec, &node, launch, plan, progress)?;
         let started = swarm.start_all();
         let outcome = started.and_then(|()| swarm.run());
         // Hundreds of processes leaving at once take a while to unregister.

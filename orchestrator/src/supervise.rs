@@ -130,6 +130,53 @@ pub struct Swarm<'a> {
     outcome: Outcome,
     /// SIGCONTs due: child index and when.
     resumes: Vec<(usize, Instant)>,
+    progress: Progress,
+}
+
+/// The progress line on a terminal: ticks, simulated and wall time,
+/// restarts. Nothing at all when stderr is not a terminal or with `-q`.
+#[derive(Debug)]
+pub struct Progress {
+    on: bool,
+    started: Instant,
+    last: Option<Instant>,
+}
+
+impl Progress {
+    pub fn new(quiet: bool) -> Self {
+        use std::io::IsTerminal;
+        Self {
+            on: !quiet && std::io::stderr().is_terminal(),
+            started: Instant::now(),
+            last: None,
+        }
+    }
+
+    fn show(&mut self, tick: u64, s: &Scenario, restarts: u32) {
+        if !self.on
+            || self
+                .last
+                .is_some_and(|t| t.elapsed() < Duration::from_millis(200))
+        {
+            return;
+        }
+        self.last = Some(Instant::now());
+        let total = s.ticks().max(1);
+        let sim = tick as f64 * s.dt_s;
+        let wall = self.started.elapsed().as_secs_f64();
+        eprint!(
+            "\r  tick {tick}/{total} ({:.0} %)  {sim:.1} s simulated in {wall:.1} s ({:.1}× real time)  restarts {restarts}   ",
+            100.0 * tick as f64 / total as f64,
+            if wall > 0.0 { sim / wall } else { 0.0 },
+        );
+    }
+
+    fn finish(&self) {
+        if self.on && self.last.is_some() {
+            // Clear the line for the summary.
+            eprint!("\r{:100}\r", "");
+        }
+    }
 }
 
 fn index_of(s: &Scenario, t: Target) -> Option<usize> {
@@ -147,6 +194,7 @@ impl<'a> Swarm<'a> {
         node: &'a Node<Ipc>,
         launch: Launch,
         plan: &chaos::ChaosPlan,
+        progress: Progress,
     ) -> Result<Self> {
         let sub = |what: &str| format!("orchestrator: {what}");
         let status = spec
@@ -220,6 +268,7 @@ impl<'a> Swarm<'a> {
             sense_tick: None,
             outcome: Outcome::default(),
             resumes: Vec::new(),
+            progress,
         })
     }
 
@@ -285,10 +334,17 @@ impl<'a> Swarm<'a> {
     /// Run until the plant has done its ticks (Ok), a restart budget runs
     /// out or a process may not be restarted (Err), or a termination request.
     pub fn run(&mut self) -> Result<()> {
+        let result = self.supervise();
+        self.progress.finish();
+        result
+    }
+
+    fn supervise(&mut self) -> Result<()> {
         loop {
             if signals::terminated() {
                 return Ok(());
             }
+            self.progress.show(self.tick, self.s, self.outcome.restarts);
             self.read_bus();
             self.take_requests();
             self.carry_out_faults();
