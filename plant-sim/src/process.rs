@@ -129,7 +129,11 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
-    wait_for_agents(&ports, cfg.startup_timeout)?;
+    if !wait_for_agents(&ports, cfg.startup_timeout)? {
+        // Stopped before the swarm was up (e.g. an agent could not start):
+        // a clean stop, not an error of the plant's.
+        return Ok(stats);
+    }
     let started = monotonic_ns();
 
     for k in first_tick..cfg.ticks {
@@ -318,7 +322,8 @@ fn open_ports(
 /// follower that subscribes to its leader after the leader's first broadcast
 /// only receives it (from history) on the leader's *next* send, and lockstep
 /// runs stop being deterministic.
-fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
+/// Returns false if a termination request came first.
+fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<bool> {
     let until = monotonic_ns() + timeout.as_nanos() as u64;
     loop {
         let missing: Vec<usize> = (0..ports.agent_wake_services.len())
@@ -334,11 +339,11 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<()> {
             .as_ref()
             .is_some_and(|p| p.wake.dynamic_config().number_of_listeners() == 0);
         if missing.is_empty() && !sense_missing {
-            return Ok(());
+            return Ok(true);
         }
         let now = monotonic_ns();
         if signals::terminated() {
-            anyhow::bail!("plant: terminated while waiting for agents to start");
+            return Ok(false);
         }
         if now >= until {
             let who = if missing.is_empty() {
