@@ -153,81 +153,57 @@ hang_timeout_ms = 300
 agents = { max_restarts = 3, window_s = 60, backoff_ms = 5 }
 "#;
 
-fn small(dir: &TempDir) -> String {
-    let p = dir.join("small.toml");
-    std::fs::write(&p, SMALL).unwrap();
-    p.display().to_string()
+/// Run the small scenario with agent 1 misbehaving as `fixture`; whatever
+/// the outcome, nothing of the run may be left behind.
+fn run_fixture(tag: &str, fixture: &str) -> (TempDir, std::process::Output) {
+    let dir = TempDir::new(tag);
+    let scenario = dir.join("small.toml");
+    std::fs::write(&scenario, SMALL).unwrap();
+    let out = dir.join("run");
+    let o = util::formica_run(
+        &[
+            "run",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+            "--agent-fixture",
+            &format!("1:{fixture}"),
+        ],
+        WATCHDOG,
+    );
+    let id = std::fs::read_to_string(out.join("run_id")).unwrap();
+    let id = id.trim();
+    assert!(util::leftovers(id).is_empty(), "{:?}", util::leftovers(id));
+    assert!(
+        util::processes_with(id).is_empty(),
+        "{:?}",
+        util::processes_with(id)
+    );
+    (dir, o)
 }
 
 #[test]
 fn an_agent_that_crashes_every_time_exhausts_its_budget() {
-    let dir = TempDir::new("crash");
-    let scenario = small(&dir);
-    let out = dir.join("run").display().to_string();
-    let o = util::formica_run(
-        &[
-            "run",
-            &scenario,
-            "--out",
-            &out,
-            "--agent-fixture",
-            "1:crash-on-first-sample",
-        ],
-        WATCHDOG,
-    );
+    let (_dir, o) = run_fixture("crash", "crash-on-first-sample");
     assert_eq!(o.status.code(), Some(1), "{}", util::stderr(&o));
     let err = util::stderr(&o);
     assert!(err.contains("agent 1 exited with status 101"), "{err}");
     assert!(err.contains("restart budget exhausted"), "{err}");
-    let id = std::fs::read_to_string(dir.join("run").join("run_id")).unwrap();
-    let id = id.trim();
-    assert!(util::leftovers(id).is_empty(), "{:?}", util::leftovers(id));
-    assert!(util::processes_with(id).is_empty());
 }
 
 #[test]
 fn an_agent_that_ignores_sigterm_is_killed_at_the_end() {
-    let dir = TempDir::new("noterm");
-    let scenario = small(&dir);
-    let out = dir.join("run");
-    let o = util::formica_run(
-        &[
-            "run",
-            &scenario,
-            "--out",
-            out.to_str().unwrap(),
-            "-q",
-            "--agent-fixture",
-            "1:ignore-sigterm",
-        ],
-        WATCHDOG,
-    );
+    let (_dir, o) = run_fixture("noterm", "ignore-sigterm");
     assert!(o.status.success(), "{}", util::stderr(&o));
     assert!(util::stderr(&o).contains("SIGKILL"), "{}", util::stderr(&o));
-    let id = std::fs::read_to_string(out.join("run_id")).unwrap();
-    assert!(util::processes_with(id.trim()).is_empty());
-    assert!(util::leftovers(id.trim()).is_empty());
 }
 
 #[test]
 fn a_hung_agent_is_killed_and_restarted() {
-    let dir = TempDir::new("hang");
-    let scenario = small(&dir);
-    let out = dir.join("run");
-    let o = util::formica_run(
-        &[
-            "run",
-            &scenario,
-            "--out",
-            out.to_str().unwrap(),
-            "-q",
-            "--agent-fixture",
-            "1:hang-at-tick:100",
-        ],
-        WATCHDOG,
-    );
+    let (dir, o) = run_fixture("hang", "hang-at-tick:100");
     assert!(o.status.success(), "{}", util::stderr(&o));
-    let m = util::metrics(&out);
+    let m = util::metrics(&dir.join("run"));
     let f = &m["faults"][0];
     assert_eq!(f["kind"], "hang", "{m}");
     assert_eq!(f["target"], "agent 1");

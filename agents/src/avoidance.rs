@@ -987,45 +987,16 @@ impl SlavePlanner {
             self.row = None;
             return formation;
         }
-        match s.leader_mode {
-            Mode::Queue => {
-                self.row = None;
-                return SlavePlan {
-                    mode: Mode::Queue,
-                    offset: queue_offset(&p, s, course),
-                };
-            }
-            Mode::Squeeze => {
-                if let Some(offset) = squeeze_offset(&p, s, s.corridor_half_width_m) {
-                    self.row = None;
-                    return SlavePlan {
-                        mode: Mode::Squeeze,
-                        offset,
-                    };
-                }
-            }
-            _ => {}
-        }
-        if let Some(pair) = own_pair(&p, s, course).filter(|_| self.in_pair) {
-            match pair.mode {
-                Mode::Queue => {
-                    self.row = None;
-                    return SlavePlan {
-                        mode: Mode::Queue,
-                        offset: queue_offset(&p, s, course),
-                    };
-                }
-                Mode::Squeeze => {
-                    if let Some(offset) = squeeze_offset(&p, s, pair.half_width) {
-                        self.row = None;
-                        return SlavePlan {
-                            mode: Mode::Squeeze,
-                            offset,
-                        };
-                    }
-                }
-                _ => {}
-            }
+        // The leader's pair mode first; else a pair this slave sees itself
+        // (only to carry on a queue or squeeze already under way).
+        let plan = pair_plan(&p, s, course, s.leader_mode, s.corridor_half_width_m).or_else(|| {
+            own_pair(&p, s, course)
+                .filter(|_| self.in_pair)
+                .and_then(|pair| pair_plan(&p, s, course, pair.mode, pair.half_width))
+        });
+        if let Some(plan) = plan {
+            self.row = None;
+            return plan;
         }
         if let Some(offset) = strategy1(&p, s, &mut self.row) {
             return SlavePlan {
@@ -1044,6 +1015,25 @@ impl SlavePlanner {
 /// at least `2r` behind the station in front. Merging at once makes two
 /// slaves abreast cross paths: the one dropping back to the later station
 /// cuts through the one merging ahead of it.
+/// A slave's plan in a facing-pair mode: single file, or the row scaled into
+/// the corridor (`None` when the mode is neither, or the row cannot fit).
+fn pair_plan(
+    p: &AvoidParams,
+    s: &SlaveInputs,
+    course: DVec2,
+    mode: Mode,
+    half_width: f64,
+) -> Option<SlavePlan> {
+    match mode {
+        Mode::Queue => Some(SlavePlan {
+            mode,
+            offset: queue_offset(p, s, course),
+        }),
+        Mode::Squeeze => squeeze_offset(p, s, half_width).map(|offset| SlavePlan { mode, offset }),
+        _ => None,
+    }
+}
+
 fn queue_offset(p: &AvoidParams, s: &SlaveInputs, course: DVec2) -> DVec2 {
     let steps = s.layout.queue_rank(s.id) as f64 - s.layout.queue_rank(s.leader_id) as f64;
     let file = -course * p.spacing_m * steps;

@@ -22,7 +22,7 @@ use protocol::latency::{LatencyBook, Link};
 use protocol::scenario::Scenario;
 use protocol::services::{self, Ipc, RunSpec};
 use protocol::signals;
-use protocol::wire::{AgentState, Header, Measurement, Mode, Obstacles};
+use protocol::wire::{AgentState, Freshness, Header, Measurement, Mode, Obstacles};
 
 use crate::controller::{Controller, Observation};
 use crate::faults::SensorFaults;
@@ -194,14 +194,13 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     // A leader broadcast older than the plant's hold time means the leader
     // is down: hold the formation around where it stopped.
     let stale_ticks = (s.hold_s / s.dt_s).ceil() as u64 + 1;
-    let mut last_seq = 0u64;
     let mut controller = Controller::from_scenario(s, id);
     if cfg.fixture == Some(Fixture::IgnoreSigterm) {
         signals::ignore_termination();
     }
     let mut leader = EarlierBuffer::<AgentState>::default();
     let mut seen = EarlierBuffer::<Obstacles>::default();
-    let mut last_tick: Option<u64> = None;
+    let mut fresh = Freshness::default();
     let mut seq = 0u64;
     let mut book = LatencyBook::new();
 
@@ -214,16 +213,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
         {
             let m = *sample.payload();
             book.record(Link::Measurement, m.header.publish_ns, monotonic_ns());
-            // A sequence number going back is a restarted plant: its ticks
-            // resume where the dead one's were, maybe at one we answered.
-            let new_plant = m.header.seq < last_seq;
-            if new_plant {
-                last_tick = m.header.tick.checked_sub(1);
-            }
-            if m.is_finite() && last_tick.is_none_or(|t| m.header.tick > t) {
+            // A restarted plant resumes at a tick maybe already answered.
+            if fresh.is_new(&m.header) && m.is_finite() {
                 newest = Some(m);
             }
-            last_seq = m.header.seq;
         }
         if let Some(ls) = &leader_sub {
             while let Some(sample) = ls.receive().with_context(|| ctx("receive leader state"))? {
@@ -261,7 +254,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 _ => {}
             }
             let t_s = k as f64 * s.dt_s;
-            if last_tick.is_none() {
+            if fresh.last_tick().is_none() {
                 // A restarted agent: the plant still holds the slot of its
                 // last set point and echoes it.
                 controller.resume(&m.slot, t_s);
@@ -294,7 +287,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 .with_context(|| ctx("publish setpoint"))?;
             let _ = wake_plant
                 .notify_with_custom_event_id(EventId::new(services::WAKE_AGENT_BASE + id));
-            last_tick = Some(k);
+            fresh.take(k);
         }
         // Wait for the next wake-up; the timeout only bounds how long a
         // termination request can go unnoticed if no signal interrupts us.

@@ -113,7 +113,6 @@ pub struct Launch {
 pub struct Swarm<'a> {
     s: &'a Scenario,
     spec: &'a RunSpec,
-    node: &'a Node<Ipc>,
     launch: Launch,
     children: Vec<Child>,
     /// Faults to carry out, in time order, with where they came from.
@@ -248,7 +247,6 @@ impl<'a> Swarm<'a> {
         Ok(Self {
             s,
             spec,
-            node,
             launch,
             children,
             schedule: plan
@@ -376,8 +374,9 @@ impl<'a> Swarm<'a> {
                     let c = &mut self.children[2 + i];
                     c.last_progress = now;
                     c.alive_seen = true;
+                    let name = Role::Agent(i).to_string();
                     for f in self.outcome.faults.iter_mut().filter(|f| f.open) {
-                        if f.target == Role::Agent(i).to_string()
+                        if f.target == name
                             && f.rejoin_after_tick.is_some_and(|k| t >= k)
                             && f.rejoined_s.is_none()
                         {
@@ -645,7 +644,6 @@ impl<'a> Swarm<'a> {
             // The dead nodes' ports are freed here, outside every control
             // loop, and live peers get the notifier-dead event.
             hygiene::cleanup_dead_nodes(self.spec);
-            self.node.try_cleanup_dead_nodes();
         }
         Ok(None)
     }

@@ -59,6 +59,36 @@ impl Header {
     }
 }
 
+/// Which of one publisher's samples are new to a receiver: those of a tick
+/// after the last one it took — or, once the publisher's sequence number
+/// goes back (the publisher restarted and resumes at a tick already seen),
+/// that tick too.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Freshness {
+    last_tick: Option<u64>,
+    last_seq: u64,
+}
+
+impl Freshness {
+    /// Look at a received header: whether its sample is new.
+    pub fn is_new(&mut self, h: &Header) -> bool {
+        if h.seq < self.last_seq {
+            self.last_tick = h.tick.checked_sub(1);
+        }
+        self.last_seq = h.seq;
+        self.last_tick.is_none_or(|t| h.tick > t)
+    }
+
+    /// The sample of `tick` was taken (answered, processed).
+    pub fn take(&mut self, tick: u64) {
+        self.last_tick = Some(tick);
+    }
+
+    pub fn last_tick(&self) -> Option<u64> {
+        self.last_tick
+    }
+}
+
 /// True state of one robot.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
@@ -480,6 +510,23 @@ impl TryFrom<u32> for Mode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn freshness_takes_newer_ticks_and_a_restarted_publishers() {
+        let mut f = Freshness::default();
+        let h = |tick, seq| Header::new(tick, seq, 0, 0);
+        assert!(f.is_new(&h(0, 1)));
+        f.take(0);
+        assert!(!f.is_new(&h(0, 1)));
+        assert!(f.is_new(&h(1, 2)));
+        f.take(1);
+        // A restarted publisher starts its sequence afresh and resumes at
+        // tick 1, already taken from the old one: new all the same.
+        assert!(f.is_new(&h(1, 1)));
+        f.take(1);
+        assert!(!f.is_new(&h(1, 2)));
+        assert_eq!(f.last_tick(), Some(1));
+    }
 
     #[test]
     fn mode_codes_round_trip() {

@@ -21,7 +21,7 @@ use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
 use protocol::signals;
-use protocol::wire::{Header, Obstacles, PUBLISHER_SENSE, SenseDone};
+use protocol::wire::{Freshness, Header, Obstacles, PUBLISHER_SENSE, SenseDone};
 
 use crate::fov::Pose;
 use crate::scene::{self, Scene};
@@ -77,21 +77,15 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
         .context("sense: attach wake listener")?;
     let _ = wake_plant.notify_with_custom_event_id(EventId::new(WAKE_HELLO));
 
-    let mut last_tick: Option<u64> = None;
-    let mut last_seq = 0u64;
+    let mut fresh = Freshness::default();
     let mut seq = 0u64;
     let mut out = Obstacles::default();
     while !signals::terminated() {
         // The newest world state only: an older one is already too late.
         let mut newest = None;
         while let Some(sample) = world.receive().context("sense: receive world")? {
-            let h = sample.payload().header;
-            // A sequence number going back is a restarted plant.
-            if h.seq < last_seq {
-                last_tick = h.tick.checked_sub(1);
-            }
-            last_seq = h.seq;
-            if last_tick.is_none_or(|t| h.tick > t) {
+            // A restarted plant resumes at a tick maybe already processed.
+            if fresh.is_new(&sample.payload().header) {
                 newest = Some(sample);
             }
         }
@@ -121,7 +115,7 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
             })
             .context("sense: publish sense/done")?;
             let _ = wake_plant.notify_with_custom_event_id(EventId::new(WAKE_SENSE_DONE));
-            last_tick = Some(k);
+            fresh.take(k);
         }
         let _ = waitset.wait_and_process_once_with_timeout(
             |_| CallbackProgression::Continue,
