@@ -40,18 +40,21 @@ fn run_ok(args: &[&str], dir: &TempDir) -> serde_json::Value {
     util::metrics(dir.path())
 }
 
+/// Bytes per robot per frame of trajectory.bin (format 3, plant_sim::record).
+const ROBOT_BYTES: usize = 136;
+
 /// Positions per frame from trajectory.bin (format in plant_sim::record).
 fn positions(dir: &TempDir) -> Vec<(u64, Vec<[f64; 2]>)> {
     let b = std::fs::read(dir.join("trajectory.bin")).unwrap();
     let n = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
-    let frame = 8 + n * 120;
+    let frame = 8 + n * ROBOT_BYTES;
     b[24..]
         .chunks_exact(frame)
         .map(|f| {
             let tick = u64::from_le_bytes(f[..8].try_into().unwrap());
             let p = (0..n)
                 .map(|r| {
-                    let o = 8 + r * 120;
+                    let o = 8 + r * ROBOT_BYTES;
                     let v = |k: usize| {
                         f64::from_le_bytes(f[o + 8 * k..o + 8 * k + 8].try_into().unwrap())
                     };
@@ -231,7 +234,7 @@ fn a_sigkilled_orchestrator_leaves_nothing_after_the_next_command() {
     // Wait until the swarm is up (its plant reports ticks into the recording).
     let t = std::time::Instant::now();
     while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len())
-        < 24 + 8 * (8 + 3 * 120)
+        < 24 + 8 * (8 + 3 * 136)
     {
         assert!(
             t.elapsed() < Duration::from_secs(60),
@@ -265,4 +268,12 @@ fn a_sigkilled_orchestrator_leaves_nothing_after_the_next_command() {
         "{:?}",
         util::leftovers(&id)
     );
+    // Its samples are not lost: the report assembles the MCAP from the
+    // journals the dead run's processes kept.
+    assert!(!out.join("run.mcap").exists());
+    let o = util::formica_run(&["report", out.to_str().unwrap()], WATCHDOG);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    assert!(util::stderr(&o).contains("assembled it from the run's journals"));
+    let counts = crate::recording::message_counts(&out.join("run.mcap"));
+    assert!(counts["/world"] >= 8, "{counts:?}");
 }

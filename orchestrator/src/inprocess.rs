@@ -8,7 +8,7 @@ use std::path::Path;
 use agents::controller::{Controller, Observation};
 use anyhow::{Context, Result};
 use glam::DVec2;
-use plant_sim::record::{Applied, Recorder};
+use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
 use plant_sim::world::World;
 use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
@@ -30,6 +30,16 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
     let mut scene = sensing::scene::Scene::new(s)?;
     let mut detectors = sensing::scene::detectors(s)?;
     let mut seen: Vec<Option<Obstacles>> = vec![None; n];
+    let path = out_dir.join("obstacles.bin");
+    let mut obstacle_log = if scene.is_empty() {
+        None
+    } else {
+        let _ = std::fs::remove_file(&path);
+        Some(
+            sensing::record::ObstacleRecorder::open(&path, n)
+                .with_context(|| format!("create {}", path.display()))?,
+        )
+    };
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
     let mut next: Vec<Option<AgentState>> = vec![None; n];
@@ -51,23 +61,27 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
             next[i] = Some(cmd.state(Header::new(k, k, i as u32, 0)));
             let sp = cmd.setpoint(Header::new(k, k, i as u32, 0), 0);
             commands[i] = [sp.velocity_mps[0], sp.velocity_mps[1], sp.yaw_rate_radps];
-            applied[i] = Applied {
-                command: commands[i],
-                offset_m: sp.formation_offset_m,
-                tracked_offset_m: sp.slot.tracked_offset_m,
-                mode: sp.slot.mode,
-                waypoint: sp.slot.waypoint,
-                flags: 0,
-            };
+            // No slot echo in one process: the controller keeps its own.
+            applied[i] = Applied::of(commands[i], &sp, FLAG_NO_ECHO);
         }
         if !scene.is_empty() {
             let footprints = scene.at_tick(k);
+            let mut log = obstacle_log.as_mut();
+            if let Some(l) = log.as_mut() {
+                l.begin(k);
+            }
             for (i, det) in detectors.iter_mut().enumerate() {
                 let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
                 let detection = det.detect(pose, footprints);
                 let out = seen[i].get_or_insert_with(Obstacles::default);
                 sensing::scene::to_wire(&detection, pose, out);
                 out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
+                if let Some(l) = log.as_mut() {
+                    l.push(out);
+                }
+            }
+            if let Some(l) = log {
+                l.end().context("write obstacles.bin")?;
             }
         }
         recorder

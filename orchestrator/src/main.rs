@@ -13,6 +13,7 @@ mod exit;
 mod hygiene;
 mod inprocess;
 mod metrics;
+mod recording;
 mod report;
 mod roles;
 mod run;

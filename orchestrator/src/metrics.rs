@@ -226,7 +226,7 @@ pub fn compute(
         let avoiding: Vec<u32> = f
             .applied
             .iter()
-            .map(|a| a.mode)
+            .map(|a| a.slot.mode)
             .filter(|&m| is_avoidance(m))
             .collect();
         let errors: Vec<Option<(f64, f64)>> = (0..n)
@@ -234,7 +234,10 @@ pub fn compute(
                 let l = s.leader[i]?;
                 let (p, q) = (f.states[i].position_m, f.states[l].position_m);
                 let e = |o: [f64; 2]| (p[0] - q[0] - o[0]).hypot(p[1] - q[1] - o[1]);
-                Some((e(f.applied[i].offset_m), e(f.applied[i].tracked_offset_m)))
+                Some((
+                    e(f.applied[i].offset_m),
+                    e(f.applied[i].slot.tracked_offset_m),
+                ))
             })
             .collect();
         if !avoiding.is_empty() {
@@ -284,7 +287,7 @@ pub fn compute(
                 let q = rec.frames[fi - 1].states[i].position_m;
                 distance[i] += (p[0] - q[0]).hypot(p[1] - q[1]);
             }
-            let m = f.applied[i].mode;
+            let m = f.applied[i].slot.mode;
             if last_mode[i] != Some(m) {
                 if last_mode[i].is_some() || m != Mode::Formation as u32 {
                     mode_changes.push(ModeChange {
@@ -308,7 +311,7 @@ pub fn compute(
                 *slot = Some(slot.map_or(d, |m| m.min(d)));
             }
         }
-        if done_tick.is_none() && f.applied[s.master].mode == Mode::Done as u32 {
+        if done_tick.is_none() && f.applied[s.master].slot.mode == Mode::Done as u32 {
             done_tick = Some(f.tick);
         }
         let sep = min_separation(s, &f.states);

@@ -22,6 +22,7 @@ use protocol::scenario::{Route, Scenario};
 use serde_json::Value;
 
 use crate::exit;
+use crate::recording::{self, RunData};
 use svg::{LineChart, Mark, PALETTE, Series, esc};
 
 /// Points per plotted series, at most.
@@ -39,63 +40,45 @@ pub fn run(dir: &Path) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Build `DIR/report.html` from the run directory alone; `formica run`
-/// calls this when a run ends, `formica report` rebuilds it.
+/// Build `DIR/report.html` from the run's recording `DIR/run.mcap` alone
+/// (assembled first from the run's journals if the run could not: its
+/// orchestrator was killed); `formica run` calls this when a run ends.
 pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
-    let inputs = Inputs::load(dir)?;
+    if !dir.is_dir() {
+        return Err(exit::bad_input(format!(
+            "report: {}: no such run directory",
+            dir.display()
+        )));
+    }
+    let mcap = dir.join(recording::FILE);
+    if !mcap.exists() {
+        recording::write(dir).map_err(|e| {
+            exit::bad_input(format!(
+                "report: {}: no {} and no journals to assemble it from: {e:#}",
+                dir.display(),
+                recording::FILE
+            ))
+        })?;
+        eprintln!(
+            "formica: {} was missing; assembled it from the run's journals",
+            mcap.display()
+        );
+    }
+    let inputs = recording::read(&mcap).map_err(|e| exit::bad_input(format!("report: {e:#}")))?;
+    if inputs.rec.frames.is_empty() {
+        return Err(exit::bad_input(format!(
+            "report: {}: holds no frames",
+            mcap.display()
+        )));
+    }
     let html = render(&inputs);
     let out = dir.join("report.html");
     std::fs::write(&out, html).with_context(|| format!("report: write {}", out.display()))?;
     Ok(out)
 }
 
-/// What a run directory holds.
-struct Inputs {
-    scenario: Scenario,
-    rec: Recording,
-    metrics: Value,
-}
-
-impl Inputs {
-    fn load(dir: &Path) -> Result<Self> {
-        if !dir.is_dir() {
-            return Err(exit::bad_input(format!(
-                "report: {}: no such run directory",
-                dir.display()
-            )));
-        }
-        let path = dir.join("scenario.toml");
-        let scenario =
-            Scenario::load(&path).map_err(|e| exit::bad_input(format!("report: {e}")))?;
-        let path = dir.join("trajectory.bin");
-        let rec = Recording::read(&path)
-            .map_err(|e| exit::bad_input(format!("report: {}: {e}", path.display())))?;
-        if rec.agents != scenario.n_agents() {
-            return Err(exit::bad_input(format!(
-                "report: {}: records {} robots, the scenario has {}",
-                path.display(),
-                rec.agents,
-                scenario.n_agents()
-            )));
-        }
-        if rec.frames.is_empty() {
-            return Err(exit::bad_input(format!(
-                "report: {}: holds no frames",
-                path.display()
-            )));
-        }
-        let path = dir.join("metrics.json");
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| exit::bad_input(format!("report: {}: {e}", path.display())))?;
-        let metrics = serde_json::from_str(&text)
-            .map_err(|e| exit::bad_input(format!("report: {}: {e}", path.display())))?;
-        Ok(Self {
-            scenario,
-            rec,
-            metrics,
-        })
-    }
-}
+/// What the report is drawn from.
+type Inputs = RunData;
 
 /// PASS or FAIL, why, and the numbers behind it.
 #[derive(Debug, Clone, PartialEq)]
@@ -1128,7 +1111,10 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
                 .iter()
                 .map(|o| Applied {
                     offset_m: *o,
-                    tracked_offset_m: *o,
+                    slot: protocol::wire::Slot {
+                        tracked_offset_m: *o,
+                        ..Default::default()
+                    },
                     ..Applied::default()
                 })
                 .collect();

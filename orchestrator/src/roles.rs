@@ -96,6 +96,9 @@ pub struct SenseArgs {
     /// (role) The scenario as run.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// (role) The run directory (`obstacles.bin` and latency go there).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -110,15 +113,16 @@ pub enum SenseCommand {
 pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
     match &a.command {
         None => {
-            let (Some(run), Some(path)) = (&a.run, &a.scenario) else {
+            let (Some(run), Some(path), Some(out)) = (&a.run, &a.scenario, &a.out) else {
                 return Err(exit::bad_input(
-                    "formica sense: --run and --scenario are given by `formica run`; to try the detector on one robot use `formica sense probe CASE.json`",
+                    "formica sense: --run, --scenario and --out are given by `formica run`; to try the detector on one robot use `formica sense probe CASE.json`",
                 ));
             };
             let scenario = load(path)?;
             sensing::process::run(sensing::process::SenseConfig {
                 run_id: run.clone(),
                 scenario,
+                out_dir: out.clone(),
             })?;
             Ok(ExitCode::SUCCESS)
         }

@@ -119,8 +119,12 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     std::fs::create_dir_all(&out)
         .with_context(|| format!("create run directory {}", out.display()))?;
-    // A reused directory must not mix an earlier run's histograms in.
+    // A reused directory must not mix an earlier run's histograms or
+    // camera frames in (the detector continues an `obstacles.bin` it finds).
     let _ = std::fs::remove_dir_all(out.join("latency"));
+    for f in ["obstacles.bin", "run.mcap"] {
+        let _ = std::fs::remove_file(out.join(f));
+    }
     // The run id, for `formica chaos RUN` from another terminal.
     std::fs::write(out.join("run_id"), format!("{run_id}\n"))
         .with_context(|| format!("write {}", out.join("run_id").display()))?;
@@ -131,10 +135,18 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let clock = scenario.clock;
 
     let counters = if args.in_process {
-        crate::inprocess::run(&scenario, ticks, &out)?
+        crate::inprocess::run(&scenario, ticks, &out)
     } else {
-        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)?
+        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)
     };
+    let counters = counters.inspect_err(|_| {
+        // A failed run still keeps what its processes recorded.
+        if out.join("trajectory.bin").exists()
+            && let Err(e) = crate::recording::write(&out)
+        {
+            tracing_warn(&format!("no {}: {e:#}", crate::recording::FILE));
+        }
+    })?;
 
     let rec =
         Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
@@ -144,6 +156,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
+    crate::recording::write(&out)
+        .with_context(|| format!("assemble {}", out.join(crate::recording::FILE).display()))?;
     // The report is a view of what was kept; failing to draw it loses nothing.
     if let Err(e) = crate::report::write(&out) {
         tracing_warn(&format!("no report.html: {e:#}"));
@@ -210,7 +224,11 @@ fn run_processes(
             exe: exe.clone(),
             agent_exe: agent_exe.clone(),
             plant_args,
-            sense_args: (!s.obstacles.is_empty()).then(|| common("sense")),
+            sense_args: (!s.obstacles.is_empty()).then(|| {
+                let mut a = common("sense");
+                a.extend(["--out".into(), out.display().to_string()]);
+                a
+            }),
             placement: args.placement,
             startup_timeout: Duration::from_secs_f64(args.startup_timeout),
             rt_priority: args.rt_priority,

@@ -33,7 +33,7 @@ use protocol::wire::{
 };
 use serde::Serialize;
 
-use crate::record::{Applied, FLAG_BRAKED, FLAG_STALE, Recorder};
+use crate::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Recorder};
 use crate::world::World;
 
 /// What the plant is asked to do.
@@ -124,6 +124,8 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut states = vec![RobotState::default(); n];
     let mut applied = vec![Applied::default(); n];
     let mut commands = vec![[0.0; 3]; n];
+    // Whether tick k's measurement echoed a slot (for the recording).
+    let mut echoed = vec![false; n];
     let mut seq = 0u64;
     let mut book = LatencyBook::new();
     let dt_ns = (s.dt_s * 1e9) as u64;
@@ -153,6 +155,9 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         };
         for (i, st) in states.iter_mut().enumerate() {
             *st = world.state(i);
+        }
+        for (e, l) in echoed.iter_mut().zip(&latest) {
+            *e = l.setpoint.is_some();
         }
         publish_tick(&ports, &world, &states, &latest, k, &mut seq)?;
 
@@ -209,14 +214,12 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
                 stats.deadline_misses += 1;
             }
             commands[i] = [cmd.velocity_mps[0], cmd.velocity_mps[1], cmd.yaw_rate_radps];
-            applied[i] = Applied {
-                command: commands[i],
-                offset_m: cmd.formation_offset_m,
-                tracked_offset_m: cmd.slot.tracked_offset_m,
-                mode: cmd.slot.mode,
-                waypoint: cmd.slot.waypoint,
-                flags,
+            let flags = if echoed[i] {
+                flags
+            } else {
+                flags | FLAG_NO_ECHO
             };
+            applied[i] = Applied::of(commands[i], &cmd, flags);
         }
         recorder
             .write(k, &states, &applied)

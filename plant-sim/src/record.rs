@@ -8,24 +8,32 @@
 //! Layout: a 24-byte file header `b"FMTR"`, version u32, agents u32, pad u32,
 //! dt f64; then one frame per tick: tick u64, then per robot 13 f64
 //! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, formation
-//! offset x y, tracked offset x y) and 4 u32 (mode, waypoint, flags, pad) =
-//! 120 bytes.
+//! offset x y, tracked offset x y) and 8 u32 (mode, waypoint, flags, lap,
+//! phase, progress, done, valid) = 136 bytes.
+//!
+//! The applied set point's whole [`Slot`] is kept because the plant echoes
+//! it in the next measurement: with it, every measurement the plant sent is
+//! a pure function of the recording (see `World::measurement_of`).
 
 use std::io::{self, Read, Write};
 use std::path::Path;
 
-use protocol::wire::RobotState;
+use protocol::wire::{RobotState, Setpoint, Slot};
 
 const MAGIC: &[u8; 4] = b"FMTR";
-/// 2: the second spare pair holds the tracked offset.
-const VERSION: u32 = 2;
+/// 3: the applied set point's whole slot (2 had mode and waypoint only).
+const VERSION: u32 = 3;
 /// Bytes per robot per frame.
-pub const ROBOT_BYTES: usize = 13 * 8 + 4 * 4;
+pub const ROBOT_BYTES: usize = 13 * 8 + 8 * 4;
 
 /// Frame flag: the set point was stale (held or braked) this tick.
 pub const FLAG_STALE: u32 = 1 << 0;
 /// Frame flag: the robot braked (no fresh set point within the hold time).
 pub const FLAG_BRAKED: u32 = 1 << 1;
+/// Frame flag: this tick's measurement carried no slot echo (the plant held
+/// no set point of the agent's yet: at the start, after a plant restart, in
+/// an in-process run). Otherwise the echo is the previous frame's slot.
+pub const FLAG_NO_ECHO: u32 = 1 << 2;
 
 /// What was applied to one robot in one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -33,11 +41,22 @@ pub struct Applied {
     pub command: [f64; 3],
     /// The scenario's offset from the leader.
     pub offset_m: [f64; 2],
-    /// The offset the agent tracked (differs while avoiding an obstacle).
-    pub tracked_offset_m: [f64; 2],
-    pub mode: u32,
-    pub waypoint: u32,
+    /// What the agent was doing: the offset it tracked (differs while
+    /// avoiding an obstacle), its mode, waypoint, lap, phase.
+    pub slot: Slot,
     pub flags: u32,
+}
+
+impl Applied {
+    /// What the plant applies of set point `sp` (velocity already chosen).
+    pub fn of(command: [f64; 3], sp: &Setpoint, flags: u32) -> Self {
+        Self {
+            command,
+            offset_m: sp.formation_offset_m,
+            slot: sp.slot,
+            flags,
+        }
+    }
 }
 
 /// One tick of the recording.
@@ -140,12 +159,22 @@ impl Recorder {
                 a.command[2],
                 a.offset_m[0],
                 a.offset_m[1],
-                a.tracked_offset_m[0],
-                a.tracked_offset_m[1],
+                a.slot.tracked_offset_m[0],
+                a.slot.tracked_offset_m[1],
             ] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
-            for v in [a.mode, a.waypoint, a.flags, 0] {
+            let sl = &a.slot;
+            for v in [
+                sl.mode,
+                sl.waypoint,
+                a.flags,
+                sl.lap,
+                sl.phase,
+                sl.progress,
+                sl.done,
+                sl.valid,
+            ] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
         }
@@ -213,9 +242,17 @@ impl Recording {
                     applied.push(Applied {
                         command: [v(6), v(7), v(8)],
                         offset_m: [v(9), v(10)],
-                        tracked_offset_m: [v(11), v(12)],
-                        mode: u(0),
-                        waypoint: u(1),
+                        slot: Slot {
+                            tracked_offset_m: [v(11), v(12)],
+                            mode: u(0),
+                            waypoint: u(1),
+                            lap: u(3),
+                            phase: u(4),
+                            progress: u(5),
+                            done: u(6),
+                            valid: u(7),
+                            _pad: 0,
+                        },
                         flags: u(2),
                     });
                 }
@@ -278,9 +315,17 @@ mod tests {
             Applied {
                 command: [0.3, 0.0, 0.1],
                 offset_m: [-1.0, 1.0],
-                tracked_offset_m: [-0.5, 1.0],
-                mode: 3,
-                waypoint: 2,
+                slot: Slot {
+                    tracked_offset_m: [-0.5, 1.0],
+                    mode: 3,
+                    waypoint: 2,
+                    lap: 1,
+                    phase: 4,
+                    progress: 5,
+                    done: 0,
+                    valid: 1,
+                    _pad: 0,
+                },
                 flags: FLAG_STALE,
             },
             Applied::default(),

@@ -238,7 +238,19 @@ impl World {
     /// positions to its graph neighbours (leader first), and its absolute
     /// position only if it is on the reference matrix (the master).
     pub fn measurement(&self, i: usize, header: Header) -> Measurement {
-        let me = self.state(i);
+        self.measurement_of(|j| self.state(j), i, header)
+    }
+
+    /// Robot `i`'s measurement when the robots are at `state(j)`: what
+    /// [`World::measurement`] sends, rebuilt from a recording's true states
+    /// (the slot echo is the caller's, as in the plant).
+    pub fn measurement_of(
+        &self,
+        state: impl Fn(usize) -> RobotState,
+        i: usize,
+        header: Header,
+    ) -> Measurement {
+        let me = state(i);
         let mut m = Measurement {
             header,
             agent: i as u32,
@@ -250,7 +262,7 @@ impl World {
         };
         let push = |m: &mut Measurement, j: usize| {
             if (m.neighbours_len as usize) < MAX_NEIGHBOURS {
-                let other = self.state(j);
+                let other = state(j);
                 m.neighbours[m.neighbours_len as usize] = Neighbour {
                     agent: j as u32,
                     _pad: 0,

@@ -30,6 +30,7 @@ pub mod footprint;
 pub mod fov;
 pub mod probe;
 pub mod process;
+pub mod record;
 pub mod region;
 pub mod scene;
 

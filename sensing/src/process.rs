@@ -12,6 +12,7 @@
 //! Stateless but for the sensor-noise generators: a restarted detector only
 //! needs the next world state.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -24,6 +25,7 @@ use protocol::signals;
 use protocol::wire::{Freshness, Header, Obstacles, PUBLISHER_SENSE, SenseDone};
 
 use crate::fov::Pose;
+use crate::record::ObstacleRecorder;
 use crate::scene::{self, Scene};
 
 /// What the detector process is asked to do.
@@ -31,6 +33,8 @@ use crate::scene::{self, Scene};
 pub struct SenseConfig {
     pub run_id: String,
     pub scenario: Scenario,
+    /// The run directory: `obstacles.bin` is written there.
+    pub out_dir: PathBuf,
 }
 
 /// Run the detector until a termination request.
@@ -41,6 +45,9 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
     let node = spec.node("sense")?;
     let mut scene = Scene::new(s)?;
     let mut detectors = scene::detectors(s).context("sense: detectors")?;
+    let path = cfg.out_dir.join("obstacles.bin");
+    let mut recorder = ObstacleRecorder::open(&path, n)
+        .with_context(|| format!("sense: open {}", path.display()))?;
 
     let world = spec
         .world(&node)?
@@ -94,6 +101,7 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
             let k = w.header.tick;
             let footprints = scene.at_tick(k);
             let mut circles = 0u32;
+            recorder.begin(k);
             for (i, det) in detectors.iter_mut().enumerate() {
                 let r = w.robots[i];
                 let pose = Pose::new(DVec2::from_array(r.position_m), r.yaw_rad);
@@ -102,10 +110,12 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
                 seq += 1;
                 out.header = Header::new(k, seq, PUBLISHER_SENSE, monotonic_ns());
                 circles += out.len;
+                recorder.push(&out);
                 publishers[i]
                     .send_copy(out)
                     .with_context(|| format!("sense: publish agent/{i}/obstacles"))?;
             }
+            recorder.end().context("sense: write obstacles.bin")?;
             let rejected = detectors.iter().map(|d| d.stats().rejected).sum::<u64>();
             seq += 1;
             done.send_copy(SenseDone {

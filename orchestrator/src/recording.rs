@@ -1,0 +1,869 @@
+//! `DIR/run.mcap`: the whole run in one MCAP file (JSON messages, a JSON
+//! schema per channel), which Foxglove opens as it is and from which
+//! `formica report` rebuilds the report alone.
+//!
+//! While a run flies, each process keeps its own crash-safe journal — the
+//! plant `trajectory.bin` (true states and the set point applied to each
+//! robot, one unbuffered write per tick), the detector `obstacles.bin`, each
+//! process its latency file — because a journal a process appends to
+//! survives that process being killed and restarted, which one shared MCAP
+//! writer could not. When the run ends (normally, on Ctrl-C, or after a
+//! failure) the orchestrator assembles `run.mcap` from them, the metrics and
+//! the scenario, and closes it with its summary and index. A run whose
+//! orchestrator was itself killed still has its journals: `formica report
+//! DIR` assembles the MCAP first.
+//!
+//! Channels (log time = simulated time, tick × dt):
+//! - `/world` — every robot's true state, per tick;
+//! - `/agent/<i>/measurement` — what the plant sent agent i: its own
+//!   velocity and yaw, relative positions of its leader and followers, its
+//!   absolute position if it is a master, and the slot echo. Rebuilt from the
+//!   recorded states by the plant's own function
+//!   ([`plant_sim::world::World::measurement_of`]); sensor faults injected
+//!   on purpose act inside the agent, after this (see `/faults`);
+//! - `/agent/<i>/setpoint` — the velocity set point applied to robot i and
+//!   what the agent was doing (mode, waypoint, lap, phase, tracked offset),
+//!   with whether it was stale or braked;
+//! - `/agent/<i>/obstacles` — the virtual circles the detector published
+//!   for robot i, in the robot's frame (scenarios with obstacles);
+//! - `/modes` — each change of an agent's mode;
+//! - `/faults` — every fault, on purpose or noticed, with its recovery;
+//! - `/latency` — each process's latency histograms (ns buckets) and CPU;
+//! - `/run/scenario` (the scenario file as flown) and `/run/metrics`.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Frame, Recording};
+use plant_sim::world::World;
+use protocol::latency::LatencyFile;
+use protocol::scenario::Scenario;
+use protocol::wire::{Header, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, Slot};
+use sensing::record::ObstacleFrame;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+/// The file name inside a run directory.
+pub const FILE: &str = "run.mcap";
+
+/// Everything a run left, as read back from its MCAP file.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    pub scenario_toml: String,
+    pub scenario: Scenario,
+    pub rec: Recording,
+    /// Per published tick, each robot's circles (robot frame).
+    pub obstacles: Vec<ObstacleFrame>,
+    pub metrics: Value,
+    pub latency: Vec<LatencyFile>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct RobotMsg {
+    id: usize,
+    x_m: f64,
+    y_m: f64,
+    vx_mps: f64,
+    vy_mps: f64,
+    yaw_rad: f64,
+    yaw_rate_radps: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct WorldMsg {
+    tick: u64,
+    t_s: f64,
+    robots: Vec<RobotMsg>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct SlotMsg {
+    tracked_offset_m: [f64; 2],
+    mode: String,
+    mode_code: u32,
+    waypoint: u32,
+    lap: u32,
+    phase: u32,
+    progress: u32,
+    done: bool,
+    valid: bool,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct SetpointMsg {
+    tick: u64,
+    t_s: f64,
+    agent: usize,
+    vx_mps: f64,
+    vy_mps: f64,
+    yaw_rate_radps: f64,
+    formation_offset_m: [f64; 2],
+    slot: SlotMsg,
+    stale: bool,
+    braked: bool,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct NeighbourMsg {
+    agent: u32,
+    rel_position_m: [f64; 2],
+    rel_yaw_rad: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct MeasurementMsg {
+    tick: u64,
+    t_s: f64,
+    agent: usize,
+    velocity_mps: [f64; 2],
+    yaw_rad: f64,
+    yaw_rate_radps: f64,
+    /// A master's own position; followers measure relative ones only.
+    absolute_position_m: Option<[f64; 2]>,
+    neighbours: Vec<NeighbourMsg>,
+    /// The slot the plant echoed (none before it held a set point).
+    echo: Option<SlotMsg>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct CircleMsg {
+    center_m: [f64; 2],
+    radius_m: f64,
+    members: u32,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ObstaclesMsg {
+    tick: u64,
+    t_s: f64,
+    agent: usize,
+    circles: Vec<CircleMsg>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ModeMsg {
+    tick: u64,
+    t_s: f64,
+    agent: usize,
+    from: String,
+    to: String,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ScenarioMsg {
+    name: String,
+    toml: String,
+}
+
+fn mode_name(code: u32) -> String {
+    Mode::try_from(code).map_or_else(|_| format!("unknown-{code}"), |m| m.name().to_string())
+}
+
+fn slot_msg(s: &Slot) -> SlotMsg {
+    SlotMsg {
+        tracked_offset_m: s.tracked_offset_m,
+        mode: mode_name(s.mode),
+        mode_code: s.mode,
+        waypoint: s.waypoint,
+        lap: s.lap,
+        phase: s.phase,
+        progress: s.progress,
+        done: s.done != 0,
+        valid: s.valid != 0,
+    }
+}
+
+fn slot_of(m: &SlotMsg) -> Slot {
+    Slot {
+        tracked_offset_m: m.tracked_offset_m,
+        waypoint: m.waypoint,
+        lap: m.lap,
+        phase: m.phase,
+        mode: m.mode_code,
+        done: u32::from(m.done),
+        valid: u32::from(m.valid),
+        progress: m.progress,
+        _pad: 0,
+    }
+}
+
+// ---------------------------------------------------------------- schemas
+
+fn num() -> Value {
+    json!({"type": "number"})
+}
+fn int() -> Value {
+    json!({"type": "integer", "minimum": 0})
+}
+fn vec2(what: &str) -> Value {
+    json!({"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
+           "description": what})
+}
+fn object(title: &str, props: Value) -> Value {
+    let required: Vec<&String> = props.as_object().expect("properties").keys().collect();
+    json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+           "type": "object", "properties": props, "required": required})
+}
+fn slot_schema() -> Value {
+    json!({"type": "object", "properties": {
+        "tracked_offset_m": vec2("offset from the leader the agent tracks, m (world frame)"),
+        "mode": {"type": "string"}, "mode_code": int(), "waypoint": int(), "lap": int(),
+        "phase": int(), "progress": int(), "done": {"type": "boolean"},
+        "valid": {"type": "boolean"}}})
+}
+
+/// (schema name, JSON schema) per kind of channel.
+fn schemas() -> Vec<(&'static str, Value)> {
+    let tick = || json!({"type": "integer", "minimum": 0, "description": "plant tick"});
+    let t = || json!({"type": "number", "description": "simulated time, s"});
+    vec![
+        (
+            "formica.World",
+            object(
+                "formica.World",
+                json!({"tick": tick(), "t_s": t(), "robots": {"type": "array", "items":
+                    object("formica.Robot", json!({"id": int(), "x_m": num(), "y_m": num(),
+                        "vx_mps": num(), "vy_mps": num(), "yaw_rad": num(),
+                        "yaw_rate_radps": num()}))}}),
+            ),
+        ),
+        (
+            "formica.Measurement",
+            object(
+                "formica.Measurement",
+                json!({"tick": tick(), "t_s": t(), "agent": int(),
+                    "velocity_mps": vec2("own velocity, m/s"), "yaw_rad": num(),
+                    "yaw_rate_radps": num(),
+                    "absolute_position_m": {"type": ["array", "null"], "items": {"type": "number"}},
+                    "neighbours": {"type": "array", "items": {"type": "object", "properties": {
+                        "agent": int(), "rel_position_m": vec2("neighbour minus own position, m"),
+                        "rel_yaw_rad": num()}}},
+                    "echo": {"anyOf": [slot_schema(), {"type": "null"}]}}),
+            ),
+        ),
+        (
+            "formica.Setpoint",
+            object(
+                "formica.Setpoint",
+                json!({"tick": tick(), "t_s": t(), "agent": int(), "vx_mps": num(),
+                    "vy_mps": num(), "yaw_rate_radps": num(),
+                    "formation_offset_m": vec2("the scenario's offset from the leader, m"),
+                    "slot": slot_schema(), "stale": {"type": "boolean"},
+                    "braked": {"type": "boolean"}}),
+            ),
+        ),
+        (
+            "formica.Obstacles",
+            object(
+                "formica.Obstacles",
+                json!({"tick": tick(), "t_s": t(), "agent": int(), "circles": {"type": "array",
+                    "items": {"type": "object", "properties": {
+                        "center_m": vec2("robot frame: x ahead, y left, m"),
+                        "radius_m": num(), "members": int()}}}}),
+            ),
+        ),
+        (
+            "formica.ModeChange",
+            object(
+                "formica.ModeChange",
+                json!({"tick": tick(), "t_s": t(), "agent": int(),
+                    "from": {"type": "string"}, "to": {"type": "string"}}),
+            ),
+        ),
+        (
+            "formica.Fault",
+            object(
+                "formica.Fault",
+                json!({"target": {"type": "string"}, "kind": {"type": "string"},
+                    "origin": {"type": "string"}, "at_s": num()}),
+            ),
+        ),
+        (
+            "formica.Latency",
+            object(
+                "formica.Latency",
+                json!({"process": {"type": "string"}, "cpu_s": num(),
+                    "links": {"type": "array", "description":
+                        "per link: [name, [[value_ns, count], ...]] of every recorded bucket"}}),
+            ),
+        ),
+        (
+            "formica.Scenario",
+            object(
+                "formica.Scenario",
+                json!({"name": {"type": "string"}, "toml": {"type": "string"}}),
+            ),
+        ),
+        (
+            "formica.Metrics",
+            json!({"$schema": "https://json-schema.org/draft/2020-12/schema",
+                   "title": "formica.Metrics", "type": "object",
+                   "description": "metrics.json of the run (see the README)"}),
+        ),
+    ]
+}
+
+// ---------------------------------------------------------------- writing
+
+struct Out {
+    w: mcap::Writer<BufWriter<std::fs::File>>,
+    schema: BTreeMap<&'static str, u16>,
+    seq: BTreeMap<u16, u32>,
+}
+
+impl Out {
+    fn channel(&mut self, topic: &str, schema: &str) -> Result<u16> {
+        let id = self.schema[schema];
+        Ok(self.w.add_channel(id, topic, "json", &BTreeMap::new())?)
+    }
+
+    fn put(&mut self, channel: u16, time_s: f64, msg: &impl Serialize) -> Result<()> {
+        let seq = self.seq.entry(channel).or_insert(0);
+        *seq += 1;
+        let ns = (time_s.max(0.0) * 1e9).round() as u64;
+        let data = serde_json::to_vec(msg).expect("messages serialise");
+        self.w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: *seq,
+                log_time: ns,
+                publish_time: ns,
+            },
+            &data,
+        )?;
+        Ok(())
+    }
+}
+
+/// Assemble `DIR/run.mcap` from the run directory's journals, metrics and
+/// scenario. Written to a temporary name and renamed, so a reader never
+/// sees half a file.
+pub fn write(dir: &Path) -> Result<PathBuf> {
+    let scenario_toml = std::fs::read_to_string(dir.join("scenario.toml"))
+        .with_context(|| format!("{}: read scenario.toml", dir.display()))?;
+    let scenario = Scenario::parse("scenario.toml", &scenario_toml)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+    let path = dir.join("trajectory.bin");
+    let rec = Recording::read(&path).with_context(|| format!("read {}", path.display()))?;
+    if rec.agents != scenario.n_agents() {
+        bail!(
+            "{}: records {} robots, the scenario has {}",
+            path.display(),
+            rec.agents,
+            scenario.n_agents()
+        );
+    }
+    let path = dir.join("obstacles.bin");
+    let obstacles = if path.exists() {
+        sensing::record::read(&path)
+            .with_context(|| format!("read {}", path.display()))?
+            .1
+    } else {
+        Vec::new()
+    };
+    let path = dir.join("metrics.json");
+    let metrics: Value = match std::fs::read_to_string(&path) {
+        Ok(text) => {
+            serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))?
+        }
+        // A run interrupted before its metrics still keeps its samples.
+        Err(_) => Value::Null,
+    };
+    let latency = latency_files(dir);
+    let data = RunData {
+        scenario_toml,
+        scenario,
+        rec,
+        obstacles,
+        metrics,
+        latency,
+    };
+    let out = dir.join(FILE);
+    let tmp = dir.join(format!("{FILE}.part"));
+    encode(&data, &tmp).with_context(|| format!("write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &out).with_context(|| format!("rename to {}", out.display()))?;
+    Ok(out)
+}
+
+/// Every process's latency file, in a stable order (by file name).
+fn latency_files(dir: &Path) -> Vec<LatencyFile> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("latency"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    paths.sort();
+    paths
+        .iter()
+        .filter_map(|p| std::fs::read_to_string(p).ok())
+        .filter_map(|t| serde_json::from_str(&t).ok())
+        .collect()
+}
+
+fn encode(d: &RunData, path: &Path) -> Result<()> {
+    let s = &d.scenario;
+    let n = s.n_agents();
+    let file = std::fs::File::create(path)?;
+    let opts = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .library(format!("formica {}", env!("CARGO_PKG_VERSION")));
+    let mut out = Out {
+        w: mcap::Writer::with_options(BufWriter::with_capacity(1 << 20, file), opts)?,
+        schema: BTreeMap::new(),
+        seq: BTreeMap::new(),
+    };
+    for (name, schema) in schemas() {
+        let bytes = serde_json::to_vec(&schema).expect("schemas serialise");
+        let id = out.w.add_schema(name, "jsonschema", &bytes)?;
+        out.schema.insert(name, id);
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("scenario".to_string(), s.name.clone());
+    meta.insert("agents".to_string(), n.to_string());
+    meta.insert("dt_s".to_string(), format!("{}", s.dt_s));
+    for key in ["run_id", "clock"] {
+        if let Some(v) = d.metrics[key].as_str() {
+            meta.insert(key.to_string(), v.to_string());
+        }
+    }
+    out.w.write_metadata(&mcap::records::Metadata {
+        name: "formica.run".into(),
+        metadata: meta,
+    })?;
+
+    let scenario_ch = out.channel("/run/scenario", "formica.Scenario")?;
+    let world_ch = out.channel("/world", "formica.World")?;
+    let mut meas_ch = Vec::with_capacity(n);
+    let mut sp_ch = Vec::with_capacity(n);
+    let mut obs_ch = Vec::with_capacity(n);
+    for i in 0..n {
+        meas_ch.push(out.channel(&format!("/agent/{i}/measurement"), "formica.Measurement")?);
+        sp_ch.push(out.channel(&format!("/agent/{i}/setpoint"), "formica.Setpoint")?);
+        if !d.obstacles.is_empty() {
+            obs_ch.push(out.channel(&format!("/agent/{i}/obstacles"), "formica.Obstacles")?);
+        }
+    }
+    let modes_ch = out.channel("/modes", "formica.ModeChange")?;
+    let faults_ch = out.channel("/faults", "formica.Fault")?;
+    let latency_ch = out.channel("/latency", "formica.Latency")?;
+    let metrics_ch = out.channel("/run/metrics", "formica.Metrics")?;
+
+    out.put(
+        scenario_ch,
+        0.0,
+        &ScenarioMsg {
+            name: s.name.clone(),
+            toml: d.scenario_toml.clone(),
+        },
+    )?;
+    let world = World::new(s).context("the scenario's world")?;
+    let mut faults: Vec<&Value> = d.metrics["faults"]
+        .as_array()
+        .map(|a| a.iter().collect())
+        .unwrap_or_default();
+    faults.sort_by(|a, b| {
+        a["at_s"]
+            .as_f64()
+            .partial_cmp(&b["at_s"].as_f64())
+            .expect("finite")
+    });
+    let mut next_fault = 0;
+    let mut next_obstacles = 0;
+    let mut prev: Option<&Frame> = None;
+    for f in &d.rec.frames {
+        let t_s = f.tick as f64 * s.dt_s;
+        while next_fault < faults.len() && faults[next_fault]["at_s"].as_f64().unwrap_or(0.0) <= t_s
+        {
+            let v = faults[next_fault];
+            out.put(faults_ch, v["at_s"].as_f64().unwrap_or(0.0), v)?;
+            next_fault += 1;
+        }
+        let robots = f
+            .states
+            .iter()
+            .enumerate()
+            .map(|(id, r)| RobotMsg {
+                id,
+                x_m: r.position_m[0],
+                y_m: r.position_m[1],
+                vx_mps: r.velocity_mps[0],
+                vy_mps: r.velocity_mps[1],
+                yaw_rad: r.yaw_rad,
+                yaw_rate_radps: r.yaw_rate_radps,
+            })
+            .collect();
+        out.put(
+            world_ch,
+            t_s,
+            &WorldMsg {
+                tick: f.tick,
+                t_s,
+                robots,
+            },
+        )?;
+        for i in 0..n {
+            let m = world.measurement_of(|j| f.states[j], i, Header::default());
+            let a = &f.applied[i];
+            let echo = (a.flags & FLAG_NO_ECHO == 0)
+                .then(|| prev.map(|p| slot_msg(&p.applied[i].slot)))
+                .flatten();
+            let msg = MeasurementMsg {
+                tick: f.tick,
+                t_s,
+                agent: i,
+                velocity_mps: m.velocity_mps,
+                yaw_rad: m.yaw_rad,
+                yaw_rate_radps: m.yaw_rate_radps,
+                absolute_position_m: (m.flags & MEAS_HAS_ABSOLUTE != 0)
+                    .then_some(m.absolute_position_m),
+                neighbours: m.neighbours[..m.neighbours_len as usize]
+                    .iter()
+                    .map(|nb| NeighbourMsg {
+                        agent: nb.agent,
+                        rel_position_m: nb.rel_position_m,
+                        rel_yaw_rad: nb.rel_yaw_rad,
+                    })
+                    .collect(),
+                echo,
+            };
+            out.put(meas_ch[i], t_s, &msg)?;
+            let msg = SetpointMsg {
+                tick: f.tick,
+                t_s,
+                agent: i,
+                vx_mps: a.command[0],
+                vy_mps: a.command[1],
+                yaw_rate_radps: a.command[2],
+                formation_offset_m: a.offset_m,
+                slot: slot_msg(&a.slot),
+                stale: a.flags & FLAG_STALE != 0,
+                braked: a.flags & FLAG_BRAKED != 0,
+            };
+            out.put(sp_ch[i], t_s, &msg)?;
+            if let Some(p) = prev
+                && p.applied[i].slot.mode != a.slot.mode
+            {
+                let msg = ModeMsg {
+                    tick: f.tick,
+                    t_s,
+                    agent: i,
+                    from: mode_name(p.applied[i].slot.mode),
+                    to: mode_name(a.slot.mode),
+                };
+                out.put(modes_ch, t_s, &msg)?;
+            }
+        }
+        // The camera frame of tick k is published during tick k.
+        while next_obstacles < d.obstacles.len() && d.obstacles[next_obstacles].tick <= f.tick {
+            put_obstacles(&mut out, &obs_ch, &d.obstacles[next_obstacles], s.dt_s)?;
+            next_obstacles += 1;
+        }
+        prev = Some(f);
+    }
+    let end_s = d.rec.frames.last().map_or(0.0, |f| f.tick as f64 * s.dt_s);
+    for v in &faults[next_fault..] {
+        out.put(faults_ch, v["at_s"].as_f64().unwrap_or(end_s), v)?;
+    }
+    for o in &d.obstacles[next_obstacles..] {
+        // Frames past the last recorded tick (the detector ran ahead).
+        put_obstacles(&mut out, &obs_ch, o, s.dt_s)?;
+    }
+    for l in &d.latency {
+        out.put(latency_ch, end_s, l)?;
+    }
+    if !d.metrics.is_null() {
+        out.put(metrics_ch, end_s, &d.metrics)?;
+    }
+    out.w.finish()?;
+    let mut inner = out.w.into_inner();
+    use std::io::Write;
+    inner.flush()?;
+    inner.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+    Ok(())
+}
+
+fn put_obstacles(out: &mut Out, channels: &[u16], o: &ObstacleFrame, dt_s: f64) -> Result<()> {
+    let t_s = o.tick as f64 * dt_s;
+    for (agent, (circles, &ch)) in o.circles.iter().zip(channels).enumerate() {
+        let msg = ObstaclesMsg {
+            tick: o.tick,
+            t_s,
+            agent,
+            circles: circles
+                .iter()
+                .map(|c| CircleMsg {
+                    center_m: c.center_m,
+                    radius_m: c.radius_m,
+                    members: c.members,
+                })
+                .collect(),
+        };
+        out.put(ch, t_s, &msg)?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------- reading
+
+/// Read a run back from its MCAP file alone.
+pub fn read(path: &Path) -> Result<RunData> {
+    let bytes = std::fs::read(path).with_context(|| format!("read {}", path.display()))?;
+    decode(&bytes).with_context(|| format!("{}", path.display()))
+}
+
+fn agent_of(topic: &str) -> Option<(usize, &str)> {
+    let rest = topic.strip_prefix("/agent/")?;
+    let (i, what) = rest.split_once('/')?;
+    Some((i.parse().ok()?, what))
+}
+
+fn decode(bytes: &[u8]) -> Result<RunData> {
+    let mut scenario_toml = None;
+    let mut metrics = Value::Null;
+    let mut latency = Vec::new();
+    let mut worlds: Vec<WorldMsg> = Vec::new();
+    let mut setpoints: BTreeMap<(u64, usize), SetpointMsg> = BTreeMap::new();
+    let mut echoed: BTreeMap<(u64, usize), bool> = BTreeMap::new();
+    let mut obstacles: BTreeMap<u64, Vec<Vec<ObstacleCircle>>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes)? {
+        let m = m?;
+        let topic = m.channel.topic.as_str();
+        let bad = |e: serde_json::Error| anyhow::anyhow!("{topic}: message {}: {e}", m.sequence);
+        match topic {
+            "/run/scenario" => {
+                let s: ScenarioMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                scenario_toml = Some(s.toml);
+            }
+            "/run/metrics" => metrics = serde_json::from_slice(&m.data).map_err(bad)?,
+            "/latency" => latency.push(serde_json::from_slice(&m.data).map_err(bad)?),
+            "/world" => worlds.push(serde_json::from_slice(&m.data).map_err(bad)?),
+            _ => match agent_of(topic) {
+                Some((i, "setpoint")) => {
+                    let sp: SetpointMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                    setpoints.insert((sp.tick, i), sp);
+                }
+                Some((i, "measurement")) => {
+                    let me: MeasurementMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                    echoed.insert((me.tick, i), me.echo.is_some());
+                }
+                Some((i, "obstacles")) => {
+                    let o: ObstaclesMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                    let frame = obstacles.entry(o.tick).or_default();
+                    if frame.len() <= i {
+                        frame.resize(i + 1, Vec::new());
+                    }
+                    frame[i] = o
+                        .circles
+                        .iter()
+                        .map(|c| ObstacleCircle {
+                            center_m: c.center_m,
+                            radius_m: c.radius_m,
+                            members: c.members,
+                            _pad: 0,
+                        })
+                        .collect();
+                }
+                // Modes and faults are views of the above and of metrics.
+                _ => {}
+            },
+        }
+    }
+    let scenario_toml = scenario_toml.context("no /run/scenario message: not a formica run")?;
+    let scenario = Scenario::parse("run.mcap /run/scenario", &scenario_toml)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let n = scenario.n_agents();
+    let mut frames = Vec::with_capacity(worlds.len());
+    for w in worlds {
+        if w.robots.len() != n {
+            bail!(
+                "/world tick {}: {} robots, the scenario has {n}",
+                w.tick,
+                w.robots.len()
+            );
+        }
+        let states = w
+            .robots
+            .iter()
+            .map(|r| RobotState {
+                position_m: [r.x_m, r.y_m],
+                velocity_mps: [r.vx_mps, r.vy_mps],
+                yaw_rad: r.yaw_rad,
+                yaw_rate_radps: r.yaw_rate_radps,
+            })
+            .collect();
+        let applied = (0..n)
+            .map(|i| {
+                let sp = setpoints.remove(&(w.tick, i)).with_context(|| {
+                    format!("/agent/{i}/setpoint: no message for tick {}", w.tick)
+                })?;
+                let mut flags = 0;
+                if sp.stale {
+                    flags |= FLAG_STALE;
+                }
+                if sp.braked {
+                    flags |= FLAG_BRAKED;
+                }
+                if !echoed.get(&(w.tick, i)).copied().unwrap_or(false) {
+                    flags |= FLAG_NO_ECHO;
+                }
+                Ok(Applied {
+                    command: [sp.vx_mps, sp.vy_mps, sp.yaw_rate_radps],
+                    offset_m: sp.formation_offset_m,
+                    slot: slot_of(&sp.slot),
+                    flags,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        frames.push(Frame {
+            tick: w.tick,
+            states,
+            applied,
+        });
+    }
+    Ok(RunData {
+        rec: Recording {
+            agents: n,
+            dt_s: scenario.dt_s,
+            frames,
+        },
+        obstacles: obstacles
+            .into_iter()
+            .map(|(tick, mut circles)| {
+                circles.resize(n, Vec::new());
+                ObstacleFrame { tick, circles }
+            })
+            .collect(),
+        scenario_toml,
+        scenario,
+        metrics,
+        latency,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant_sim::record::Recorder;
+    use sensing::record::ObstacleRecorder;
+
+    const SCENARIO: &str = r#"
+name = "round trip"
+dt_s = 0.1
+duration_s = 1.0
+edges = [[0, 1]]
+[[agents]]
+id = 0
+kind = "ugv"
+start_m = [0.0, 0.0]
+[[agents]]
+id = 1
+kind = "uav"
+start_m = [-1.0, -1.0]
+offset_m = [-1.0, -1.0]
+[path]
+waypoints_m = [[0.0, 0.0], [4.0, 0.0]]
+[[obstacles]]
+circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
+"#;
+
+    /// Journals as a run leaves them, with values that do not survive a
+    /// careless text encoding (thirds, tiny numbers), every flag, a slot
+    /// that changes mode, and a camera frame past the last tick.
+    fn journals(dir: &Path) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join("scenario.toml"), SCENARIO).unwrap();
+        let mut rec = Recorder::create(&dir.join("trajectory.bin"), 2, 0.1).unwrap();
+        let mut obs = ObstacleRecorder::open(&dir.join("obstacles.bin"), 2).unwrap();
+        for k in 0..5u64 {
+            let x = k as f64 / 3.0;
+            let states = [
+                RobotState {
+                    position_m: [x, 1e-300],
+                    velocity_mps: [0.1, -0.2],
+                    yaw_rad: 0.7,
+                    yaw_rate_radps: -1e-17,
+                },
+                RobotState {
+                    position_m: [x - 1.0, -1.0],
+                    ..Default::default()
+                },
+            ];
+            let applied: Vec<Applied> = (0..2)
+                .map(|i| Applied {
+                    command: [x, 0.0, -x],
+                    offset_m: [-1.0, -1.0],
+                    slot: Slot {
+                        tracked_offset_m: [-1.0 + x, -1.0],
+                        mode: if k >= 3 { Mode::AvoidSlave as u32 } else { 0 },
+                        waypoint: 1,
+                        lap: i,
+                        phase: 2,
+                        progress: k as u32,
+                        done: u32::from(k == 4),
+                        valid: 1,
+                        _pad: 0,
+                    },
+                    flags: match k {
+                        0 => FLAG_NO_ECHO,
+                        2 => FLAG_STALE,
+                        3 => FLAG_STALE | FLAG_BRAKED,
+                        _ => 0,
+                    },
+                })
+                .collect();
+            rec.write(k, &states, &applied).unwrap();
+        }
+        rec.finish().unwrap();
+        for k in 0..6u64 {
+            obs.begin(k);
+            let mut o = protocol::wire::Obstacles {
+                len: (k % 2) as u32,
+                ..Default::default()
+            };
+            o.circles[0] = ObstacleCircle {
+                center_m: [1.0 / 7.0, -0.3],
+                radius_m: 0.25,
+                members: 2,
+                _pad: 0,
+            };
+            obs.push(&o);
+            obs.push(&protocol::wire::Obstacles::default());
+            obs.end().unwrap();
+        }
+        let metrics = json!({"run_id": "rtest", "clock": "lockstep", "ticks": 5,
+            "faults": [{"target": "agent 1", "kind": "kill", "origin": "scheduled", "at_s": 0.2}]});
+        std::fs::write(dir.join("metrics.json"), metrics.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_run_comes_back_from_its_mcap_exactly() {
+        let dir = std::env::temp_dir().join(format!("fm-mcap-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        journals(&dir);
+        let path = write(&dir).unwrap();
+        let back = read(&path).unwrap();
+        let rec = Recording::read(&dir.join("trajectory.bin")).unwrap();
+        assert_eq!(back.rec, rec, "every state, set point, slot and flag");
+        let (_, obstacles) = sensing::record::read(&dir.join("obstacles.bin")).unwrap();
+        assert_eq!(back.obstacles, obstacles, "every camera frame");
+        assert_eq!(back.scenario_toml, SCENARIO);
+        assert_eq!(back.metrics["faults"][0]["target"], "agent 1");
+        assert!(!dir.join("run.mcap.part").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_run_is_refused_with_its_name() {
+        let dir = std::env::temp_dir().join(format!("fm-mcap-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.mcap");
+        std::fs::write(&path, b"not an mcap file").unwrap();
+        let err = format!("{:#}", read(&path).unwrap_err());
+        assert!(err.contains("run.mcap"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
