@@ -45,7 +45,7 @@ fn a_run_directory_gets_a_report() {
     // Ten seconds is not a lap of the rectangle: the route is unfinished.
     assert!(html.contains("lap not reached within 10.0 s"));
     assert!(html.contains(r#"class="trajectory""#), "no trajectory plot");
-    for section in ["formation-error", "separation", "yaw", "latency"] {
+    for section in ["formation-error", "separation", "yaw", "latency", "nyquist"] {
         assert!(
             html.contains(&format!("<h2 id=\"{section}\">")),
             "no {section}"

@@ -8,8 +8,12 @@
 //! the independent check that the wiring did not create a loop the
 //! per-agent certificate missed.
 
+use std::collections::HashMap;
+
 use nalgebra::DMatrix;
-use plant_sim::{models, ni, ss::StateSpace};
+use plant_sim::ss::{DiscreteStateSpace, StateSpace};
+use plant_sim::tf::TransferFunction;
+use plant_sim::{models, ni};
 use protocol::scenario::Scenario;
 use serde::Serialize;
 
@@ -41,73 +45,124 @@ pub struct Verdict {
 /// coupling to the leader's same axis.
 type Block = (usize, Option<usize>, DMatrix<f64>, DMatrix<f64>);
 
-fn loop_gains(s: &Scenario, i: usize) -> [(&'static str, String, f64); 3] {
-    let a = &s.agents[i];
-    let (kx, ky, kyaw) = if s.leader[i].is_none() {
-        (s.k_r[0], s.k_r[1], s.yaw.k_r)
+/// One plant × constant-gain loop of a scenario (positive feedback
+/// `u = K·y`), as `formica check SCENARIO` lists it.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ScenarioLoop {
+    pub agent: usize,
+    pub axis: &'static str,
+    pub model: String,
+    pub gain: f64,
+}
+
+/// Every loop of a scenario in the order `formica check` prints them: per
+/// agent x, y and, when yaw is enabled, yaw; the master closes its loops
+/// with the reference gains, a follower with its consensus gains. The HTML
+/// report draws the same list, so the two can never disagree on which loops
+/// exist.
+pub(crate) fn scenario_loops(s: &Scenario) -> Vec<ScenarioLoop> {
+    let mut loops = Vec::with_capacity(3 * s.n_agents());
+    for (i, a) in s.agents.iter().enumerate() {
+        let (kx, ky, kyaw) = if s.leader[i].is_none() {
+            (s.k_r[0], s.k_r[1], s.yaw.k_r)
+        } else {
+            (a.k_c[0], a.k_c[1], s.yaw.k_c)
+        };
+        let mut push = |axis, model: &String, gain| {
+            loops.push(ScenarioLoop {
+                agent: i,
+                axis,
+                model: model.clone(),
+                gain,
+            })
+        };
+        push("x", &a.model_x, kx);
+        push("y", &a.model_y, ky);
+        if s.yaw.enabled {
+            push("yaw", &a.model_yaw, kyaw);
+        }
+    }
+    loops
+}
+
+/// The certificate of one loop around `tf`; `zoh` is the plant discretised
+/// at the scenario's `dt` (`None` when that failed, which makes the discrete
+/// loop count as unstable).
+pub(crate) fn loop_verdict(
+    l: &ScenarioLoop,
+    tf: &TransferFunction,
+    zoh: Option<&DiscreteStateSpace>,
+) -> LoopVerdict {
+    let k = l.gain;
+    LoopVerdict {
+        agent: l.agent,
+        axis: l.axis,
+        model: l.model.clone(),
+        gain: k,
+        continuous_stable: ni::closed_loop_stable(tf, k),
+        stable_gain_interval: ni::stable_gain_interval(tf).map(|(lo, hi)| [lo, hi]),
+        discrete_spectral_radius: zoh.and_then(|d| ni::discrete_spectral_radius(d, k)),
+        discrete_stable: zoh.is_some_and(|d| ni::discrete_stable(d, k)),
+        sni: ni::is_sni(tf),
+        ni: ni::is_ni(tf),
+    }
+}
+
+/// A stable gain interval as `formica check` prints it: `(lo, hi)` to five
+/// decimals, unbounded ends as `-inf` / `inf`, `none` without an interval.
+pub(crate) fn interval_text(interval: Option<[Option<f64>; 2]>) -> String {
+    interval.map_or("none".to_string(), |[lo, hi]| {
+        let f = |x: Option<f64>, inf: &str| x.map_or(inf.to_string(), |x| format!("{x:.5}"));
+        format!("({}, {})", f(lo, "-inf"), f(hi, "inf"))
+    })
+}
+
+/// The plant's NI class as `formica check` prints it.
+pub(crate) fn ni_class(v: &LoopVerdict) -> &'static str {
+    if v.sni {
+        "SNI"
+    } else if v.ni {
+        "NI"
     } else {
-        (a.k_c[0], a.k_c[1], s.yaw.k_c)
-    };
-    [
-        ("x", a.model_x.clone(), kx),
-        ("y", a.model_y.clone(), ky),
-        ("yaw", a.model_yaw.clone(), kyaw),
-    ]
+        "not NI"
+    }
 }
 
 pub fn certify(s: &Scenario) -> Verdict {
     let mut loops = Vec::new();
     let mut problems = Vec::new();
     // Per-model discretisations are shared: a swarm has few distinct models.
-    let mut cache: std::collections::HashMap<String, Option<plant_sim::ss::DiscreteStateSpace>> =
-        std::collections::HashMap::new();
+    let mut cache: HashMap<String, Option<DiscreteStateSpace>> = HashMap::new();
     let mut blocks: Vec<Block> = Vec::new();
-    for i in 0..s.n_agents() {
-        for (axis, model, k) in loop_gains(s, i) {
-            if axis == "yaw" && !s.yaw.enabled {
-                continue;
-            }
-            let Ok(tf) = models::named(&model) else {
-                problems.push(format!("agent {i} {axis}: unknown model {model:?}"));
-                continue;
-            };
-            let dss = cache
-                .entry(model.clone())
-                .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
-                .clone();
-            let continuous_stable = ni::closed_loop_stable(&tf, k);
-            let rho = dss
-                .as_ref()
-                .and_then(|d| ni::discrete_spectral_radius(d, k));
-            let discrete_stable = dss.as_ref().is_some_and(|d| ni::discrete_stable(d, k));
-            if !continuous_stable || !discrete_stable {
-                problems.push(format!(
-                    "agent {i} {axis} ({model}, K = {k}) is unstable{}",
-                    rho.map_or(String::new(), |r| format!(
+    for l in scenario_loops(s) {
+        let (i, axis, k) = (l.agent, l.axis, l.gain);
+        let Ok(tf) = models::named(&l.model) else {
+            problems.push(format!("agent {i} {axis}: unknown model {:?}", l.model));
+            continue;
+        };
+        let dss = cache
+            .entry(l.model.clone())
+            .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
+            .clone();
+        let v = loop_verdict(&l, &tf, dss.as_ref());
+        if !v.continuous_stable || !v.discrete_stable {
+            problems.push(format!(
+                "agent {i} {axis} ({}, K = {k}) is unstable{}",
+                l.model,
+                v.discrete_spectral_radius
+                    .map_or(String::new(), |r| format!(
                         " (discrete spectral radius {r:.6})"
                     ))
-                ));
-            }
-            if let Some(d) = &dss
-                && let Some(acl) = ni::discrete_closed_loop_matrix(d, k)
-            {
-                // Coupling to the leader's same axis: −K·Bd·C_leader.
-                let coupling = d.bd() * d.c() * (-k);
-                blocks.push((i, s.leader[i], acl, coupling));
-            }
-            loops.push(LoopVerdict {
-                agent: i,
-                axis,
-                model,
-                gain: k,
-                continuous_stable,
-                stable_gain_interval: ni::stable_gain_interval(&tf).map(|(lo, hi)| [lo, hi]),
-                discrete_spectral_radius: rho,
-                discrete_stable,
-                sni: ni::is_sni(&tf),
-                ni: ni::is_ni(&tf),
-            });
+            ));
         }
+        if let Some(d) = &dss
+            && let Some(acl) = ni::discrete_closed_loop_matrix(d, k)
+        {
+            // Coupling to the leader's same axis: −K·Bd·C_leader.
+            let coupling = d.bd() * d.c() * (-k);
+            blocks.push((i, s.leader[i], acl, coupling));
+        }
+        loops.push(v);
     }
     let (network_spectral_radius, network_states) = network_radius(s, &blocks);
     if let Some(r) = network_spectral_radius
@@ -244,14 +299,6 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
         );
         let show_n = s.n_agents().min(12);
         for l in v.loops.iter().filter(|l| l.agent < show_n) {
-            let interval = l
-                .stable_gain_interval
-                .map_or("none".to_string(), |[lo, hi]| {
-                    let f = |x: Option<f64>, inf: &str| {
-                        x.map_or(inf.to_string(), |x| format!("{x:.5}"))
-                    };
-                    format!("({}, {})", f(lo, "-inf"), f(hi, "inf"))
-                });
             println!(
                 "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  {}",
                 l.agent,
@@ -263,16 +310,10 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
                 } else {
                     "UNSTABLE"
                 },
-                interval,
+                interval_text(l.stable_gain_interval),
                 l.discrete_spectral_radius
                     .map_or("-".into(), |r| format!("{r:.6}")),
-                if l.sni {
-                    "SNI"
-                } else if l.ni {
-                    "NI"
-                } else {
-                    "not NI"
-                },
+                ni_class(l),
             );
         }
         if s.n_agents() > show_n {

@@ -9,6 +9,7 @@
 //! touches iceoryx2: a report can be built long after the run, on another
 //! machine.
 
+mod nyquist;
 mod svg;
 
 use std::fmt::Write;
@@ -481,6 +482,7 @@ fn render(inp: &Inputs) -> String {
 
     html.push_str("\n<h2 id=\"latency\">Latency</h2>\n");
     html.push_str(&latency(m));
+    html.push_str(&nyquist::section(s));
     html.push_str("\n</body></html>\n");
     html
 }
@@ -873,7 +875,7 @@ mod tests {
     /// A minimal XML well-formedness check: one root element, balanced
     /// tags, quoted and unique attributes, no `<` in values, and only the
     /// predefined or numeric entities.
-    fn check_xml(s: &str) -> Result<(), String> {
+    pub(super) fn check_xml(s: &str) -> Result<(), String> {
         let b = s.as_bytes();
         let mut i = 0;
         let mut stack: Vec<&str> = Vec::new();
@@ -1002,7 +1004,7 @@ mod tests {
         Ok(())
     }
 
-    fn svg_blocks(html: &str) -> Vec<&str> {
+    pub(super) fn svg_blocks(html: &str) -> Vec<&str> {
         let mut out = Vec::new();
         let mut rest = html;
         while let Some(a) = rest.find("<svg") {
@@ -1036,7 +1038,7 @@ mod tests {
     }
 
     /// A run directory in the temp dir, removed on drop.
-    struct Fixture(std::path::PathBuf);
+    pub(super) struct Fixture(std::path::PathBuf);
 
     impl Drop for Fixture {
         fn drop(&mut self) {
@@ -1074,7 +1076,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
 motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
 "#;
 
-    fn metrics() -> Value {
+    pub(super) fn metrics() -> Value {
         serde_json::json!({
             "scenario": "synthetic", "run_id": "rtest", "clock": "lockstep",
             "sim_s": 30.0, "trajectory_sha256": "00",
@@ -1101,7 +1103,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
         })
     }
 
-    fn fixture(tag: &str, metrics: &Value) -> Fixture {
+    pub(super) fn fixture(tag: &str, metrics: &Value) -> Fixture {
         let dir = std::env::temp_dir().join(format!("formica-report-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -1138,7 +1140,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
         Fixture(dir)
     }
 
-    fn build(f: &Fixture) -> String {
+    pub(super) fn build(f: &Fixture) -> String {
         let code = run(&f.0).expect("report builds");
         assert_eq!(code, ExitCode::SUCCESS);
         std::fs::read_to_string(f.0.join("report.html")).expect("report.html written")
@@ -1159,6 +1161,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
             "separation",
             "yaw",
             "latency",
+            "nyquist",
         ] {
             assert!(
                 html.contains(&format!("<h2 id=\"{id}\">")),
@@ -1178,8 +1181,9 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
         assert!(html.contains("<td>loop</td>") && html.contains("Latency per link"));
         assert!(only_svg_namespace(&html), "a script or a URL in the report");
         let blocks = svg_blocks(&html);
+        let nyquist = html.find("<h2 id=\"nyquist\">").expect("nyquist section");
         assert_eq!(
-            blocks.len(),
+            svg_blocks(&html[..nyquist]).len(),
             6,
             "trajectory, error, separation, clearance, yaw, latency"
         );
