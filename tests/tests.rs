@@ -7,6 +7,7 @@ mod util;
 
 mod cli_check;
 mod obstacles;
+mod readme;
 mod report;
 mod run;
 mod scenarios;

@@ -60,6 +60,8 @@ enum Command {
     Report { dir: std::path::PathBuf },
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
     Sense(roles::SenseArgs),
+    /// Print the scenario key reference (Markdown), as the README carries it.
+    Keys,
     /// (role) The plant process: every robot's dynamics.
     #[command(hide = true)]
     Plant(roles::PlantArgs),
@@ -94,6 +96,10 @@ fn main() -> ExitCode {
         Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Report { dir } => report::run(dir),
         Command::Sense(cmd) => roles::sense(cmd),
+        Command::Keys => {
+            print!("{}", protocol::keys::markdown());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),
     };
