@@ -244,3 +244,50 @@ fn no_progress_line_when_not_a_terminal() {
     assert!(!util::stderr(&o).contains('\r'), "{:?}", util::stderr(&o));
     assert!(!String::from_utf8_lossy(&o.stdout).contains('\r'));
 }
+
+#[test]
+fn top_shows_a_running_swarms_agents() {
+    let dir = TempDir::new("top");
+    let out = dir.join("run");
+    let mut child = std::process::Command::new(util::formica())
+        .args([
+            "run",
+            "scenarios/paper-test1.toml",
+            "--clock",
+            "realtime",
+            "--duration",
+            "30",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ])
+        .current_dir(util::root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    let mut table = String::new();
+    while t.elapsed() < Duration::from_secs(60) {
+        if let Ok(id) = std::fs::read_to_string(out.join("run_id")) {
+            let o = util::formica_run(&["top", id.trim(), "--once"], Duration::from_secs(30));
+            table = String::from_utf8_lossy(&o.stdout).to_string();
+            if o.status.success() && table.contains("agents 3/3 alive") && table.contains("µs") {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let _ = child.wait();
+    assert!(table.contains("agents 3/3 alive"), "{table}");
+    let rows: Vec<&str> = table.lines().skip(2).collect();
+    assert_eq!(rows.len(), 3, "one row per agent: {table}");
+    // The master has no formation error; the slaves do.
+    assert!(rows[0].contains('—') && rows[1].contains(" m "), "{table}");
+
+    let o = util::formica_run(&["top", "rnosuchrun", "--once"], WATCHDOG);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(util::stderr(&o).trim().lines().count(), 1);
+}

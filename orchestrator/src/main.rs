@@ -19,6 +19,7 @@ mod roles;
 mod run;
 mod spawn;
 mod supervise;
+mod top;
 
 use std::process::ExitCode;
 
@@ -48,6 +49,8 @@ enum Command {
     Clean,
     /// List the swarms running on this machine (run id, pid, uptime, processes).
     Ps,
+    /// Watch a running swarm's agents live: mode, formation error, loop time, restarts.
+    Top(top::TopArgs),
     /// Measure: the iceoryx2 floor, formica's hop and loop, swarms, lockstep speed.
     Bench(bench::BenchArgs),
     /// Inject a fault into a running swarm, e.g. `formica chaos r1a2b3c4d "kill agent 2"`.
@@ -93,6 +96,7 @@ fn main() -> ExitCode {
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
         Command::Ps => roles::ps(),
+        Command::Top(args) => top::run(args),
         Command::Bench(args) => bench::run(args).map(|()| ExitCode::SUCCESS),
         Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Report { dir } => report::run(dir),

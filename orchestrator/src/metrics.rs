@@ -232,8 +232,7 @@ pub fn compute(
         let errors: Vec<Option<(f64, f64)>> = (0..n)
             .map(|i| {
                 let l = s.leader[i]?;
-                let (p, q) = (f.states[i].position_m, f.states[l].position_m);
-                let e = |o: [f64; 2]| (p[0] - q[0] - o[0]).hypot(p[1] - q[1] - o[1]);
+                let e = |o| plant_sim::world::formation_error_m(&f.states[i], &f.states[l], o);
                 Some((
                     e(f.applied[i].offset_m),
                     e(f.applied[i].slot.tracked_offset_m),

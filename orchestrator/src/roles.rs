@@ -160,15 +160,7 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     // Check the words here; the orchestrator checks the agent ids.
     protocol::chaos::parse(spec, protocol::wire::MAX_AGENTS)
         .map_err(|e| exit::bad_input(e.to_string()))?;
-    let pid = std::fs::read_to_string(crate::run::live_dir().join(run))
-        .ok()
-        .and_then(|s| s.trim().parse::<i32>().ok());
-    // SAFETY: kill(pid, 0) only checks that the process exists.
-    if pid.is_none_or(|p| unsafe { libc::kill(p, 0) } != 0) {
-        return Err(exit::bad_input(format!(
-            "RUN: no running swarm {run:?} (see `formica ps`)"
-        )));
-    }
+    live_pid(run)?;
     let rs = protocol::services::RunSpec::new(run, vec![])
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
@@ -187,6 +179,20 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     std::thread::sleep(std::time::Duration::from_millis(100));
     println!("sent to {run}: {spec}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// The orchestrator pid of running swarm `run`, or a bad-input error.
+pub fn live_pid(run: &str) -> Result<i32> {
+    let pid = std::fs::read_to_string(crate::run::live_dir().join(run))
+        .ok()
+        .and_then(|s| s.trim().parse::<i32>().ok());
+    // SAFETY: kill(pid, 0) only checks that the process exists.
+    match pid {
+        Some(p) if unsafe { libc::kill(p, 0) } == 0 => Ok(p),
+        _ => Err(exit::bad_input(format!(
+            "RUN: no running swarm {run:?} (see `formica ps`)"
+        ))),
+    }
 }
 
 /// `formica ps`: the swarms running on this machine.

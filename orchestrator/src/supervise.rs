@@ -25,7 +25,7 @@ use protocol::chaos::{self, Fault, FaultKind, Target};
 use protocol::scenario::{Policy, Restart, Scenario};
 use protocol::services::{Ipc, RunSpec};
 use protocol::signals;
-use protocol::wire::{NEVER, PlantStatus, WorldState};
+use protocol::wire::{LiveStatus, NEVER, PlantStatus, WorldState};
 use serde::Serialize;
 
 use crate::hygiene;
@@ -91,6 +91,8 @@ struct Child {
     /// ... on purpose (a chaos kill): its death is not a crash loop, so it
     /// neither counts toward backoff nor waits for it.
     killed_on_purpose: bool,
+    /// Restarts of this process so far.
+    restarted: u32,
 }
 
 /// How a child is started.
@@ -130,15 +132,21 @@ pub struct Swarm<'a> {
     /// SIGCONTs due: child index and when.
     resumes: Vec<(usize, Instant)>,
     progress: Progress,
+    live_in: iceoryx2::port::subscriber::Subscriber<Ipc, LiveStatus, ()>,
+    live_out: iceoryx2::port::publisher::Publisher<Ipc, LiveStatus, ()>,
+    /// The plant's newest live view, completed by this loop.
+    live: Box<LiveStatus>,
+    live_due: Instant,
+    started: Instant,
 }
 
-/// The progress line on a terminal: ticks, simulated and wall time,
-/// restarts. Nothing at all when stderr is not a terminal or with `-q`.
-#[derive(Debug)]
+/// What a person sees on a terminal while a run flies: for lockstep a
+/// progress bar (ticks, simulated and wall time); for realtime a live status
+/// line (agents alive, restarts, loop p99, worst formation error). Nothing
+/// at all when stderr is not a terminal or with `-q`.
 pub struct Progress {
     on: bool,
-    started: Instant,
-    last: Option<Instant>,
+    shown: bool,
 }
 
 impl Progress {
@@ -146,35 +154,56 @@ impl Progress {
         use std::io::IsTerminal;
         Self {
             on: !quiet && std::io::stderr().is_terminal(),
-            started: Instant::now(),
-            last: None,
+            shown: false,
         }
     }
 
-    fn show(&mut self, tick: u64, s: &Scenario, restarts: u32) {
-        if !self.on
-            || self
-                .last
-                .is_some_and(|t| t.elapsed() < Duration::from_millis(200))
-        {
-            return;
+    fn show(&mut self, l: &LiveStatus, dt_s: f64) {
+        if self.on {
+            self.shown = true;
+            eprint!("\r{:<100}", status_line(l, dt_s));
         }
-        self.last = Some(Instant::now());
-        let total = s.ticks().max(1);
-        let sim = tick as f64 * s.dt_s;
-        let wall = self.started.elapsed().as_secs_f64();
-        eprint!(
-            "\r  tick {tick}/{total} ({:.0} %)  {sim:.1} s simulated in {wall:.1} s ({:.1}× real time)  restarts {restarts}   ",
-            100.0 * tick as f64 / total as f64,
-            if wall > 0.0 { sim / wall } else { 0.0 },
-        );
     }
 
     fn finish(&self) {
-        if self.on && self.last.is_some() {
+        if self.on && self.shown {
             // Clear the line for the summary.
             eprint!("\r{:100}\r", "");
         }
+    }
+}
+
+/// The one line [`Progress`] shows (pure, for the tests).
+pub fn status_line(l: &LiveStatus, dt_s: f64) -> String {
+    let total = l.ticks_total.max(1);
+    let tick = l.header.tick.min(total);
+    let sim = l.sim_time_s;
+    let total_s = total as f64 * dt_s;
+    let worst = l
+        .worst_error()
+        .map_or_else(|| "—".to_string(), |(i, e)| format!("{e:.3} m (agent {i})"));
+    let p99 = if l.loop_p99_us.is_finite() {
+        format!("{:.0} µs", l.loop_p99_us)
+    } else {
+        "—".to_string()
+    };
+    if l.clock == 0 {
+        const WIDTH: usize = 24;
+        let done = (WIDTH as u64 * tick / total) as usize;
+        format!(
+            "  [{}{}] {:3.0} %  tick {tick}/{total}  {sim:.1} s simulated in {:.1} s ({:.0}× real time)  restarts {}",
+            "#".repeat(done),
+            ".".repeat(WIDTH - done),
+            100.0 * tick as f64 / total as f64,
+            l.wall_s,
+            if l.wall_s > 0.0 { sim / l.wall_s } else { 0.0 },
+            l.restarts,
+        )
+    } else {
+        format!(
+            "  t {sim:.1}/{total_s:.1} s  agents {}/{} alive  restarts {}  loop p99 {p99}  worst formation error {worst}  misses {}",
+            l.alive, l.len, l.restarts, l.deadline_misses,
+        )
     }
 }
 
@@ -226,6 +255,16 @@ impl<'a> Swarm<'a> {
             .publisher_builder()
             .create()
             .with_context(|| sub("plant/resume publisher"))?;
+        let live_in = spec
+            .plant_live(node)?
+            .subscriber_builder()
+            .create()
+            .with_context(|| sub("plant/live subscriber"))?;
+        let live_out = spec
+            .swarm_status(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("swarm/status publisher"))?;
         let sup = &s.supervision;
         let now = Instant::now();
         let child = |role: Role, policy: Policy| Child {
@@ -241,6 +280,7 @@ impl<'a> Swarm<'a> {
             alive_seen: false,
             doomed: false,
             killed_on_purpose: false,
+            restarted: 0,
         };
         let mut children = vec![child(Role::Plant, sup.plant), child(Role::Sense, sup.sense)];
         children.extend((0..s.n_agents()).map(|i| child(Role::Agent(i), sup.agents)));
@@ -267,6 +307,23 @@ impl<'a> Swarm<'a> {
             outcome: Outcome::default(),
             resumes: Vec::new(),
             progress,
+            live_in,
+            live_out,
+            live: {
+                let mut l = Box::new(LiveStatus {
+                    len: s.n_agents() as u32,
+                    clock: u32::from(s.clock == protocol::scenario::Clock::Realtime),
+                    ticks_total: s.ticks(),
+                    ..LiveStatus::default()
+                });
+                // Nothing measured yet.
+                for a in &mut l.agents[..s.n_agents()] {
+                    (a.formation_error_m, a.loop_us) = (f32::NAN, f32::NAN);
+                }
+                l
+            },
+            live_due: now,
+            started: now,
         })
     }
 
@@ -342,8 +399,10 @@ impl<'a> Swarm<'a> {
             if signals::terminated() {
                 return Ok(());
             }
-            self.progress.show(self.tick, self.s, self.outcome.restarts);
             self.read_bus();
+            if Instant::now() >= self.live_due {
+                self.publish_live();
+            }
             self.take_requests();
             self.carry_out_faults();
             self.check_hangs();
@@ -402,6 +461,19 @@ impl<'a> Swarm<'a> {
             }
             *self.last_status = *st;
         }
+        while let Ok(Some(sample)) = self.live_in.receive() {
+            let p = sample.payload();
+            let l = &mut *self.live;
+            let n = (p.len as usize).min(self.s.n_agents());
+            l.header = p.header;
+            l.sim_time_s = p.sim_time_s;
+            l.loop_p50_us = p.loop_p50_us;
+            l.loop_p99_us = p.loop_p99_us;
+            l.deadline_misses = p.deadline_misses;
+            for (a, b) in l.agents[..n].iter_mut().zip(&p.agents[..n]) {
+                (a.formation_error_m, a.loop_us, a.mode) = (b.formation_error_m, b.loop_us, b.mode);
+            }
+        }
         while let Ok(Some(sample)) = self.world.receive() {
             let w = sample.payload();
             let n = (w.len as usize).min(w.robots.len());
@@ -430,6 +502,31 @@ impl<'a> Swarm<'a> {
                 }
             }
         }
+    }
+
+    /// Complete the plant's live view with who is alive and restarts,
+    /// publish it for `formica top` and show it on the terminal.
+    fn publish_live(&mut self) {
+        self.live_due = Instant::now() + Duration::from_millis(200);
+        let l = &mut *self.live;
+        l.wall_s = self.started.elapsed().as_secs_f64();
+        // The newest tick (plant/status is per tick; plant/live, 10 Hz).
+        l.header.tick = l.header.tick.max(self.tick);
+        l.sim_time_s = l.header.tick as f64 * self.s.dt_s;
+        l.restarts = self.outcome.restarts;
+        let n = self.s.n_agents();
+        l.len = n as u32;
+        l.alive = 0;
+        for (i, a) in l.agents[..n].iter_mut().enumerate() {
+            let c = &self.children[2 + i];
+            a.alive = u8::from(c.proc.is_some() && c.alive_seen && !c.doomed);
+            a.restarts = c.restarted.min(u16::MAX as u32) as u16;
+            l.alive += u32::from(a.alive);
+        }
+        if let Ok(sample) = self.live_out.loan_uninit() {
+            let _ = sample.write_payload(*l).send();
+        }
+        self.progress.show(l, self.s.dt_s);
     }
 
     /// Faults injected by hand with `formica chaos`.
@@ -663,6 +760,7 @@ impl<'a> Swarm<'a> {
                 }
                 self.start(idx, plant)?;
                 self.outcome.restarts += 1;
+                self.children[idx].restarted += 1;
                 let now_s = self.sim_s();
                 let name = self.children[idx].role.to_string();
                 if let Some(f) = self

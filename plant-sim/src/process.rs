@@ -28,13 +28,13 @@ use protocol::scenario::{Clock, Scenario};
 use protocol::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use protocol::signals;
 use protocol::wire::{
-    Header, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone, Setpoint,
-    WorldState,
+    Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone,
+    Setpoint, WorldState,
 };
 use serde::Serialize;
 
 use crate::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Recorder};
-use crate::world::World;
+use crate::world::{World, formation_error_m};
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]
@@ -79,6 +79,7 @@ struct Ports {
     sense: Option<SensePorts>,
     wake_me: Listener<Ipc>,
     status: Publisher<Ipc, PlantStatus, ()>,
+    live: Publisher<Ipc, LiveStatus, ()>,
     /// Agents whose set point service to drain on the next pass.
     ready: Vec<bool>,
 }
@@ -88,6 +89,89 @@ struct SensePorts {
     done: Subscriber<Ipc, SenseDone, ()>,
     /// Newest tick the detector has answered.
     answered: Option<u64>,
+}
+
+/// Loop times since the last live publication (for people, not control:
+/// the histograms in `latency/` are the record).
+struct LiveWindow {
+    loops_us: Vec<f32>,
+    agent_max_us: Vec<f32>,
+    next_ns: u64,
+}
+
+/// Live publications per second.
+const LIVE_HZ: u64 = 10;
+
+impl LiveWindow {
+    fn new(n: usize) -> Self {
+        Self {
+            loops_us: Vec::with_capacity(4096),
+            agent_max_us: vec![f32::NAN; n],
+            next_ns: 0,
+        }
+    }
+
+    fn record(&mut self, agent: usize, answers_ns: u64, now_ns: u64) {
+        let us = now_ns.saturating_sub(answers_ns) as f32 / 1e3;
+        // Bounded: a window never holds more than a few seconds of answers.
+        if self.loops_us.len() < 1 << 20 {
+            self.loops_us.push(us);
+        }
+        let m = &mut self.agent_max_us[agent];
+        if m.is_nan() || us > *m {
+            *m = us;
+        }
+    }
+
+    /// The percentile `q` of the window (it reorders the window).
+    fn quantile(&mut self, q: f64) -> f64 {
+        if self.loops_us.is_empty() {
+            return f64::NAN;
+        }
+        let k = ((self.loops_us.len() - 1) as f64 * q).round() as usize;
+        let (_, v, _) = self.loops_us.select_nth_unstable_by(k, f32::total_cmp);
+        f64::from(*v)
+    }
+}
+
+/// Publish the live view of tick `k` (every 1/LIVE_HZ s of wall time, and
+/// at the end) and start a new window.
+#[allow(clippy::too_many_arguments)]
+fn publish_live(
+    ports: &Ports,
+    window: &mut LiveWindow,
+    s: &Scenario,
+    clock: Clock,
+    states: &[RobotState],
+    applied: &[Applied],
+    stats: &PlantStats,
+    k: u64,
+    total: u64,
+    seq: &mut u64,
+) -> Result<()> {
+    let mut sample = ports.live.loan().context("plant: loan live sample")?;
+    let l = sample.payload_mut();
+    *seq += 1;
+    l.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
+    l.len = states.len() as u32;
+    l.clock = u32::from(clock == Clock::Realtime);
+    l.ticks_total = total;
+    l.sim_time_s = k as f64 * s.dt_s;
+    l.loop_p50_us = window.quantile(0.5);
+    l.loop_p99_us = window.quantile(0.99);
+    l.deadline_misses = stats.deadline_misses;
+    for (i, a) in l.agents[..states.len()].iter_mut().enumerate() {
+        a.formation_error_m = s.leader[i].map_or(f32::NAN, |ld| {
+            formation_error_m(&states[i], &states[ld], applied[i].offset_m) as f32
+        });
+        a.loop_us = window.agent_max_us[i];
+        a.mode = applied[i].slot.mode.min(u8::MAX as u32) as u8;
+    }
+    sample.send().context("plant: publish live")?;
+    window.loops_us.clear();
+    window.agent_max_us.fill(f32::NAN);
+    window.next_ns = monotonic_ns() + 1_000_000_000 / LIVE_HZ;
+    Ok(())
 }
 
 /// Per-agent view of the latest set point.
@@ -128,6 +212,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut echoed = vec![false; n];
     let mut seq = 0u64;
     let mut book = LatencyBook::new();
+    let mut window = LiveWindow::new(n);
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
@@ -181,6 +266,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             cfg.clock,
             &mut stats,
             &mut book,
+            &mut window,
         );
         if !answered && cfg.clock == Clock::Lockstep {
             stats.deadline_misses += 1;
@@ -227,6 +313,20 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         world.step(&commands);
         stats.ticks = k + 1 - first_tick;
         publish_status(&ports, &stats, &latest, k, &mut seq)?;
+        if monotonic_ns() >= window.next_ns || k + 1 == cfg.ticks {
+            publish_live(
+                &ports,
+                &mut window,
+                s,
+                cfg.clock,
+                &states,
+                &applied,
+                &stats,
+                k,
+                cfg.ticks,
+                &mut seq,
+            )?;
+        }
     }
     recorder.finish().context("plant: flush trajectory")?;
     book.write(&cfg.out_dir.join("latency"), "plant")
@@ -301,9 +401,15 @@ fn open_ports(
         .publisher_builder()
         .create()
         .context("plant: plant/status publisher")?;
+    let live = spec
+        .plant_live(node)?
+        .publisher_builder()
+        .create()
+        .context("plant: plant/live publisher")?;
     Ok(Ports {
         ready: vec![true; n],
         status,
+        live,
         world,
         measurements,
         setpoints,
@@ -483,6 +589,7 @@ fn collect(
     clock: Clock,
     stats: &mut PlantStats,
     book: &mut LatencyBook,
+    window: &mut LiveWindow,
 ) -> bool {
     let mut answered = latest
         .iter()
@@ -500,6 +607,7 @@ fn collect(
                 let now = monotonic_ns();
                 book.record(Link::Setpoint, sp.header.publish_ns, now);
                 book.record(Link::Loop, sp.answers_ns, now);
+                window.record(i, sp.answers_ns, now);
                 if !sp.is_finite() {
                     stats.rejected_samples += 1;
                     continue;

@@ -104,6 +104,13 @@ struct Robot {
     max_speed_mps: f64,
 }
 
+/// How far robot `me` is from its place in the formation: |p − p_leader −
+/// offset|, m (the offset is the leader-to-robot vector, world frame).
+pub fn formation_error_m(me: &RobotState, leader: &RobotState, offset_m: [f64; 2]) -> f64 {
+    let (p, q) = (me.position_m, leader.position_m);
+    (p[0] - q[0] - offset_m[0]).hypot(p[1] - q[1] - offset_m[1])
+}
+
 /// Every robot of a scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct World {

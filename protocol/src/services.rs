@@ -20,7 +20,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::wire::{
-    AgentState, ChaosRequest, Measurement, Obstacles, PlantStatus, SenseDone, Setpoint, WorldState,
+    AgentState, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus, SenseDone, Setpoint,
+    WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -312,6 +313,35 @@ impl RunSpec {
                 subscribers: 4,
                 history: 1,
                 buffer: 4,
+            },
+        )
+    }
+
+    /// Plant → orchestrator: the live view, a few times a second.
+    pub fn plant_live(&self, node: &Node<Ipc>) -> Result<PubSub<LiveStatus>, ServiceError> {
+        self.pubsub(
+            node,
+            "plant/live",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 1,
+                buffer: 2,
+            },
+        )
+    }
+
+    /// Orchestrator → `formica top` (any few at once): the swarm's live
+    /// view; history 1, so a viewer that joins gets the newest at once.
+    pub fn swarm_status(&self, node: &Node<Ipc>) -> Result<PubSub<LiveStatus>, ServiceError> {
+        self.pubsub(
+            node,
+            "swarm/status",
+            Qos {
+                publishers: 1,
+                subscribers: 8,
+                history: 1,
+                buffer: 2,
             },
         )
     }

@@ -179,6 +179,89 @@ pub struct PlantStatus {
 }
 const _: () = assert!(core::mem::size_of::<PlantStatus>() == 40 + 40 + 8 * MAX_AGENTS);
 
+/// One agent as people watch it live (`formica top`, the status line).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct AgentLive {
+    /// |p − p_leader − formation offset| now, m; NaN for a master.
+    pub formation_error_m: f32,
+    /// Its slowest loop (measurement published → its set point received)
+    /// over the last window, µs; NaN if it did not answer in the window.
+    pub loop_us: f32,
+    /// Restarts of its process so far (filled by the orchestrator).
+    pub restarts: u16,
+    /// [`Mode`] code of its last set point.
+    pub mode: u8,
+    /// 1 while its process runs and has answered since it started
+    /// (filled by the orchestrator).
+    pub alive: u8,
+}
+const _: () = assert!(core::mem::size_of::<AgentLive>() == 12);
+
+/// The live view of a swarm, a few times a second: the plant publishes its
+/// part on `plant/live` (errors, modes, loop times of the last window), the
+/// orchestrator adds who is alive and restarts and republishes the whole on
+/// `swarm/status` for `formica top`.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct LiveStatus {
+    pub header: Header,
+    /// Agents in `agents`.
+    pub len: u32,
+    /// 0 lockstep, 1 realtime.
+    pub clock: u32,
+    pub ticks_total: u64,
+    pub sim_time_s: f64,
+    /// Wall time since the run started (orchestrator), s.
+    pub wall_s: f64,
+    /// Loop percentiles over the last window, µs (NaN: no answers).
+    pub loop_p50_us: f64,
+    pub loop_p99_us: f64,
+    /// The plant's counters since it started.
+    pub deadline_misses: u64,
+    /// Restarts of any process so far (orchestrator).
+    pub restarts: u32,
+    /// Agents whose process is alive (orchestrator).
+    pub alive: u32,
+    pub agents: [AgentLive; MAX_AGENTS],
+}
+const _: () = assert!(core::mem::size_of::<LiveStatus>() == 32 + 64 + 12 * MAX_AGENTS);
+
+impl Default for LiveStatus {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            len: 0,
+            clock: 0,
+            ticks_total: 0,
+            sim_time_s: 0.0,
+            wall_s: 0.0,
+            loop_p50_us: f64::NAN,
+            loop_p99_us: f64::NAN,
+            deadline_misses: 0,
+            restarts: 0,
+            alive: 0,
+            agents: [AgentLive::default(); MAX_AGENTS],
+        }
+    }
+}
+
+impl LiveStatus {
+    pub fn agents(&self) -> &[AgentLive] {
+        &self.agents[..(self.len as usize).min(MAX_AGENTS)]
+    }
+
+    /// The slave farthest from its place, if any: (agent, error m).
+    pub fn worst_error(&self) -> Option<(usize, f32)> {
+        self.agents()
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.formation_error_m.is_finite())
+            .max_by(|a, b| a.1.formation_error_m.total_cmp(&b.1.formation_error_m))
+            .map(|(i, a)| (i, a.formation_error_m))
+    }
+}
+
 /// `PlantStatus::last_answer_tick` of an agent that never answered.
 pub const NEVER: u64 = u64::MAX;
 
