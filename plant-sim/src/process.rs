@@ -91,6 +91,13 @@ struct SensePorts {
     answered: Option<u64>,
 }
 
+/// What the plant measures of its loop: the run's histograms (written to
+/// `latency/` at exit) and the live window.
+struct Meters {
+    book: LatencyBook,
+    live: LiveWindow,
+}
+
 /// Loop times since the last live publication (for people, not control:
 /// the histograms in `latency/` are the record).
 struct LiveWindow {
@@ -211,8 +218,10 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     // Whether tick k's measurement echoed a slot (for the recording).
     let mut echoed = vec![false; n];
     let mut seq = 0u64;
-    let mut book = LatencyBook::new();
-    let mut window = LiveWindow::new(n);
+    let mut meters = Meters {
+        book: LatencyBook::new(),
+        live: LiveWindow::new(n),
+    };
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
@@ -265,8 +274,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             wait_until,
             cfg.clock,
             &mut stats,
-            &mut book,
-            &mut window,
+            &mut meters,
         );
         if !answered && cfg.clock == Clock::Lockstep {
             stats.deadline_misses += 1;
@@ -313,10 +321,10 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         world.step(&commands);
         stats.ticks = k + 1 - first_tick;
         publish_status(&ports, &stats, &latest, k, &mut seq)?;
-        if monotonic_ns() >= window.next_ns || k + 1 == cfg.ticks {
+        if monotonic_ns() >= meters.live.next_ns || k + 1 == cfg.ticks {
             publish_live(
                 &ports,
-                &mut window,
+                &mut meters.live,
                 s,
                 cfg.clock,
                 &states,
@@ -329,7 +337,9 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         }
     }
     recorder.finish().context("plant: flush trajectory")?;
-    book.write(&cfg.out_dir.join("latency"), "plant")
+    meters
+        .book
+        .write(&cfg.out_dir.join("latency"), "plant")
         .context("plant: write latency histograms")?;
     stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
@@ -588,8 +598,7 @@ fn collect(
     until_ns: u64,
     clock: Clock,
     stats: &mut PlantStats,
-    book: &mut LatencyBook,
-    window: &mut LiveWindow,
+    meters: &mut Meters,
 ) -> bool {
     let mut answered = latest
         .iter()
@@ -605,9 +614,11 @@ fn collect(
             while let Ok(Some(sample)) = sub.receive() {
                 let sp = *sample.payload();
                 let now = monotonic_ns();
-                book.record(Link::Setpoint, sp.header.publish_ns, now);
-                book.record(Link::Loop, sp.answers_ns, now);
-                window.record(i, sp.answers_ns, now);
+                meters
+                    .book
+                    .record(Link::Setpoint, sp.header.publish_ns, now);
+                meters.book.record(Link::Loop, sp.answers_ns, now);
+                meters.live.record(i, sp.answers_ns, now);
                 if !sp.is_finite() {
                     stats.rejected_samples += 1;
                     continue;
