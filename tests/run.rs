@@ -291,3 +291,50 @@ fn top_shows_a_running_swarms_agents() {
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(util::stderr(&o).trim().lines().count(), 1);
 }
+
+#[test]
+fn logs_follow_verbosity_and_rust_log_and_reach_the_agents() {
+    let dir = TempDir::new("logs");
+    let out = dir.path().display().to_string();
+    let args = |extra: &'static str| {
+        let mut a = vec![
+            "run",
+            "scenarios/paper-test1.toml",
+            "--duration",
+            "3",
+            "--chaos",
+            "kill agent 1 at 1s",
+            "--out",
+            out.as_str(),
+        ];
+        if !extra.is_empty() {
+            a.push(extra);
+        }
+        a
+    };
+    let o = util::formica_run(&args("-v"), WATCHDOG);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let err = util::stderr(&o);
+    assert!(
+        err.contains("INFO") && err.contains("restarted agent 1"),
+        "{err}"
+    );
+    // The restarted agent's own log line: -v reached the child process.
+    assert!(err.contains("agent 1: resumed at tick"), "{err}");
+
+    let o = util::formica_run(&args(""), WATCHDOG);
+    assert!(o.status.success());
+    assert!(!util::stderr(&o).contains("INFO"), "{}", util::stderr(&o));
+
+    let mut cmd = std::process::Command::new(util::formica());
+    cmd.args(args("-q"))
+        .current_dir(util::root())
+        .env("RUST_LOG", "formica::spawn=debug");
+    let o = cmd.output().unwrap();
+    assert!(o.status.success());
+    let err = util::stderr(&o);
+    assert!(
+        err.contains("spawned agent 1") && !err.contains("INFO"),
+        "{err}"
+    );
+}

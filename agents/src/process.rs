@@ -203,6 +203,8 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let mut fresh = Freshness::default();
     let mut seq = 0u64;
     let mut book = LatencyBook::new();
+    let mut was_leader_lost = false;
+    let mut leader_heard = false;
 
     while !signals::terminated() {
         // Newest measurement only: an older one is already answered too late.
@@ -258,11 +260,30 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 // A restarted agent: the plant still holds the slot of its
                 // last set point and echoes it.
                 controller.resume(&m.slot, t_s);
+                if m.slot.valid != 0 {
+                    tracing::info!(
+                        "agent {id}: resumed at tick {k} from the echoed slot (waypoint {}, lap {}, mode {})",
+                        m.slot.waypoint,
+                        m.slot.lap,
+                        protocol::wire::Mode::try_from(m.slot.mode).map_or("?", |md| md.name())
+                    );
+                }
             }
             let leader_state = leader.before(k);
             let leader_lost = s.leader[id].is_some()
                 && k > stale_ticks
                 && leader_state.is_none_or(|l| k - l.header.tick > stale_ticks);
+            // A process that just started has not heard its leader yet:
+            // that is no news.
+            if leader_lost != was_leader_lost && leader_heard {
+                if leader_lost {
+                    tracing::warn!("agent {id}: leader silent at tick {k}: holding the formation");
+                } else {
+                    tracing::info!("agent {id}: leader back at tick {k}");
+                }
+            }
+            was_leader_lost = leader_lost;
+            leader_heard |= leader_state.is_some();
             let mut obs = Observation::from_wire(
                 &m,
                 t_s,

@@ -32,9 +32,13 @@ use clap::{Parser, Subcommand};
     about = "Zero-copy multiprocess runtime for NI consensus formation control"
 )]
 struct Cli {
-    /// Print less.
-    #[arg(short, long, global = true)]
+    /// Print less (errors only).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
+    /// Log more: -v info (restarts, faults, files), -vv debug, -vvv trace.
+    /// `RUST_LOG` (tracing's filter syntax) overrides both.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
     #[command(subcommand)]
     command: Command,
 }
@@ -81,6 +85,15 @@ fn main() -> ExitCode {
     protocol::services::quiet_iceoryx2();
     protocol::signals::install();
     let cli = Cli::parse();
+    let verbosity = if cli.quiet {
+        -1
+    } else {
+        cli.verbose.min(3) as i8
+    };
+    let filter = protocol::log::init(verbosity);
+    // SAFETY: still single-threaded here; the processes this one spawns
+    // inherit the filter, so `-v` reaches the whole swarm.
+    unsafe { std::env::set_var("RUST_LOG", filter) };
     let role = matches!(
         cli.command,
         Command::Plant(_)

@@ -60,8 +60,8 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
                 recording::FILE
             ))
         })?;
-        eprintln!(
-            "formica: {} was missing; assembled it from the run's journals",
+        tracing::warn!(
+            "{} was missing; assembled it from the run's journals",
             mcap.display()
         );
     }

@@ -144,7 +144,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         if out.join("trajectory.bin").exists()
             && let Err(e) = crate::recording::write(&out)
         {
-            tracing_warn(&format!("no {}: {e:#}", crate::recording::FILE));
+            tracing::warn!("no {}: {e:#}", crate::recording::FILE);
         }
     })?;
 
@@ -156,11 +156,12 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
-    crate::recording::write(&out)
+    let mcap = crate::recording::write(&out)
         .with_context(|| format!("assemble {}", out.join(crate::recording::FILE).display()))?;
+    tracing::info!("wrote {}", mcap.display());
     // The report is a view of what was kept; failing to draw it loses nothing.
     if let Err(e) = crate::report::write(&out) {
-        tracing_warn(&format!("no report.html: {e:#}"));
+        tracing::warn!("no report.html: {e:#}");
     }
     if !quiet {
         print_summary(&m, &out);
@@ -254,9 +255,7 @@ fn run_processes(
         let grace = Duration::from_secs(2) + Duration::from_millis(10) * s.n_agents() as u32;
         let killed = swarm.stop(grace);
         if !killed.is_empty() {
-            tracing_warn(&format!(
-                "stopped with SIGKILL after the grace period: {killed:?}"
-            ));
+            tracing::warn!("stopped with SIGKILL after the grace period: {killed:?}");
         }
         let supervised = swarm.into_outcome();
         outcome?;
@@ -303,10 +302,6 @@ fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>>
     f.parse::<agents::process::Fixture>()
         .map_err(|e| crate::exit::bad_input(format!("--agent-fixture: {e}")))?;
     Ok(Some((id, f.to_string())))
-}
-
-fn tracing_warn(msg: &str) {
-    eprintln!("formica: warning: {msg}");
 }
 
 fn print_summary(m: &Metrics, out: &Path) {

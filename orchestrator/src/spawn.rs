@@ -188,6 +188,12 @@ pub fn spawn(role: Role, exe: &Path, args: &[String], placing: Placing) -> Resul
             exe.display()
         )
     })?;
+    tracing::debug!(
+        "spawned {role}: pid {} (cpu {:?}, rt {:?})",
+        child.id(),
+        placing.cpu,
+        placing.rt_priority
+    );
     Ok(Proc {
         role,
         child,

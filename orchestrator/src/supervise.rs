@@ -537,10 +537,11 @@ impl<'a> Swarm<'a> {
             };
             match chaos::parse(text, self.s.n_agents()) {
                 Ok(plan) => {
+                    tracing::info!("chaos request accepted: {text}");
                     for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
                         if matches!(f.kind, FaultKind::Sensor { .. }) {
-                            eprintln!(
-                                "formica: chaos request: sensor faults are set at start (--chaos)"
+                            tracing::warn!(
+                                "chaos request {text:?}: sensor faults are set at start (--chaos)"
                             );
                         } else {
                             self.schedule.push_front((f, "request"));
@@ -550,7 +551,7 @@ impl<'a> Swarm<'a> {
                     v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
                     self.schedule = v.into();
                 }
-                Err(e) => eprintln!("formica: chaos request refused: {e}"),
+                Err(e) => tracing::warn!("chaos request {text:?} refused: {e}"),
             }
         }
     }
@@ -590,6 +591,11 @@ impl<'a> Swarm<'a> {
                 continue;
             }
             let p = self.children[idx].proc.as_ref().expect("alive");
+            tracing::info!(
+                "fault at {now_s:.2} s ({origin}): {} {}",
+                f.kind.name(),
+                f.target
+            );
             match f.kind {
                 FaultKind::Kill => {
                     p.signal(libc::SIGKILL);
@@ -654,6 +660,10 @@ impl<'a> Swarm<'a> {
             if hung {
                 p.signal(libc::SIGKILL);
                 let name = c.role.to_string();
+                tracing::warn!(
+                    "{name} silent for {:.0} ms: hung, killed (it will be restarted by its policy)",
+                    silent.as_secs_f64() * 1e3
+                );
                 self.children[idx].doomed = true;
                 let mut rec = new_record(name, "hang", "noticed", now_s);
                 rec.at_wall = Some(now);
@@ -733,6 +743,11 @@ impl<'a> Swarm<'a> {
                 c.killed_on_purpose,
             );
             c.young_deaths = young;
+            tracing::info!(
+                "{role} {} at {now_s:.2} s; restart in {:.0} ms",
+                spawn::describe(st),
+                delay.as_secs_f64() * 1e3
+            );
             c.restart_at = Some(now + delay);
             c.restarts.push_back(now);
             c.stopped_until = None;
@@ -759,6 +774,7 @@ impl<'a> Swarm<'a> {
                         .context("orchestrator: publish resume state")?;
                 }
                 self.start(idx, plant)?;
+                tracing::info!("restarted {}", self.children[idx].role);
                 self.outcome.restarts += 1;
                 self.children[idx].restarted += 1;
                 let now_s = self.sim_s();

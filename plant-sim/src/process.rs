@@ -230,6 +230,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         // a clean stop, not an error of the plant's.
         return Ok(stats);
     }
+    tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
 
     for k in first_tick..cfg.ticks {
@@ -522,6 +523,7 @@ fn resume(
                 world.len()
             );
             world.resume(w.header.tick, w.as_slice());
+            tracing::info!("plant: resuming at tick {}", w.header.tick);
             return Ok(w.header.tick);
         }
         if monotonic_ns() >= until || signals::terminated() {
