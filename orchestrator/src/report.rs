@@ -381,10 +381,10 @@ fn render(inp: &Inputs) -> String {
 
     html.push_str("<h2 id=\"trajectories\">Trajectories</h2>\n");
     html.push_str(&note(shown.len(), n, "agents' paths"));
-    let (svg, every_s) = trajectory_svg(s, rec, &shown);
+    let (svg, every_s) = trajectory_svg(s, rec, &inp.obstacles, &shown);
     let _ = writeln!(
         html,
-        "<p class=\"note\">Formation (leader→follower edges) and robot circles every {every_s} s; obstacles at the start (filled) and, when moving, at the end (dashed).</p>"
+        "<p class=\"note\">Formation (leader→follower edges) and robot circles every {every_s} s, with the virtual circles each robot's camera reported then (red, dashed); obstacles at the start (filled) and, when moving, at the end (dashed).</p>"
     );
     html.push_str(&svg);
 
@@ -465,6 +465,7 @@ fn render(inp: &Inputs) -> String {
 
     html.push_str("\n<h2 id=\"latency\">Latency</h2>\n");
     html.push_str(&latency(m));
+    html.push_str(&latency_cdf(&inp.latency));
     html.push_str(&nyquist::section(s));
     html.push_str("\n</body></html>\n");
     html
@@ -483,7 +484,12 @@ fn series(s: &Scenario, ids: &[usize], traces: &[Vec<(f64, f64)>]) -> Vec<Series
 
 /// The x–y plot: paths, obstacles, the route and formation snapshots.
 /// Returns the SVG and the snapshot interval.
-fn trajectory_svg(s: &Scenario, rec: &Recording, shown: &[usize]) -> (String, f64) {
+fn trajectory_svg(
+    s: &Scenario,
+    rec: &Recording,
+    obstacles: &[sensing::record::ObstacleFrame],
+    shown: &[usize],
+) -> (String, f64) {
     let n = rec.agents;
     let first = rec.frames.first().expect("frames checked non-empty");
     let last = rec.frames.last().expect("frames checked non-empty");
@@ -655,6 +661,28 @@ fn trajectory_svg(s: &Scenario, rec: &Recording, shown: &[usize]) -> (String, f6
         drawn = Some(fr);
         let pos = |i: usize| fr.states[i].position_m;
         out.push_str(r#"<g class="snapshot">"#);
+        // The virtual circles each robot's camera reported at that tick,
+        // turned from its own frame into the world's.
+        if let Ok(k) = obstacles.binary_search_by_key(&fr.tick, |o| o.tick) {
+            for (i, circles) in obstacles[k].circles.iter().enumerate().take(n) {
+                let st = &fr.states[i];
+                let (sn, cs) = st.yaw_rad.sin_cos();
+                for c in circles {
+                    let [x, y] = c.center_m;
+                    let w = [
+                        st.position_m[0] + cs * x - sn * y,
+                        st.position_m[1] + sn * x + cs * y,
+                    ];
+                    let _ = write!(
+                        out,
+                        r##"<circle class="virtual" cx="{:.1}" cy="{:.1}" r="{:.1}" fill="none" stroke="#c0392b" stroke-width="0.9" stroke-dasharray="3 2"/>"##,
+                        f.px(w[0]),
+                        f.py(w[1]),
+                        (c.radius_m * f.scale_x()).max(1.0)
+                    );
+                }
+            }
+        }
         for i in 0..n {
             if let Some(l) = s.leader[i] {
                 let (a, b) = (pos(l), pos(i));
@@ -842,6 +870,46 @@ fn latency(m: &Value) -> String {
     out
 }
 
+/// The cumulative distribution of every link's latency, merged over the
+/// run's processes from the histograms in the recording.
+fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
+    let mut merged: std::collections::BTreeMap<&str, std::collections::BTreeMap<u64, u64>> =
+        Default::default();
+    for f in files {
+        for (link, buckets) in &f.links {
+            let m = merged.entry(link.as_str()).or_default();
+            for &(ns, n) in buckets {
+                *m.entry(ns).or_default() += n;
+            }
+        }
+    }
+    let series: Vec<Series> = protocol::latency::Link::ALL
+        .iter()
+        .enumerate()
+        .filter_map(|(k, l)| {
+            let m = merged.get(l.name()).filter(|m| !m.is_empty())?;
+            let total = m.values().sum::<u64>() as f64;
+            let mut acc = 0u64;
+            let pts = m
+                .iter()
+                .map(|(&ns, &n)| {
+                    acc += n;
+                    (ns as f64 / 1e3, acc as f64 / total)
+                })
+                .collect();
+            Some(Series {
+                label: format!("{} ({} samples)", l.name(), total),
+                color: color(k),
+                points: pts,
+            })
+        })
+        .collect();
+    if series.is_empty() {
+        return String::new();
+    }
+    svg::cdf_chart("Latency per link: cumulative distribution", "µs", &series)
+}
+
 const CSS: &str = "body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}\
 h1{font-size:1.4em}h2{font-size:1.15em;margin-top:1.6em;border-bottom:1px solid #ccc}\
 .summary{font-size:1.05em;font-weight:bold;padding:.5em .8em;border-radius:4px}\
@@ -996,6 +1064,28 @@ mod tests {
             rest = &rest[end..];
         }
         out
+    }
+
+    #[test]
+    fn the_latency_cdf_merges_processes_and_rises_to_one() {
+        use protocol::latency::LatencyFile;
+        let file = |process: &str, loops: Vec<(u64, u64)>| LatencyFile {
+            process: process.into(),
+            cpu_s: 0.0,
+            links: vec![("loop".into(), loops), ("leader".into(), vec![])],
+        };
+        let svg = latency_cdf(&[
+            file("plant", vec![(10_000, 3), (100_000, 1)]),
+            file("plant", vec![(10_000, 4), (2_000_000, 2)]),
+        ]);
+        assert_eq!(check_xml(&svg), Ok(()));
+        assert!(svg.contains("loop (10 samples)"), "merged counts: {svg}");
+        assert!(!svg.contains("leader"), "an empty link is left out");
+        // Decade ticks from 10 µs to 10 ms.
+        for t in [">10<", ">100<", ">1000<", ">10000<"] {
+            assert!(svg.contains(t), "tick {t}");
+        }
+        assert!(latency_cdf(&[]).is_empty());
     }
 
     #[test]

@@ -456,6 +456,92 @@ pub fn bar_chart(
     out
 }
 
+/// Cumulative distributions on a log axis: per series, points of (value >
+/// 0, fraction ≤ value) in rising order. Decade ticks label the axis in
+/// `unit`.
+pub fn cdf_chart(title: &str, unit: &str, series: &[Series]) -> String {
+    let (w, h) = (860.0, 320.0);
+    let (left, top, right, bottom) = (70.0, 30.0, 170.0, 46.0);
+    let vals = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let lo = vals.clone().fold(f64::INFINITY, f64::min).max(1e-3);
+    let hi = vals.fold(f64::NEG_INFINITY, f64::max).max(lo * 10.0);
+    let (d0, d1) = (lo.log10().floor(), hi.log10().ceil());
+    let f = Frame {
+        x: [d0, d1],
+        y: [0.0, 1.0],
+        left,
+        top,
+        width: w - left - right,
+        height: h - top - bottom,
+    };
+    let mut out = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" class="cdf" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-size="11"><text x="{left}" y="18" font-weight="bold">{}</text>"#,
+        esc(title)
+    );
+    let by = f.top + f.height;
+    let _ = write!(
+        out,
+        r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="#fff" stroke="#444"/>"##,
+        f.left, f.top, f.width, f.height
+    );
+    for d in (d0 as i32)..=(d1 as i32) {
+        let px = f.px(f64::from(d));
+        let label = fmt_tick(10f64.powi(d), 10f64.powi(d.min(0)));
+        let _ = write!(
+            out,
+            r##"<line x1="{px:.1}" y1="{:.1}" x2="{px:.1}" y2="{by:.1}" stroke="#e4e4e4"/><text x="{px:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+            f.top,
+            by + 16.0,
+            esc(&label)
+        );
+    }
+    for q in [0.0, 0.25, 0.5, 0.9, 0.99, 1.0] {
+        let py = f.py(q);
+        let _ = write!(
+            out,
+            r##"<line x1="{:.1}" y1="{py:.1}" x2="{:.1}" y2="{py:.1}" stroke="#e4e4e4"/><text x="{:.1}" y="{:.1}" text-anchor="end">{q}</text>"##,
+            f.left,
+            f.left + f.width,
+            f.left - 6.0,
+            py + 4.0
+        );
+    }
+    let _ = write!(
+        out,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">latency ({}, log scale)</text>"#,
+        f.left + f.width / 2.0,
+        by + 34.0,
+        esc(unit)
+    );
+    let (lx, ly) = (f.left - 46.0, f.top + f.height / 2.0);
+    let _ = write!(
+        out,
+        r#"<text x="{lx:.1}" y="{ly:.1}" text-anchor="middle" transform="rotate(-90 {lx:.1} {ly:.1})">fraction ≤ latency</text>"#
+    );
+    let mut entries = Vec::new();
+    for Series {
+        label,
+        color,
+        points: pts,
+    } in series
+    {
+        // A step function: the fraction jumps at each bucket.
+        let mut steps = Vec::with_capacity(2 * pts.len() + 1);
+        let mut prev = 0.0;
+        for &(v, q) in pts {
+            let x = v.max(lo).log10();
+            steps.push((x, prev));
+            steps.push((x, q));
+            prev = q;
+        }
+        polyline(&mut out, &f, &steps, color, "");
+        entries.push((label.clone(), color.clone(), false));
+    }
+    legend(&mut out, f.left + f.width + 14.0, f.top + 8.0, &entries);
+    out.push_str("</svg>\n");
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
