@@ -114,6 +114,37 @@ fn the_recording_holds_every_channel_and_rebuilds_the_same_report() {
         assert_eq!(py, counts, "both readers read the same messages");
     }
 
+    // The report's numbers are the run's metrics.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let m = util::metrics(&out);
+    for (key, what) in [
+        ("min_separation_m", "min separation"),
+        ("min_clearance_m", "min clearance"),
+    ] {
+        let v = m[key].as_f64().unwrap();
+        assert!(
+            html.contains(&format!("{what} {v:.3} m")),
+            "{what} {v:.3} m not in the summary"
+        );
+    }
+    for a in m["agents"].as_array().unwrap() {
+        let id = a["id"].as_u64().unwrap();
+        let row = html
+            .lines()
+            .find(|l| l.starts_with(&format!("<tr><td>{id}</td>")))
+            .expect("a row per agent");
+        if let Some(e) = a["formation_error_m"]["max"].as_f64() {
+            assert!(
+                row.contains(&format!("<td>{e:.4}</td>")),
+                "agent {id}: {row}"
+            );
+        }
+        let r = a["restarts"].as_u64().unwrap();
+        assert!(
+            row.ends_with(&format!("<td>{r}</td></tr>")),
+            "agent {id}: {row}"
+        );
+    }
     // The recording alone rebuilds the same report.
     let alone = dir.join("alone");
     std::fs::create_dir_all(&alone).unwrap();

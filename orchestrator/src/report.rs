@@ -873,6 +873,15 @@ fn latency(m: &Value) -> String {
 /// The cumulative distribution of every link's latency, merged over the
 /// run's processes from the histograms in the recording.
 fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
+    let series = latency_cdf_series(files);
+    if series.is_empty() {
+        return String::new();
+    }
+    svg::cdf_chart("Latency per link: cumulative distribution", "µs", &series)
+}
+
+/// Per link with samples: (µs, fraction of samples ≤ it) at every bucket.
+fn latency_cdf_series(files: &[protocol::latency::LatencyFile]) -> Vec<Series> {
     let mut merged: std::collections::BTreeMap<&str, std::collections::BTreeMap<u64, u64>> =
         Default::default();
     for f in files {
@@ -883,7 +892,7 @@ fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
             }
         }
     }
-    let series: Vec<Series> = protocol::latency::Link::ALL
+    protocol::latency::Link::ALL
         .iter()
         .enumerate()
         .filter_map(|(k, l)| {
@@ -898,16 +907,12 @@ fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
                 })
                 .collect();
             Some(Series {
-                label: format!("{} ({} samples)", l.name(), total),
+                label: l.name().to_string(),
                 color: color(k),
                 points: pts,
             })
         })
-        .collect();
-    if series.is_empty() {
-        return String::new();
-    }
-    svg::cdf_chart("Latency per link: cumulative distribution", "µs", &series)
+        .collect()
 }
 
 const CSS: &str = "body{font-family:sans-serif;max-width:1100px;margin:1em auto;padding:0 1em;color:#222}\
@@ -1079,7 +1084,14 @@ mod tests {
             file("plant", vec![(10_000, 4), (2_000_000, 2)]),
         ]);
         assert_eq!(check_xml(&svg), Ok(()));
-        assert!(svg.contains("loop (10 samples)"), "merged counts: {svg}");
+        assert!(svg.contains(">loop<"), "{svg}");
+        let points = &latency_cdf_series(&[
+            file("plant", vec![(10_000, 3), (100_000, 1)]),
+            file("plant", vec![(10_000, 4), (2_000_000, 2)]),
+        ])[0]
+            .points;
+        // Merged: 7 of the 10 loop samples at 10 µs, 8 by 100 µs, all by 2 ms.
+        assert_eq!(points, &[(10.0, 0.7), (100.0, 0.8), (2000.0, 1.0)]);
         assert!(!svg.contains("leader"), "an empty link is left out");
         // Decade ticks from 10 µs to 10 ms.
         for t in [">10<", ">100<", ">1000<", ">10000<"] {

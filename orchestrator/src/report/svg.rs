@@ -495,7 +495,7 @@ pub fn cdf_chart(title: &str, unit: &str, series: &[Series]) -> String {
             esc(&label)
         );
     }
-    for q in [0.0, 0.25, 0.5, 0.9, 0.99, 1.0] {
+    for q in [0.0, 0.25, 0.5, 0.75, 0.9, 1.0] {
         let py = f.py(q);
         let _ = write!(
             out,
