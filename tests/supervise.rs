@@ -169,7 +169,7 @@ fn run_fixture(tag: &str, fixture: &str) -> (TempDir, std::process::Output) {
             scenario.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
-            "-q",
+            // Not -q: the SIGKILL at the end is a warning.
             "--agent-fixture",
             &format!("1:{fixture}"),
         ],
