@@ -163,29 +163,8 @@ fn the_recording_holds_every_channel_and_rebuilds_the_same_report() {
 fn ctrl_c_closes_the_recording() {
     let dir = TempDir::new("mcap-int");
     let out = dir.join("run");
-    let mut child = Command::new(util::formica())
-        .args([
-            "run",
-            "scenarios/paper-test1.toml",
-            "--clock",
-            "realtime",
-            "--out",
-            out.to_str().unwrap(),
-            "-q",
-        ])
-        .current_dir(util::root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t = Instant::now();
-    while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len()) < 24 + 50 * 416 {
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the run never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut child = util::spawn_realtime("scenarios/paper-test1.toml", &out, &[]);
+    util::wait_for_frames(&out, 3, 50);
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let t = Instant::now();

@@ -249,23 +249,7 @@ fn no_progress_line_when_not_a_terminal() {
 fn top_shows_a_running_swarms_agents() {
     let dir = TempDir::new("top");
     let out = dir.join("run");
-    let mut child = std::process::Command::new(util::formica())
-        .args([
-            "run",
-            "scenarios/paper-test1.toml",
-            "--clock",
-            "realtime",
-            "--duration",
-            "30",
-            "--out",
-            out.to_str().unwrap(),
-            "-q",
-        ])
-        .current_dir(util::root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = util::spawn_realtime("scenarios/paper-test1.toml", &out, &["--duration", "30"]);
     let t = std::time::Instant::now();
     let mut table = String::new();
     while t.elapsed() < Duration::from_secs(60) {

@@ -218,30 +218,9 @@ fn a_hung_agent_is_killed_and_restarted() {
 fn a_sigkilled_orchestrator_leaves_nothing_after_the_next_command() {
     let dir = TempDir::new("orphan");
     let out = dir.join("run");
-    let mut child = std::process::Command::new(util::formica())
-        .args([
-            "run",
-            "scenarios/paper-test1.toml",
-            "--clock",
-            "realtime",
-            "--out",
-            out.to_str().unwrap(),
-            "-q",
-        ])
-        .current_dir(util::root())
-        .spawn()
-        .unwrap();
+    let mut child = util::spawn_realtime("scenarios/paper-test1.toml", &out, &[]);
     // Wait until the swarm is up (its plant reports ticks into the recording).
-    let t = std::time::Instant::now();
-    while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len())
-        < 24 + 8 * (8 + 3 * 136)
-    {
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the run never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    util::wait_for_frames(&out, 3, 8);
     let id = std::fs::read_to_string(out.join("run_id"))
         .unwrap()
         .trim()

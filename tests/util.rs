@@ -143,3 +143,34 @@ pub fn metrics(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json");
     serde_json::from_str(&text).expect("metrics.json parses")
 }
+
+/// Start `formica run SCENARIO --clock realtime --out OUT -q ARGS…` in the
+/// background (stdout and stderr discarded); the caller stops it.
+pub fn spawn_realtime(scenario: &str, out: &Path, args: &[&str]) -> std::process::Child {
+    Command::new(formica())
+        .args(["run", scenario, "--clock", "realtime", "--out"])
+        .arg(out)
+        .arg("-q")
+        .args(args)
+        .current_dir(root())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start formica run")
+}
+
+/// Wait until the run in `out` has recorded `frames` ticks of `robots`
+/// robots (trajectory.bin format 3: 24-byte header, 8 + 136 per robot a
+/// frame); fails the test after a minute.
+pub fn wait_for_frames(out: &Path, robots: u64, frames: u64) {
+    let want = 24 + frames * (8 + 136 * robots);
+    let t = Instant::now();
+    while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len()) < want {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the run never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
