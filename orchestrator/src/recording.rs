@@ -1,6 +1,6 @@
 //! `DIR/run.mcap`: the whole run in one MCAP file (JSON messages, a JSON
-//! schema per channel), which Foxglove opens as it is and from which
-//! `formica report` rebuilds the report alone.
+//! schema per channel, LZ4-compressed chunks), which Foxglove opens as it
+//! is and from which `formica report` rebuilds the report alone.
 //!
 //! While a run flies, each process keeps its own crash-safe journal — the
 //! plant `trajectory.bin` (true states and the set point applied to each
@@ -408,7 +408,7 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
     let n = s.n_agents();
     let file = std::fs::File::create(path)?;
     let opts = mcap::WriteOptions::new()
-        .compression(None)
+        .compression(Some(mcap::Compression::Lz4))
         .profile("")
         .library(format!("formica {}", env!("CARGO_PKG_VERSION")));
     let mut out = Out {

@@ -60,6 +60,10 @@ pub struct RunArgs {
     /// How long tick 0 waits for every agent to start (s).
     #[arg(long, default_value_t = 60.0, hide = true)]
     pub startup_timeout: f64,
+    /// Leave out run.mcap and report.html (`formica bench`: its swarms are
+    /// measurements, and 512 robots' samples would be hundreds of MB).
+    #[arg(skip)]
+    pub metrics_only: bool,
 }
 
 /// Where live runs register their orchestrator's pid, so the next formica
@@ -141,7 +145,8 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     let counters = counters.inspect_err(|_| {
         // A failed run still keeps what its processes recorded.
-        if out.join("trajectory.bin").exists()
+        if !args.metrics_only
+            && out.join("trajectory.bin").exists()
             && let Err(e) = crate::recording::write(&out)
         {
             tracing::warn!("no {}: {e:#}", crate::recording::FILE);
@@ -156,12 +161,14 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
-    let mcap = crate::recording::write(&out)
-        .with_context(|| format!("assemble {}", out.join(crate::recording::FILE).display()))?;
-    tracing::info!("wrote {}", mcap.display());
-    // The report is a view of what was kept; failing to draw it loses nothing.
-    if let Err(e) = crate::report::write(&out) {
-        tracing::warn!("no report.html: {e:#}");
+    if !args.metrics_only {
+        let mcap = crate::recording::write(&out)
+            .with_context(|| format!("assemble {}", out.join(crate::recording::FILE).display()))?;
+        tracing::info!("wrote {}", mcap.display());
+        // The report is a view of what was kept; failing to draw it loses nothing.
+        if let Err(e) = crate::report::write(&out) {
+            tracing::warn!("no report.html: {e:#}");
+        }
     }
     if !quiet {
         print_summary(&m, &out);

@@ -152,6 +152,7 @@ fn run_args(scenario: PathBuf, out: PathBuf, b: &BenchArgs) -> RunArgs {
         rt_priority: b.rt_priority,
         agent_fixture: None,
         startup_timeout: 120.0,
+        metrics_only: true,
     }
 }
 
