@@ -108,6 +108,9 @@ fn the_recording_holds_every_channel_and_rebuilds_the_same_report() {
     assert_eq!(counts["/faults"], 1, "the kill is recorded");
     assert!(counts["/modes"] >= 1, "the avoidance's mode changes");
     assert!(counts["/latency"] >= 3, "the processes' histograms");
+    let last = ticks - 1;
+    let scenes = last / 10 + 1 + u64::from(!last.is_multiple_of(10));
+    assert_eq!(counts["/scene"], scenes, "10 Hz, and the last tick");
     assert_eq!(counts["/run/scenario"], 1);
     assert_eq!(counts["/run/metrics"], 1);
     if let Some(py) = validate_with_python(&mcap) {

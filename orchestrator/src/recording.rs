@@ -29,7 +29,11 @@
 //! - `/modes` — each change of an agent's mode;
 //! - `/faults` — every fault, on purpose or noticed, with its recovery;
 //! - `/latency` — each process's latency histograms (ns buckets) and CPU;
-//! - `/run/scenario` (the scenario file as flown) and `/run/metrics`.
+//! - `/run/scenario` (the scenario file as flown) and `/run/metrics`;
+//! - `/scene` — a `foxglove.SceneUpdate` at 10 Hz for Foxglove's 3D panel
+//!   (frame `world`): robots, headings, formation edges, obstacle outlines
+//!   and each robot's virtual circles. A view of the channels above, so
+//!   thinned to 10 Hz; the data channels hold every tick.
 
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -296,6 +300,7 @@ fn schemas() -> Vec<(&'static str, Value)> {
                 json!({"name": {"type": "string"}, "toml": {"type": "string"}}),
             ),
         ),
+        ("foxglove.SceneUpdate", scene_schema()),
         (
             "formica.Metrics",
             json!({"$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -303,6 +308,127 @@ fn schemas() -> Vec<(&'static str, Value)> {
                    "description": "metrics.json of the run (see the README)"}),
         ),
     ]
+}
+
+/// The JSON schema of `foxglove.SceneUpdate`, as far as formica uses it
+/// (Foxglove knows the type by its name; this lets a validator check it).
+fn scene_schema() -> Value {
+    let xyz = json!({"type": "object", "required": ["x", "y", "z"],
+        "properties": {"x": num(), "y": num(), "z": num()}});
+    let pose = json!({"type": "object", "required": ["position", "orientation"], "properties": {
+        "position": xyz, "orientation": {"type": "object", "required": ["x", "y", "z", "w"],
+            "properties": {"x": num(), "y": num(), "z": num(), "w": num()}}}});
+    let color = json!({"type": "object", "required": ["r", "g", "b", "a"],
+        "properties": {"r": num(), "g": num(), "b": num(), "a": num()}});
+    let time = json!({"type": "object", "required": ["sec", "nsec"],
+        "properties": {"sec": int(), "nsec": int()}});
+    let array = |props: Value| {
+        let required: Vec<String> = props.as_object().expect("props").keys().cloned().collect();
+        json!({"type": "array", "items": {"type": "object", "required": required, "properties": props}})
+    };
+    let entity = json!({"type": "object", "properties": {
+        "timestamp": time, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": time, "frame_locked": {"type": "boolean"},
+        "metadata": {"type": "array"},
+        "arrows": array(json!({"pose": pose, "shaft_length": num(), "shaft_diameter": num(),
+            "head_length": num(), "head_diameter": num(), "color": color})),
+        "cubes": {"type": "array"}, "spheres": {"type": "array"},
+        "cylinders": array(json!({"pose": pose, "size": xyz, "bottom_scale": num(),
+            "top_scale": num(), "color": color})),
+        "lines": array(json!({"type": int(), "pose": pose, "thickness": num(),
+            "scale_invariant": {"type": "boolean"}, "points": {"type": "array", "items": xyz},
+            "color": color, "colors": {"type": "array"}, "indices": {"type": "array"}})),
+        "triangles": {"type": "array"},
+        "texts": array(json!({"pose": pose, "billboard": {"type": "boolean"}, "font_size": num(),
+            "scale_invariant": {"type": "boolean"}, "color": color, "text": {"type": "string"}})),
+        "models": {"type": "array"}}});
+    json!({"$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "foxglove.SceneUpdate", "type": "object", "required": ["deletions", "entities"],
+        "properties": {"deletions": {"type": "array"}, "entities": {"type": "array", "items": entity}}})
+}
+
+/// Scene updates per second of simulated time.
+const SCENE_HZ: f64 = 10.0;
+
+fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Value {
+    let (s, c) = (yaw / 2.0).sin_cos();
+    json!({"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": s, "w": c}})
+}
+
+fn rgba(hex: &str, a: f64) -> Value {
+    let h = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).map_or(0.5, |v| f64::from(v) / 255.0);
+    json!({"r": h(1), "g": h(3), "b": h(5), "a": a})
+}
+
+fn line(kind: u32, points: Vec<Value>, color: Value, thickness: f64) -> Value {
+    json!({"type": kind, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness,
+        "scale_invariant": false, "points": points, "color": color, "colors": [], "indices": []})
+}
+
+/// The swarm at one frame as Foxglove draws it.
+fn scene_update(
+    s: &Scenario,
+    f: &Frame,
+    outlines: &[Vec<[f64; 2]>],
+    circles: Option<&ObstacleFrame>,
+) -> Value {
+    const LINE_LOOP: u32 = 1;
+    const LINE_LIST: u32 = 2;
+    let t_ns = (f.tick as f64 * s.dt_s * 1e9).round() as u64;
+    let stamp = json!({"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000});
+    let p3 = |p: [f64; 2], z: f64| json!({"x": p[0], "y": p[1], "z": z});
+    let mut cylinders = Vec::new();
+    let mut arrows = Vec::new();
+    let mut texts = Vec::new();
+    let mut edges = Vec::new();
+    for (i, (st, a)) in f.states.iter().zip(&s.agents).enumerate() {
+        let [x, y] = st.position_m;
+        let color = if i == s.master { "#1f77b4" } else { "#2ca02c" };
+        let d = 2.0 * a.radius_m;
+        cylinders.push(
+            json!({"pose": pose(x, y, 0.05, 0.0), "size": {"x": d, "y": d, "z": 0.1},
+            "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(color, 0.6)}),
+        );
+        arrows.push(
+            json!({"pose": pose(x, y, 0.11, st.yaw_rad), "shaft_length": a.radius_m,
+            "shaft_diameter": 0.02, "head_length": 0.06, "head_diameter": 0.05,
+            "color": rgba("#222222", 1.0)}),
+        );
+        texts.push(
+            json!({"pose": pose(x, y, 0.3, 0.0), "billboard": true, "font_size": 14.0,
+            "scale_invariant": true, "color": rgba("#222222", 1.0), "text": i.to_string()}),
+        );
+        if let Some(l) = s.leader[i] {
+            edges.push(p3(f.states[l].position_m, 0.02));
+            edges.push(p3(st.position_m, 0.02));
+        }
+    }
+    let mut lines = vec![line(LINE_LIST, edges, rgba("#222222", 0.7), 0.01)];
+    for ring in outlines {
+        let pts = ring.iter().map(|p| p3(*p, 0.0)).collect();
+        lines.push(line(LINE_LOOP, pts, rgba("#555555", 1.0), 0.02));
+    }
+    if let Some(o) = circles {
+        for (st, cs) in f.states.iter().zip(&o.circles) {
+            let (sn, c) = st.yaw_rad.sin_cos();
+            for v in cs {
+                let [x, y] = v.center_m;
+                let w = [
+                    st.position_m[0] + c * x - sn * y,
+                    st.position_m[1] + sn * x + c * y,
+                ];
+                let d = 2.0 * v.radius_m;
+                cylinders.push(json!({"pose": pose(w[0], w[1], 0.01, 0.0),
+                    "size": {"x": d, "y": d, "z": 0.02}, "bottom_scale": 1.0, "top_scale": 1.0,
+                    "color": rgba("#c0392b", 0.25)}));
+            }
+        }
+    }
+    let zero = json!({"sec": 0, "nsec": 0});
+    json!({"deletions": [], "entities": [{"timestamp": stamp, "frame_id": "world", "id": "swarm",
+        "lifetime": zero, "frame_locked": false, "metadata": [], "arrows": arrows, "cubes": [],
+        "spheres": [], "cylinders": cylinders, "lines": lines, "triangles": [], "texts": texts,
+        "models": []}]})
 }
 
 // ---------------------------------------------------------------- writing
@@ -451,6 +577,9 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
     let faults_ch = out.channel("/faults", "formica.Fault")?;
     let latency_ch = out.channel("/latency", "formica.Latency")?;
     let metrics_ch = out.channel("/run/metrics", "formica.Metrics")?;
+    let scene_ch = out.channel("/scene", "foxglove.SceneUpdate")?;
+    let scene_every = ((1.0 / SCENE_HZ / s.dt_s).round() as u64).max(1);
+    let mut footprints = sensing::scene::Scene::new(s).context("the scenario's obstacles")?;
 
     out.put(
         scenario_ch,
@@ -556,6 +685,21 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
                 };
                 out.put(modes_ch, t_s, &msg)?;
             }
+        }
+        if f.tick.is_multiple_of(scene_every)
+            || std::ptr::eq(f, d.rec.frames.last().expect("a frame"))
+        {
+            let outlines: Vec<Vec<[f64; 2]>> = footprints
+                .at_tick(f.tick)
+                .iter()
+                .map(|p| p.ring().iter().map(|v| v.to_array()).collect())
+                .collect();
+            let circles = d
+                .obstacles
+                .binary_search_by_key(&f.tick, |o| o.tick)
+                .ok()
+                .map(|k| &d.obstacles[k]);
+            out.put(scene_ch, t_s, &scene_update(s, f, &outlines, circles))?;
         }
         // The camera frame of tick k is published during tick k.
         while next_obstacles < d.obstacles.len() && d.obstacles[next_obstacles].tick <= f.tick {
@@ -854,6 +998,53 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
         assert_eq!(back.metrics["faults"][0]["target"], "agent 1");
         assert!(!dir.join("run.mcap.part").exists());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_scene_update_draws_every_robot_edge_outline_and_virtual_circle() {
+        let s = Scenario::parse("t", SCENARIO).unwrap();
+        let f = Frame {
+            tick: 3,
+            states: vec![
+                RobotState {
+                    position_m: [1.0, 2.0],
+                    yaw_rad: std::f64::consts::FRAC_PI_2,
+                    ..Default::default()
+                },
+                RobotState::default(),
+            ],
+            applied: vec![Applied::default(); 2],
+        };
+        let circle = ObstacleCircle {
+            center_m: [1.0, 0.0],
+            radius_m: 0.2,
+            members: 1,
+            _pad: 0,
+        };
+        let o = ObstacleFrame {
+            tick: 3,
+            circles: vec![vec![circle], vec![]],
+        };
+        let v = scene_update(
+            &s,
+            &f,
+            &[vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]],
+            Some(&o),
+        );
+        let e = &v["entities"][0];
+        assert_eq!(e["frame_id"], "world");
+        assert_eq!(e["timestamp"]["nsec"], 300_000_000);
+        // Two robots and one virtual circle: ahead of a robot facing +y
+        // is +y in the world.
+        let cyl = e["cylinders"].as_array().unwrap();
+        assert_eq!(cyl.len(), 3);
+        let c = &cyl[2]["pose"]["position"];
+        assert!((c["x"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+        assert!((c["y"].as_f64().unwrap() - 3.0).abs() < 1e-12);
+        assert_eq!(e["arrows"].as_array().unwrap().len(), 2);
+        // The edge 0 → 1 (two points) and the outline (three).
+        assert_eq!(e["lines"][0]["points"].as_array().unwrap().len(), 2);
+        assert_eq!(e["lines"][1]["points"].as_array().unwrap().len(), 3);
     }
 
     #[test]
