@@ -35,6 +35,17 @@ pub fn message_counts(path: &Path) -> BTreeMap<String, u64> {
     counts
 }
 
+/// The JSON messages of one topic, in the file's order.
+fn messages(path: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let bytes = std::fs::read(path).expect("read run.mcap");
+    mcap::MessageStream::new(&bytes)
+        .expect("run.mcap streams")
+        .map(|m| m.expect("a valid message"))
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| serde_json::from_slice(&m.data).expect("JSON"))
+        .collect()
+}
+
 /// Validate with Foxglove's Python reader and JSON-schema validation
 /// (`tests/tools/validate_mcap.py`): per-topic counts. CI installs the
 /// packages and sets `FORMICA_REQUIRE_PY_MCAP=1`; elsewhere a machine
@@ -106,6 +117,17 @@ fn the_recording_holds_every_channel_and_rebuilds_the_same_report() {
         }
     }
     assert_eq!(counts["/faults"], 1, "the kill is recorded");
+    // Every answered tick carries its own loop latency; a held set point
+    // (the killed agent's restart) carries none.
+    let sp = messages(&mcap, "/agent/1/setpoint");
+    let timed = sp
+        .iter()
+        .filter(|m| m["loop_ns"].as_u64().is_some_and(|v| v > 0));
+    assert!(timed.count() as u64 >= ticks - 100, "per-sample latency");
+    assert!(
+        sp.iter()
+            .all(|m| m["stale"] == false || m["loop_ns"].is_null())
+    );
     assert!(counts["/modes"] >= 1, "the avoidance's mode changes");
     assert!(counts["/latency"] >= 3, "the processes' histograms");
     let last = ticks - 1;

@@ -40,8 +40,8 @@ fn run_ok(args: &[&str], dir: &TempDir) -> serde_json::Value {
     util::metrics(dir.path())
 }
 
-/// Bytes per robot per frame of trajectory.bin (format 3, plant_sim::record).
-const ROBOT_BYTES: usize = 136;
+/// Bytes per robot per frame of trajectory.bin (format 4, plant_sim::record).
+const ROBOT_BYTES: usize = 144;
 
 /// Positions per frame from trajectory.bin (format in plant_sim::record).
 fn positions(dir: &TempDir) -> Vec<(u64, Vec<[f64; 2]>)> {

@@ -23,7 +23,8 @@
 //!   on purpose act inside the agent, after this (see `/faults`);
 //! - `/agent/<i>/setpoint` — the velocity set point applied to robot i and
 //!   what the agent was doing (mode, waypoint, lap, phase, tracked offset),
-//!   with whether it was stale or braked;
+//!   with whether it was stale or braked, and this sample's loop and hop
+//!   latency;
 //! - `/agent/<i>/obstacles` — the virtual circles the detector published
 //!   for robot i, in the robot's frame (scenarios with obstacles);
 //! - `/modes` — each change of an agent's mode;
@@ -107,6 +108,11 @@ struct SetpointMsg {
     slot: SlotMsg,
     stale: bool,
     braked: bool,
+    /// This tick's answer: measurement published → set point received by
+    /// the plant, and set point sent → received, ns; null when the set
+    /// point applied was held (it was not this tick's answer).
+    loop_ns: Option<u64>,
+    hop_ns: Option<u64>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -255,7 +261,11 @@ fn schemas() -> Vec<(&'static str, Value)> {
                     "vy_mps": num(), "yaw_rate_radps": num(),
                     "formation_offset_m": vec2("the scenario's offset from the leader, m"),
                     "slot": slot_schema(), "stale": {"type": "boolean"},
-                    "braked": {"type": "boolean"}}),
+                    "braked": {"type": "boolean"},
+                    "loop_ns": {"type": ["integer", "null"], "minimum": 1,
+                        "description": "measurement published → this set point received, ns"},
+                    "hop_ns": {"type": ["integer", "null"], "minimum": 1,
+                        "description": "set point sent → received, ns"}}),
             ),
         ),
         (
@@ -594,21 +604,16 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
         .as_array()
         .map(|a| a.iter().collect())
         .unwrap_or_default();
-    faults.sort_by(|a, b| {
-        a["at_s"]
-            .as_f64()
-            .partial_cmp(&b["at_s"].as_f64())
-            .expect("finite")
-    });
+    let at_s = |v: &Value| v["at_s"].as_f64().unwrap_or(0.0);
+    faults.sort_by(|a, b| at_s(a).total_cmp(&at_s(b)));
     let mut next_fault = 0;
     let mut next_obstacles = 0;
     let mut prev: Option<&Frame> = None;
     for f in &d.rec.frames {
         let t_s = f.tick as f64 * s.dt_s;
-        while next_fault < faults.len() && faults[next_fault]["at_s"].as_f64().unwrap_or(0.0) <= t_s
-        {
+        while next_fault < faults.len() && at_s(faults[next_fault]) <= t_s {
             let v = faults[next_fault];
-            out.put(faults_ch, v["at_s"].as_f64().unwrap_or(0.0), v)?;
+            out.put(faults_ch, at_s(v), v)?;
             next_fault += 1;
         }
         let robots = f
@@ -671,6 +676,8 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
                 slot: slot_msg(&a.slot),
                 stale: a.flags & FLAG_STALE != 0,
                 braked: a.flags & FLAG_BRAKED != 0,
+                loop_ns: a.loop_ns,
+                hop_ns: a.hop_ns,
             };
             out.put(sp_ch[i], t_s, &msg)?;
             if let Some(p) = prev
@@ -710,7 +717,7 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
     }
     let end_s = d.rec.frames.last().map_or(0.0, |f| f.tick as f64 * s.dt_s);
     for v in &faults[next_fault..] {
-        out.put(faults_ch, v["at_s"].as_f64().unwrap_or(end_s), v)?;
+        out.put(faults_ch, at_s(v), v)?;
     }
     for o in &d.obstacles[next_obstacles..] {
         // Frames past the last recorded tick (the detector ran ahead).
@@ -859,6 +866,8 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                     offset_m: sp.formation_offset_m,
                     slot: slot_of(&sp.slot),
                     flags,
+                    loop_ns: sp.loop_ns,
+                    hop_ns: sp.hop_ns,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -957,6 +966,8 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
                         3 => FLAG_STALE | FLAG_BRAKED,
                         _ => 0,
                     },
+                    loop_ns: (k != 2 && k != 3).then_some(1 + 1000 * k),
+                    hop_ns: (k == 4).then_some(u32::MAX as u64),
                 })
                 .collect();
             rec.write(k, &states, &applied).unwrap();

@@ -1,9 +1,9 @@
-//! `formica report DIR`: rebuild `DIR/report.html` from what a run left —
-//! `trajectory.bin`, `metrics.json` and `scenario.toml` — as one
-//! self-contained page (inline SVG and CSS, no scripts, no network).
+//! `formica report DIR`: rebuild `DIR/report.html` from the run's recording
+//! `DIR/run.mcap` alone (see [`crate::recording`]) as one self-contained
+//! page (inline SVG and CSS, no scripts, no network).
 //!
-//! The verdict is read from `metrics.json`, which the run computed from the
-//! same recording, so the page and `formica run` never disagree; the plots
+//! The verdict is read from the run's metrics (in the recording), which the
+//! run computed from the same samples, so the page and `formica run` never disagree; the plots
 //! are recomputed from the recording (every frame is read, each series is
 //! then reduced to its envelope, see [`svg::decimate`]). Nothing here
 //! touches iceoryx2: a report can be built long after the run, on another
@@ -466,6 +466,21 @@ fn render(inp: &Inputs) -> String {
     html.push_str("\n<h2 id=\"latency\">Latency</h2>\n");
     html.push_str(&latency(m));
     html.push_str(&latency_cdf(&inp.latency));
+    let slowest = slowest_loop_us(rec);
+    if !slowest.is_empty() {
+        html.push_str(&svg::line_chart(&LineChart {
+            title: "Loop per tick: the slowest agent's measurement → set point received",
+            y_label: "loop (µs)",
+            series: vec![Series {
+                label: "slowest agent".into(),
+                color: color(0),
+                points: svg::decimate(&slowest, MAX_POINTS),
+            }],
+            hlines: Vec::new(),
+            marks: &marks,
+            t_range,
+        }));
+    }
     html.push_str(&nyquist::section(s));
     html.push_str("\n</body></html>\n");
     html
@@ -868,6 +883,18 @@ fn latency(m: &Value) -> String {
         &groups,
     ));
     out
+}
+
+/// Per tick with answers, the slowest answer's loop in µs (from the
+/// recording's per-sample latency; none in an in-process run).
+fn slowest_loop_us(rec: &Recording) -> Vec<(f64, f64)> {
+    rec.frames
+        .iter()
+        .filter_map(|f| {
+            let worst = f.applied.iter().filter_map(|a| a.loop_ns).max()?;
+            Some((f.tick as f64 * rec.dt_s, worst as f64 / 1e3))
+        })
+        .collect()
 }
 
 /// The cumulative distribution of every link's latency, merged over the

@@ -187,6 +187,8 @@ struct Latest {
     setpoint: Option<Setpoint>,
     /// Tick of the set point held.
     tick: u64,
+    /// When it was received (CLOCK_MONOTONIC ns).
+    received_ns: u64,
 }
 
 /// Run the plant until the last tick or a termination request.
@@ -315,6 +317,11 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
                 flags | FLAG_NO_ECHO
             };
             applied[i] = Applied::of(commands[i], &cmd, flags);
+            if l.tick == k && l.setpoint.is_some() {
+                // This tick's answer: its loop and hop, per sample.
+                applied[i].loop_ns = Some(l.received_ns.saturating_sub(cmd.answers_ns));
+                applied[i].hop_ns = Some(l.received_ns.saturating_sub(cmd.header.publish_ns));
+            }
         }
         recorder
             .write(k, &states, &applied)
@@ -631,6 +638,7 @@ fn collect(
                     latest[i] = Latest {
                         setpoint: Some(sp),
                         tick: sp.header.tick,
+                        received_ns: now,
                     };
                     if !was && sp.header.tick == k {
                         answered += 1;

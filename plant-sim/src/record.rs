@@ -8,8 +8,10 @@
 //! Layout: a 24-byte file header `b"FMTR"`, version u32, agents u32, pad u32,
 //! dt f64; then one frame per tick: tick u64, then per robot 13 f64
 //! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, formation
-//! offset x y, tracked offset x y) and 8 u32 (mode, waypoint, flags, lap,
-//! phase, progress, done, valid) = 136 bytes.
+//! offset x y, tracked offset x y), 8 u32 (mode, waypoint, flags, lap,
+//! phase, progress, done, valid) and 2 u32 (loop and hop latency of this
+//! tick's answer, ns, saturated; 0 when the set point applied is not this
+//! tick's answer) = 144 bytes.
 //!
 //! The applied set point's whole [`Slot`] is kept because the plant echoes
 //! it in the next measurement: with it, every measurement the plant sent is
@@ -21,10 +23,10 @@ use std::path::Path;
 use protocol::wire::{RobotState, Setpoint, Slot};
 
 const MAGIC: &[u8; 4] = b"FMTR";
-/// 3: the applied set point's whole slot (2 had mode and waypoint only).
-const VERSION: u32 = 3;
+/// 4: per-sample latency (3 had none; 2 only mode and waypoint of the slot).
+const VERSION: u32 = 4;
 /// Bytes per robot per frame.
-pub const ROBOT_BYTES: usize = 13 * 8 + 8 * 4;
+pub const ROBOT_BYTES: usize = 13 * 8 + 10 * 4;
 
 /// Frame flag: the set point was stale (held or braked) this tick.
 pub const FLAG_STALE: u32 = 1 << 0;
@@ -45,6 +47,11 @@ pub struct Applied {
     /// avoiding an obstacle), its mode, waypoint, lap, phase.
     pub slot: Slot,
     pub flags: u32,
+    /// This tick's answer only: measurement published → its set point
+    /// received by the plant, ns (the loop), and set point sent → received
+    /// (the hop). `None` when the set point applied was held or none.
+    pub loop_ns: Option<u64>,
+    pub hop_ns: Option<u64>,
 }
 
 impl Applied {
@@ -55,6 +62,8 @@ impl Applied {
             offset_m: sp.formation_offset_m,
             slot: sp.slot,
             flags,
+            loop_ns: None,
+            hop_ns: None,
         }
     }
 }
@@ -174,6 +183,8 @@ impl Recorder {
                 sl.progress,
                 sl.done,
                 sl.valid,
+                latency_u32(a.loop_ns),
+                latency_u32(a.hop_ns),
             ] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
@@ -184,6 +195,12 @@ impl Recorder {
     pub fn finish(mut self) -> io::Result<()> {
         self.out.flush()
     }
+}
+
+/// A latency in the recording's u32: 0 for none, at least 1 ns otherwise,
+/// saturated at ~4.3 s.
+fn latency_u32(ns: Option<u64>) -> u32 {
+    ns.map_or(0, |v| v.clamp(1, u32::MAX as u64) as u32)
 }
 
 /// A recording read back.
@@ -254,6 +271,8 @@ impl Recording {
                             _pad: 0,
                         },
                         flags: u(2),
+                        loop_ns: Some(u64::from(u(8))).filter(|v| *v > 0),
+                        hop_ns: Some(u64::from(u(9))).filter(|v| *v > 0),
                     });
                 }
                 Frame {
@@ -327,6 +346,8 @@ mod tests {
                     _pad: 0,
                 },
                 flags: FLAG_STALE,
+                loop_ns: Some(12_345),
+                hop_ns: None,
             },
             Applied::default(),
         ];
