@@ -64,7 +64,7 @@ enum Command {
         /// Faults in the `--chaos` language; without `at`, now.
         spec: String,
     },
-    /// Rebuild DIR/report.html from the run's recording and metrics.
+    /// Rebuild DIR/report.html from the run's recording (DIR/run.mcap) alone.
     Report { dir: std::path::PathBuf },
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
     Sense(roles::SenseArgs),
