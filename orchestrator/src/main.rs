@@ -115,8 +115,11 @@ fn main() -> ExitCode {
         Command::Report { dir } => report::run(dir),
         Command::Sense(cmd) => roles::sense(cmd),
         Command::Keys => {
-            print!("{}", protocol::keys::markdown());
-            Ok(ExitCode::SUCCESS)
+            use std::io::Write;
+            std::io::stdout()
+                .write_all(protocol::keys::markdown().as_bytes())
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(|e| anyhow::anyhow!("keys: cannot write to stdout: {e}"))
         }
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),

@@ -4,10 +4,11 @@
 //!
 //! While a run flies, each process keeps its own crash-safe journal — the
 //! plant `trajectory.bin` (true states and the set point applied to each
-//! robot, one unbuffered write per tick), the detector `obstacles.bin`, each
-//! process its latency file — because a journal a process appends to
+//! robot with its loop latency, one unbuffered write per tick), the
+//! detector `obstacles.bin` — because a journal a process appends to
 //! survives that process being killed and restarted, which one shared MCAP
-//! writer could not. When the run ends (normally, on Ctrl-C, or after a
+//! writer could not. (Latency histograms are written by each process when
+//! it exits: a process killed on purpose leaves none.) When the run ends (normally, on Ctrl-C, or after a
 //! failure) the orchestrator assembles `run.mcap` from them, the metrics and
 //! the scenario, and closes it with its summary and index. A run whose
 //! orchestrator was itself killed still has its journals: `formica report
@@ -30,7 +31,8 @@
 //! - `/modes` — each change of an agent's mode;
 //! - `/faults` — every fault, on purpose or noticed, with its recovery;
 //! - `/latency` — each process's latency histograms (ns buckets) and CPU;
-//! - `/run/scenario` (the scenario file as flown) and `/run/metrics`;
+//! - `/run/scenario` (the scenario file as given: `--clock` and
+//!   `--duration` are in the metrics, not in it) and `/run/metrics`;
 //! - `/scene` — a `foxglove.SceneUpdate` at 10 Hz for Foxglove's 3D panel
 //!   (frame `world`): robots, headings, formation edges, obstacle outlines
 //!   and each robot's virtual circles. A view of the channels above, so
@@ -45,7 +47,9 @@ use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Frame, R
 use plant_sim::world::World;
 use protocol::latency::LatencyFile;
 use protocol::scenario::Scenario;
-use protocol::wire::{Header, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, Slot};
+use protocol::wire::{
+    Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, Slot,
+};
 use sensing::record::ObstacleFrame;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -493,9 +497,8 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     }
     let path = dir.join("obstacles.bin");
     let obstacles = if path.exists() {
-        sensing::record::read(&path)
+        sensing::record::read(&path, scenario.n_agents())
             .with_context(|| format!("read {}", path.display()))?
-            .1
     } else {
         Vec::new()
     };
@@ -517,7 +520,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         latency,
     };
     let out = dir.join(FILE);
-    let tmp = dir.join(format!("{FILE}.part"));
+    let tmp = dir.join(format!("{FILE}.{}.part", std::process::id()));
     encode(&data, &tmp).with_context(|| format!("write {}", tmp.display()))?;
     std::fs::rename(&tmp, &out).with_context(|| format!("rename to {}", out.display()))?;
     Ok(out)
@@ -780,6 +783,7 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
     let mut setpoints: BTreeMap<(u64, usize), SetpointMsg> = BTreeMap::new();
     let mut echoed: BTreeMap<(u64, usize), bool> = BTreeMap::new();
     let mut obstacles: BTreeMap<u64, Vec<Vec<ObstacleCircle>>> = BTreeMap::new();
+    let mut max_agent = 0;
     for m in mcap::MessageStream::new(bytes)? {
         let m = m?;
         let topic = m.channel.topic.as_str();
@@ -803,6 +807,11 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                 }
                 Some((i, "obstacles")) => {
                     let o: ObstaclesMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                    // Checked against the scenario's robots below.
+                    max_agent = max_agent.max(i);
+                    if i >= MAX_AGENTS {
+                        bail!("{topic}: no such agent (at most {MAX_AGENTS})");
+                    }
                     let frame = obstacles.entry(o.tick).or_default();
                     if frame.len() <= i {
                         frame.resize(i + 1, Vec::new());
@@ -827,6 +836,9 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
     let scenario = Scenario::parse("run.mcap /run/scenario", &scenario_toml)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = scenario.n_agents();
+    if !obstacles.is_empty() && max_agent >= n {
+        bail!("/agent/{max_agent}/obstacles: the scenario has {n} robots");
+    }
     let mut frames = Vec::with_capacity(worlds.len());
     for w in worlds {
         if w.robots.len() != n {
@@ -1003,7 +1015,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
         let back = read(&path).unwrap();
         let rec = Recording::read(&dir.join("trajectory.bin")).unwrap();
         assert_eq!(back.rec, rec, "every state, set point, slot and flag");
-        let (_, obstacles) = sensing::record::read(&dir.join("obstacles.bin")).unwrap();
+        let obstacles = sensing::record::read(&dir.join("obstacles.bin"), 2).unwrap();
         assert_eq!(back.obstacles, obstacles, "every camera frame");
         assert_eq!(back.scenario_toml, SCENARIO);
         assert_eq!(back.metrics["faults"][0]["target"], "agent 1");

@@ -51,11 +51,22 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
             dir.display()
         )));
     }
+    if let Some(run) = std::fs::read_to_string(dir.join("run_id"))
+        .ok()
+        .filter(|r| crate::roles::live_pid(r.trim()).is_ok())
+    {
+        return Err(exit::bad_input(format!(
+            "report: {}: run {} is still flying; its report is written when it ends (`formica top {}` shows it live)",
+            dir.display(),
+            run.trim(),
+            run.trim()
+        )));
+    }
     let mcap = dir.join(recording::FILE);
     if !mcap.exists() {
         recording::write(dir).map_err(|e| {
             exit::bad_input(format!(
-                "report: {}: no {} and no journals to assemble it from: {e:#}",
+                "report: {}: no {}, and assembling it from the run's journals failed: {e:#}",
                 dir.display(),
                 recording::FILE
             ))

@@ -96,7 +96,7 @@ pub struct SenseArgs {
     /// (role) The scenario as run.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// (role) The run directory (`obstacles.bin` and latency go there).
+    /// (role) The run directory (`obstacles.bin` goes there).
     #[arg(long)]
     pub out: Option<PathBuf>,
 }

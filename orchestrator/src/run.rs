@@ -123,10 +123,17 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     std::fs::create_dir_all(&out)
         .with_context(|| format!("create run directory {}", out.display()))?;
-    // A reused directory must not mix an earlier run's histograms or
-    // camera frames in (the detector continues an `obstacles.bin` it finds).
+    // A reused directory must not mix anything of an earlier run in: the
+    // detector continues an `obstacles.bin` it finds, and a failed run's
+    // recording would pick up the old metrics.
     let _ = std::fs::remove_dir_all(out.join("latency"));
-    for f in ["obstacles.bin", "run.mcap"] {
+    for f in [
+        "obstacles.bin",
+        "metrics.json",
+        "plant.json",
+        "report.html",
+        crate::recording::FILE,
+    ] {
         let _ = std::fs::remove_file(out.join(f));
     }
     // The run id, for `formica chaos RUN` from another terminal.

@@ -161,16 +161,30 @@ impl Progress {
     fn show(&mut self, l: &LiveStatus, dt_s: f64) {
         if self.on {
             self.shown = true;
-            eprint!("\r{:<100}", status_line(l, dt_s));
+            // A line that wraps can no longer be redrawn in place.
+            let width = terminal_columns().saturating_sub(1);
+            let line: String = status_line(l, dt_s).chars().take(width).collect();
+            eprint!("\r{line:<width$}");
         }
     }
 
     fn finish(&self) {
         if self.on && self.shown {
             // Clear the line for the summary.
-            eprint!("\r{:100}\r", "");
+            let width = terminal_columns().saturating_sub(1);
+            eprint!("\r{:width$}\r", "");
         }
     }
+}
+
+/// Columns of the terminal on stderr (80 if it does not say).
+fn terminal_columns() -> usize {
+    // SAFETY: a zeroed winsize is valid, and TIOCGWINSZ only writes into it.
+    let cols = unsafe {
+        let mut ws: libc::winsize = std::mem::zeroed();
+        (libc::ioctl(libc::STDERR_FILENO, libc::TIOCGWINSZ, &mut ws) == 0).then_some(ws.ws_col)
+    };
+    cols.filter(|c| *c > 0).map_or(80, usize::from)
 }
 
 /// The one line [`Progress`] shows (pure, for the tests).
@@ -181,7 +195,7 @@ pub fn status_line(l: &LiveStatus, dt_s: f64) -> String {
     let total_s = total as f64 * dt_s;
     let worst = l
         .worst_error()
-        .map_or_else(|| "—".to_string(), |(i, e)| format!("{e:.3} m (agent {i})"));
+        .map_or_else(|| "—".to_string(), |(i, e)| format!("{e:.3} m (#{i})"));
     let p99 = if l.loop_p99_us.is_finite() {
         format!("{:.0} µs", l.loop_p99_us)
     } else {
@@ -201,7 +215,7 @@ pub fn status_line(l: &LiveStatus, dt_s: f64) -> String {
         )
     } else {
         format!(
-            "  t {sim:.1}/{total_s:.1} s  agents {}/{} alive  restarts {}  loop p99 {p99}  worst formation error {worst}  misses {}",
+            "  t {sim:.1}/{total_s:.1} s  alive {}/{}  restarts {}  loop p99 {p99}  worst error {worst}  misses {}",
             l.alive, l.len, l.restarts, l.deadline_misses,
         )
     }

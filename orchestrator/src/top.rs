@@ -36,7 +36,17 @@ pub fn run(a: &TopArgs) -> Result<ExitCode> {
     // service until its dead node is cleaned up.
     crate::hygiene::cleanup_dead_nodes(&rs);
     let node = rs.node(&format!("top-{}", std::process::id()))?;
-    let sub = rs.swarm_status(&node)?.subscriber_builder().create()?;
+    let sub = rs
+        .swarm_status(&node)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "run {}: cannot watch it ({e:?}): at most {} viewers at once",
+                a.run,
+                protocol::services::SWARM_STATUS_VIEWERS
+            )
+        })?;
     let tty = std::io::stdout().is_terminal();
     let asked = Instant::now();
     let mut shown = false;

@@ -30,10 +30,15 @@ pub fn init(verbosity: i8) -> String {
         .ok()
         .filter(|s| !s.trim().is_empty())
         .unwrap_or_else(|| filter_for(verbosity));
-    let filter = EnvFilter::try_new(&spec).unwrap_or_else(|e| {
-        eprintln!("warning: RUST_LOG={spec:?} is not a tracing filter ({e}); using warnings");
-        EnvFilter::new(filter_for(0))
-    });
+    let (filter, spec) = match EnvFilter::try_new(&spec) {
+        Ok(f) => (f, spec),
+        Err(e) => {
+            eprintln!("warning: RUST_LOG={spec:?} is not a tracing filter ({e}); ignoring it");
+            // Children get the filter in force, so the warning is said once.
+            let fallback = filter_for(verbosity);
+            (EnvFilter::new(&fallback), fallback)
+        }
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -51,6 +51,9 @@ pub const WAKE_AGENT_BASE: usize = 16;
 /// cleaned up, so a restarted process briefly needs a second one.
 const RESTART_SLACK: usize = 2;
 
+/// `formica top` viewers of one run at once (the service's subscribers).
+pub const SWARM_STATUS_VIEWERS: usize = 10;
+
 /// Errors opening a service: the message names the service.
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
@@ -331,15 +334,16 @@ impl RunSpec {
         )
     }
 
-    /// Orchestrator → `formica top` (any few at once): the swarm's live
-    /// view; history 1, so a viewer that joins gets the newest at once.
+    /// Orchestrator → `formica top` (up to [`SWARM_STATUS_VIEWERS`] at
+    /// once): the swarm's live view; history 1, so a viewer that joins gets
+    /// the newest at once.
     pub fn swarm_status(&self, node: &Node<Ipc>) -> Result<PubSub<LiveStatus>, ServiceError> {
         self.pubsub(
             node,
             "swarm/status",
             Qos {
                 publishers: 1,
-                subscribers: 8,
+                subscribers: SWARM_STATUS_VIEWERS - RESTART_SLACK,
                 history: 1,
                 buffer: 2,
             },

@@ -107,11 +107,19 @@ pub struct ObstacleFrame {
     pub circles: Vec<Vec<ObstacleCircle>>,
 }
 
-/// Read `obstacles.bin`: frames in tick order, the last one of each tick.
-pub fn read(path: &Path) -> io::Result<(usize, Vec<ObstacleFrame>)> {
+/// Read `obstacles.bin` of a scenario with `agents` robots: frames in tick
+/// order, the last one of each tick. Frames after a corrupt one are
+/// dropped with a warning, as a torn last frame is.
+pub fn read(path: &Path, agents: usize) -> io::Result<Vec<ObstacleFrame>> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)?.read_to_end(&mut bytes)?;
-    let (agents, mut frames) = parse(&bytes).map_err(|m| bad(path, m))?;
+    let (got, mut frames) = parse(&bytes).map_err(|m| bad(path, m))?;
+    if got != agents {
+        return Err(bad(
+            path,
+            &format!("records {got} robots, the scenario has {agents}"),
+        ));
+    }
     // Stable: among frames of one tick, the last written comes last.
     frames.sort_by_key(|f| f.tick);
     let mut out: Vec<ObstacleFrame> = Vec::with_capacity(frames.len());
@@ -121,10 +129,10 @@ pub fn read(path: &Path) -> io::Result<(usize, Vec<ObstacleFrame>)> {
             _ => out.push(f),
         }
     }
-    Ok((agents, out))
+    Ok(out)
 }
 
-fn bad(path: &Path, m: &str) -> io::Error {
+fn bad(path: &Path, m: &(impl std::fmt::Display + ?Sized)) -> io::Error {
     io::Error::new(
         io::ErrorKind::InvalidData,
         format!("{}: {m}", path.display()),
@@ -160,26 +168,38 @@ fn parse(bytes: &[u8]) -> Result<(usize, Vec<ObstacleFrame>), &'static str> {
         return Err("unsupported obstacle recording version");
     }
     let agents = u32_at(bytes, 8) as usize;
+    if agents > protocol::wire::MAX_AGENTS {
+        return Err("a header with more robots than formica supports");
+    }
     let mut frames = Vec::new();
     let end = complete_len(bytes);
     let mut at = HEAD;
-    while at < end {
+    'frames: while at < end {
         let next = at + 8 + u32_at(bytes, at) as usize;
         let f = &bytes[at + 8..next];
+        let corrupt = |why: &str| {
+            tracing::warn!(
+                "obstacle recording: {why} at byte {at}: {} bytes after it dropped",
+                bytes.len() - at
+            );
+        };
         if f.len() < 8 {
-            return Err("a frame too short for its tick");
+            corrupt("a frame too short for its tick");
+            break;
         }
         let tick = u64::from_le_bytes(f[..8].try_into().expect("8 bytes"));
         let mut p = 8;
         let mut circles = Vec::with_capacity(agents);
         for _ in 0..agents {
             if p + 8 > f.len() {
-                return Err("a frame shorter than its robots");
+                corrupt("a frame shorter than its robots");
+                break 'frames;
             }
             let n = u32_at(f, p) as usize;
             p += 8;
             if n > MAX_CIRCLES || p + n * CIRCLE_BYTES > f.len() {
-                return Err("a frame's circle count does not fit it");
+                corrupt("a frame's circle count does not fit it");
+                break 'frames;
             }
             circles.push(
                 (0..n)
@@ -243,7 +263,11 @@ mod tests {
             .unwrap();
         f.write_all(&[40, 0, 0, 0, 0, 0, 0, 0, 7]).unwrap();
         drop(f);
-        assert_eq!(read(&path).unwrap().1.len(), 3, "the torn frame is skipped");
+        assert_eq!(
+            read(&path, 2).unwrap().len(),
+            3,
+            "the torn frame is skipped"
+        );
         assert!(ObstacleRecorder::open(&path, 3).is_err());
         // The restart republishes tick 2 with other circles.
         let mut r = ObstacleRecorder::open(&path, 2).unwrap();
@@ -252,12 +276,23 @@ mod tests {
         r.push(&obstacles(1));
         r.end().unwrap();
         drop(r);
-        let (agents, frames) = read(&path).unwrap();
-        assert_eq!(agents, 2);
+        let frames = read(&path, 2).unwrap();
+        assert!(read(&path, 3).is_err(), "another scenario's recording");
         assert_eq!(frames.iter().map(|f| f.tick).collect::<Vec<_>>(), [0, 1, 2]);
         assert_eq!(frames[1].circles[0], obstacles(1).circles[..1].to_vec());
         assert_eq!(frames[2].circles[1].len(), 1, "the restart's frame wins");
         assert!(frames[0].circles[0].is_empty());
+
+        // A corrupt frame in the middle (a zero length): what precedes it is kept.
+        let mut bytes = std::fs::read(&path).unwrap();
+        let second = HEAD + 8 + u32_at(&bytes, HEAD) as usize;
+        bytes[second..second + 4].copy_from_slice(&0u32.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(read(&path, 2).unwrap().len(), 1);
+        // A header claiming more robots than formica supports is refused.
+        bytes[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(read(&path, 2).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
