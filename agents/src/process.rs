@@ -18,7 +18,7 @@ use anyhow::{Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::clock::monotonic_ns;
-use protocol::latency::{LatencyBook, Link};
+use protocol::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::Scenario;
 use protocol::services::{self, Ipc, RunSpec};
 use protocol::signals;
@@ -203,6 +203,14 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
     let mut fresh = Freshness::default();
     let mut seq = 0u64;
     let mut book = LatencyBook::new();
+    let mut checkpoints = cfg.out_dir.as_ref().map(|dir| {
+        Checkpoints::new(
+            &dir.join("latency"),
+            &format!("agent-{id}"),
+            Checkpoints::interval_s(s.n_agents()),
+            monotonic_ns(),
+        )
+    });
     let mut was_leader_lost = false;
     let mut leader_heard = false;
 
@@ -309,6 +317,10 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             let _ = wake_plant
                 .notify_with_custom_event_id(EventId::new(services::WAKE_AGENT_BASE + id));
             fresh.take(k);
+            if let Some(c) = checkpoints.as_mut() {
+                c.maybe_write(&book, monotonic_ns())
+                    .with_context(|| ctx("checkpoint latency histograms"))?;
+            }
         }
         // Wait for the next wake-up; the timeout only bounds how long a
         // termination request can go unnoticed if no signal interrupts us.

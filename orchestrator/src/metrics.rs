@@ -114,7 +114,7 @@ pub fn latency_from_dir(
         .into_iter()
         .flatten()
         .flatten();
-    for e in entries {
+    for e in entries.filter(|e| protocol::latency::is_latency_file(&e.path())) {
         let Ok(text) = std::fs::read_to_string(e.path()) else {
             continue;
         };

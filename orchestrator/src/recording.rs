@@ -7,8 +7,9 @@
 //! robot with its loop latency, one unbuffered write per tick), the
 //! detector `obstacles.bin` — because a journal a process appends to
 //! survives that process being killed and restarted, which one shared MCAP
-//! writer could not. (Latency histograms are written by each process when
-//! it exits: a process killed on purpose leaves none.) When the run ends (normally, on Ctrl-C, or after a
+//! writer could not. (Latency histograms are checkpointed by each process
+//! every second or so and at exit: a process killed on purpose leaves them
+//! up to its last checkpoint.) When the run ends (normally, on Ctrl-C, or after a
 //! failure) the orchestrator assembles `run.mcap` from them, the metrics and
 //! the scenario, and closes it with its summary and index. A run whose
 //! orchestrator was itself killed still has its journals: `formica report
@@ -533,6 +534,7 @@ fn latency_files(dir: &Path) -> Vec<LatencyFile> {
         .flatten()
         .flatten()
         .map(|e| e.path())
+        .filter(|p| protocol::latency::is_latency_file(p))
         .collect();
     paths.sort();
     paths

@@ -23,7 +23,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
 use protocol::clock::{monotonic_ns, sleep_until_ns};
-use protocol::latency::{LatencyBook, Link};
+use protocol::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::{Clock, Scenario};
 use protocol::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use protocol::signals;
@@ -96,6 +96,7 @@ struct SensePorts {
 struct Meters {
     book: LatencyBook,
     live: LiveWindow,
+    checkpoints: Checkpoints,
 }
 
 /// Loop times since the last live publication (for people, not control:
@@ -223,6 +224,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut meters = Meters {
         book: LatencyBook::new(),
         live: LiveWindow::new(n),
+        checkpoints: Checkpoints::new(&cfg.out_dir.join("latency"), "plant", 1.0, monotonic_ns()),
     };
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
@@ -329,6 +331,10 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         world.step(&commands);
         stats.ticks = k + 1 - first_tick;
         publish_status(&ports, &stats, &latest, k, &mut seq)?;
+        meters
+            .checkpoints
+            .maybe_write(&meters.book, monotonic_ns())
+            .context("plant: checkpoint latency histograms")?;
         if monotonic_ns() >= meters.live.next_ns || k + 1 == cfg.ticks {
             publish_live(
                 &ports,

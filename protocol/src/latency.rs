@@ -139,11 +139,60 @@ impl LatencyBook {
 
     /// Write this process's file into `dir` (created if missing) as
     /// `<process>-<pid>.json`, so a restarted process does not overwrite it.
+    /// Atomic (a temporary file renamed over it): a process killed while
+    /// writing leaves its previous checkpoint whole, never half a file.
     pub fn write(&self, dir: &Path, process: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
         let f = self.to_file(process, cpu_time_s());
-        let path = dir.join(format!("{process}-{}.json", std::process::id()));
-        std::fs::write(path, serde_json::to_string(&f).expect("serialises"))
+        let name = format!("{process}-{}.json", std::process::id());
+        let tmp = dir.join(format!("{name}.tmp"));
+        std::fs::write(&tmp, serde_json::to_string(&f).expect("serialises"))?;
+        std::fs::rename(&tmp, dir.join(name))
+    }
+}
+
+/// Whether `path` is a finished latency file (not a checkpoint being written).
+pub fn is_latency_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "json")
+}
+
+/// Rewrites a process's latency file every so often while it runs, so a
+/// process killed on purpose still leaves its histograms up to its last
+/// checkpoint (a file written only at exit dies with a SIGKILL).
+#[derive(Debug)]
+pub struct Checkpoints {
+    dir: std::path::PathBuf,
+    process: String,
+    every_ns: u64,
+    next_ns: u64,
+}
+
+impl Checkpoints {
+    /// Every `every_s` seconds; the first one after that long.
+    pub fn new(dir: &Path, process: &str, every_s: f64, now_ns: u64) -> Self {
+        let every_ns = (every_s * 1e9) as u64;
+        Self {
+            dir: dir.to_path_buf(),
+            process: process.to_string(),
+            every_ns,
+            next_ns: now_ns + every_ns,
+        }
+    }
+
+    /// The interval for one of `processes` processes writing at once:
+    /// a second, longer for big swarms so that all of them together write
+    /// at most ~256 files a second.
+    pub fn interval_s(processes: usize) -> f64 {
+        (processes as f64 / 256.0).max(1.0)
+    }
+
+    /// Write the file if a checkpoint is due.
+    pub fn maybe_write(&mut self, book: &LatencyBook, now_ns: u64) -> std::io::Result<()> {
+        if now_ns < self.next_ns {
+            return Ok(());
+        }
+        self.next_ns = now_ns + self.every_ns;
+        book.write(&self.dir, &self.process)
     }
 }
 
@@ -223,6 +272,39 @@ mod tests {
         assert_eq!(s.count, 100);
         assert!((s.p50 - 10.0).abs() < 0.1);
         assert!((s.max - 5000.0).abs() < 5.0);
+    }
+
+    #[test]
+    fn checkpoints_rewrite_one_file_when_due() {
+        let dir = std::env::temp_dir().join(format!("fm-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut book = LatencyBook::new();
+        let mut c = Checkpoints::new(&dir, "agent-3", 1.0, 0);
+        c.maybe_write(&book, 500_000_000).unwrap();
+        assert!(!dir.exists(), "not due yet");
+        book.record(Link::Loop, 0, 2_000);
+        c.maybe_write(&book, 1_000_000_000).unwrap();
+        book.record(Link::Loop, 0, 4_000);
+        c.maybe_write(&book, 1_500_000_000).unwrap();
+        let files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        assert_eq!(files.len(), 1, "one file, rewritten: {files:?}");
+        assert!(is_latency_file(&files[0]));
+        let f: LatencyFile =
+            serde_json::from_str(&std::fs::read_to_string(&files[0]).unwrap()).unwrap();
+        let loops = &f.links.iter().find(|l| l.0 == "loop").unwrap().1;
+        assert_eq!(
+            loops.iter().map(|b| b.1).sum::<u64>(),
+            1,
+            "the checkpoint at 1 s"
+        );
+        assert!(!is_latency_file(&dir.join("agent-3-1.json.tmp")));
+        assert_eq!(Checkpoints::interval_s(8), 1.0);
+        assert_eq!(Checkpoints::interval_s(1024), 4.0);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
