@@ -208,6 +208,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             &dir.join("latency"),
             &format!("agent-{id}"),
             Checkpoints::interval_s(s.n_agents()),
+            id as f64 / s.n_agents() as f64,
             monotonic_ns(),
         )
     });

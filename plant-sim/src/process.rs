@@ -224,7 +224,13 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut meters = Meters {
         book: LatencyBook::new(),
         live: LiveWindow::new(n),
-        checkpoints: Checkpoints::new(&cfg.out_dir.join("latency"), "plant", 1.0, monotonic_ns()),
+        checkpoints: Checkpoints::new(
+            &cfg.out_dir.join("latency"),
+            "plant",
+            1.0,
+            0.5,
+            monotonic_ns(),
+        ),
     };
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;

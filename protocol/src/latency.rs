@@ -168,22 +168,27 @@ pub struct Checkpoints {
 }
 
 impl Checkpoints {
-    /// Every `every_s` seconds; the first one after that long.
-    pub fn new(dir: &Path, process: &str, every_s: f64, now_ns: u64) -> Self {
+    /// Every `every_s` seconds, the first after `(1 + phase) × every_s`:
+    /// processes started together pass different phases in [0, 1), or
+    /// they would all write in the same tick (256 agents doing so missed
+    /// 10 % of their deadlines in the bench).
+    pub fn new(dir: &Path, process: &str, every_s: f64, phase: f64, now_ns: u64) -> Self {
         let every_ns = (every_s * 1e9) as u64;
         Self {
             dir: dir.to_path_buf(),
             process: process.to_string(),
             every_ns,
-            next_ns: now_ns + every_ns,
+            next_ns: now_ns + ((1.0 + phase.clamp(0.0, 1.0)) * every_ns as f64) as u64,
         }
     }
 
-    /// The interval for one of `processes` processes writing at once:
-    /// a second, longer for big swarms so that all of them together write
-    /// at most ~256 files a second.
+    /// The interval for one of `processes` processes writing at once: a
+    /// second, longer for big swarms so that all of them together write at
+    /// most ~26 files a second. A checkpoint costs ~0.5 ms of CPU (walking
+    /// five histograms); 256 agents writing every second missed 10 % of
+    /// their deadlines in the bench, every 10 s 0.36 % (as without).
     pub fn interval_s(processes: usize) -> f64 {
-        (processes as f64 / 256.0).max(1.0)
+        (processes as f64 / 25.6).max(1.0)
     }
 
     /// Write the file if a checkpoint is due.
@@ -279,7 +284,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("fm-ckpt-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let mut book = LatencyBook::new();
-        let mut c = Checkpoints::new(&dir, "agent-3", 1.0, 0);
+        let mut c = Checkpoints::new(&dir, "agent-3", 1.0, 0.0, 0);
         c.maybe_write(&book, 500_000_000).unwrap();
         assert!(!dir.exists(), "not due yet");
         book.record(Link::Loop, 0, 2_000);
@@ -303,7 +308,7 @@ mod tests {
         );
         assert!(!is_latency_file(&dir.join("agent-3-1.json.tmp")));
         assert_eq!(Checkpoints::interval_s(8), 1.0);
-        assert_eq!(Checkpoints::interval_s(1024), 4.0);
+        assert_eq!(Checkpoints::interval_s(256), 10.0);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
