@@ -41,7 +41,7 @@ pub struct RunArgs {
     /// and fault fixtures).
     #[arg(long, hide = true)]
     pub agent_exe: Option<PathBuf>,
-    /// Faults on purpose, added to the scenario's [[chaos]]: e.g.
+    /// Faults on purpose, added to the scenario's `[[chaos]]`: e.g.
     /// "kill agent 2 at 10s; random 0.5/s seed 7 agents".
     #[arg(long)]
     pub chaos: Option<String>,
