@@ -319,7 +319,7 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                 .notify_with_custom_event_id(EventId::new(services::WAKE_AGENT_BASE + id));
             fresh.take(k);
             if let Some(c) = checkpoints.as_mut() {
-                c.maybe_write(&book, monotonic_ns())
+                c.maybe_write(&book, now)
                     .with_context(|| ctx("checkpoint latency histograms"))?;
             }
         }

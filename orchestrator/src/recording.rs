@@ -452,6 +452,8 @@ struct Out {
     w: mcap::Writer<BufWriter<std::fs::File>>,
     schema: BTreeMap<&'static str, u16>,
     seq: BTreeMap<u16, u32>,
+    /// One message's JSON, reused (hundreds of thousands per run).
+    buf: Vec<u8>,
 }
 
 impl Out {
@@ -464,7 +466,8 @@ impl Out {
         let seq = self.seq.entry(channel).or_insert(0);
         *seq += 1;
         let ns = (time_s.max(0.0) * 1e9).round() as u64;
-        let data = serde_json::to_vec(msg).expect("messages serialise");
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("messages serialise");
         self.w.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: channel,
@@ -472,16 +475,17 @@ impl Out {
                 log_time: ns,
                 publish_time: ns,
             },
-            &data,
+            &self.buf,
         )?;
         Ok(())
     }
 }
 
 /// Assemble `DIR/run.mcap` from the run directory's journals, metrics and
-/// scenario. Written to a temporary name and renamed, so a reader never
+/// scenario; returns what it wrote (what [`read`] gives back from the file,
+/// exactly). Written to a temporary name and renamed, so a reader never
 /// sees half a file.
-pub fn write(dir: &Path) -> Result<PathBuf> {
+pub fn write(dir: &Path) -> Result<RunData> {
     let scenario_toml = std::fs::read_to_string(dir.join("scenario.toml"))
         .with_context(|| format!("{}: read scenario.toml", dir.display()))?;
     let scenario = Scenario::parse("scenario.toml", &scenario_toml)
@@ -524,7 +528,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     let tmp = dir.join(format!("{FILE}.{}.part", std::process::id()));
     encode(&data, &tmp).with_context(|| format!("write {}", tmp.display()))?;
     std::fs::rename(&tmp, &out).with_context(|| format!("rename to {}", out.display()))?;
-    Ok(out)
+    Ok(data)
 }
 
 /// Every process's latency file, in a stable order (by file name).
@@ -556,6 +560,7 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
         w: mcap::Writer::with_options(BufWriter::with_capacity(1 << 20, file), opts)?,
         schema: BTreeMap::new(),
         seq: BTreeMap::new(),
+        buf: Vec::with_capacity(4096),
     };
     for (name, schema) in schemas() {
         let bytes = serde_json::to_vec(&schema).expect("schemas serialise");
@@ -1013,8 +1018,12 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
         let dir = std::env::temp_dir().join(format!("fm-mcap-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         journals(&dir);
-        let path = write(&dir).unwrap();
-        let back = read(&path).unwrap();
+        let written = write(&dir).unwrap();
+        let back = read(&dir.join(FILE)).unwrap();
+        assert_eq!(
+            back.rec, written.rec,
+            "what write returns is what the file holds"
+        );
         let rec = Recording::read(&dir.join("trajectory.bin")).unwrap();
         assert_eq!(back.rec, rec, "every state, set point, slot and flag");
         let obstacles = sensing::record::read(&dir.join("obstacles.bin"), 2).unwrap();

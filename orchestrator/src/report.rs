@@ -63,8 +63,10 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
         )));
     }
     let mcap = dir.join(recording::FILE);
-    if !mcap.exists() {
-        recording::write(dir).map_err(|e| {
+    let inputs = if mcap.exists() {
+        recording::read(&mcap).map_err(|e| exit::bad_input(format!("report: {e:#}")))?
+    } else {
+        let data = recording::write(dir).map_err(|e| {
             exit::bad_input(format!(
                 "report: {}: no {}, and assembling it from the run's journals failed: {e:#}",
                 dir.display(),
@@ -75,15 +77,21 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
             "{} was missing; assembled it from the run's journals",
             mcap.display()
         );
-    }
-    let inputs = recording::read(&mcap).map_err(|e| exit::bad_input(format!("report: {e:#}")))?;
+        data
+    };
+    write_from(dir, &inputs)
+}
+
+/// Write `DIR/report.html` of a run's recording (as [`recording::write`]
+/// returned it, or [`recording::read`] read it back).
+pub fn write_from(dir: &Path, inputs: &RunData) -> Result<std::path::PathBuf> {
     if inputs.rec.frames.is_empty() {
         return Err(exit::bad_input(format!(
-            "report: {}: holds no frames",
-            mcap.display()
+            "report: {}: the recording holds no frames",
+            dir.display()
         )));
     }
-    let html = render(&inputs);
+    let html = render(inputs);
     let out = dir.join("report.html");
     std::fs::write(&out, html).with_context(|| format!("report: write {}", out.display()))?;
     Ok(out)

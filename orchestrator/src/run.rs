@@ -169,11 +169,14 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
     if !args.metrics_only {
-        let mcap = crate::recording::write(&out)
-            .with_context(|| format!("assemble {}", out.join(crate::recording::FILE).display()))?;
+        let mcap = out.join(crate::recording::FILE);
+        let recorded = crate::recording::write(&out)
+            .with_context(|| format!("assemble {}", mcap.display()))?;
         tracing::info!("wrote {}", mcap.display());
-        // The report is a view of what was kept; failing to draw it loses nothing.
-        if let Err(e) = crate::report::write(&out) {
+        // The report is a view of what was kept; failing to draw it loses
+        // nothing. Drawn from what was just written, not read back: the
+        // round trip is exact (tested), and the file can be large.
+        if let Err(e) = crate::report::write_from(&out, &recorded) {
             tracing::warn!("no report.html: {e:#}");
         }
     }

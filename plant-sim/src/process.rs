@@ -337,11 +337,12 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         world.step(&commands);
         stats.ticks = k + 1 - first_tick;
         publish_status(&ports, &stats, &latest, k, &mut seq)?;
+        let now = monotonic_ns();
         meters
             .checkpoints
-            .maybe_write(&meters.book, monotonic_ns())
+            .maybe_write(&meters.book, now)
             .context("plant: checkpoint latency histograms")?;
-        if monotonic_ns() >= meters.live.next_ns || k + 1 == cfg.ticks {
+        if now >= meters.live.next_ns || k + 1 == cfg.ticks {
             publish_live(
                 &ports,
                 &mut meters.live,

@@ -408,6 +408,18 @@ mod tests {
         de::value::BorrowedStrDeserializer::new(s)
     }
 
+    /// The key of field `next` of a struct's `fields`, or the end.
+    fn field_key<'de, K: DeserializeSeed<'de>>(
+        fields: &'static [&'static str],
+        next: usize,
+        seed: K,
+    ) -> Result<Option<K::Value>, WalkError> {
+        match fields.get(next) {
+            None => Ok(None),
+            Some(field) => seed.deserialize(name(field)).map(Some),
+        }
+    }
+
     /// Array elements: `count` of them at `path`, their types in `types`.
     struct Elements<'a, 'b> {
         schema: &'a mut Schema,
@@ -449,10 +461,7 @@ mod tests {
             &mut self,
             seed: K,
         ) -> Result<Option<K::Value>, WalkError> {
-            match self.fields.get(self.next) {
-                None => Ok(None),
-                Some(field) => seed.deserialize(name(field)).map(Some),
-            }
+            field_key(self.fields, self.next, seed)
         }
         fn next_value_seed<V: DeserializeSeed<'de>>(
             &mut self,
@@ -485,10 +494,7 @@ mod tests {
             &mut self,
             seed: K,
         ) -> Result<Option<K::Value>, WalkError> {
-            match self.fields.get(self.next) {
-                None => Ok(None),
-                Some(field) => seed.deserialize(name(field)).map(Some),
-            }
+            field_key(self.fields, self.next, seed)
         }
         fn next_value_seed<V: DeserializeSeed<'de>>(
             &mut self,

@@ -386,23 +386,12 @@ impl Plot {
         let curve: Vec<(f64, f64)> = self.curve.iter().map(|(_, l)| (l.re, l.im)).collect();
         let mirror: Vec<(f64, f64)> = curve.iter().map(|&(x, y)| (x, -y)).collect();
         let window = [xr[0], xr[1], yr[0], yr[1]];
-        for run in clip_polyline(&mirror, window) {
-            svg::polyline(
-                out,
-                &f,
-                &thin(&f, &run),
-                MIRROR,
-                r#"stroke-dasharray="4 3""#,
-            );
-        }
-        let runs = clip_polyline(&curve, window);
-        for run in &runs {
-            svg::polyline(out, &f, &thin(&f, run), CURVE, "");
-        }
-        if let Some(run) = runs.iter().max_by_key(|r| r.len()) {
-            let px: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (f.px(x), f.py(y))).collect();
-            arrow(out, &px);
-        }
+        draw_curve(
+            out,
+            &f,
+            &clip_polyline(&mirror, window),
+            &clip_polyline(&curve, window),
+        );
         critical_point(out, [f.px(1.0), f.py(0.0)]);
         let marks: Vec<(usize, [f64; 2])> = self
             .crossings
@@ -478,23 +467,7 @@ impl Plot {
             }
             runs
         };
-        for run in runs(true) {
-            svg::polyline(
-                out,
-                &f,
-                &thin(&f, &run),
-                MIRROR,
-                r#"stroke-dasharray="4 3""#,
-            );
-        }
-        let forward = runs(false);
-        for run in &forward {
-            svg::polyline(out, &f, &thin(&f, run), CURVE, "");
-        }
-        if let Some(run) = forward.iter().max_by_key(|r| r.len()) {
-            let px: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (f.px(x), f.py(y))).collect();
-            arrow(out, &px);
-        }
+        draw_curve(out, &f, &runs(true), &runs(false));
         let _ = write!(
             out,
             r##"<text x="{:.1}" y="{:.1}" font-size="8" fill="#777">centre 1e{lo}</text>"##,
@@ -603,6 +576,26 @@ fn axis_lines(out: &mut String, f: &Frame, origin: [f64; 2]) {
 }
 
 /// The critical point `+1`: a red cross labelled "+1".
+/// The mirror (ω < 0, dashed) and the curve (ω > 0) as runs of data points,
+/// with the arrow towards higher ω on the longest run.
+fn draw_curve(
+    out: &mut String,
+    f: &Frame,
+    mirror: &[Vec<(f64, f64)>],
+    forward: &[Vec<(f64, f64)>],
+) {
+    for run in mirror {
+        svg::polyline(out, f, &thin(f, run), MIRROR, r#"stroke-dasharray="4 3""#);
+    }
+    for run in forward {
+        svg::polyline(out, f, &thin(f, run), CURVE, "");
+    }
+    if let Some(run) = forward.iter().max_by_key(|r| r.len()) {
+        let px: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (f.px(x), f.py(y))).collect();
+        arrow(out, &px);
+    }
+}
+
 fn critical_point(out: &mut String, at: [f64; 2]) {
     let [x, y] = at;
     let d = 4.5;

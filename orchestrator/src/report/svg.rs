@@ -140,29 +140,45 @@ impl Frame {
     }
 }
 
-/// Grid, ticks, tick labels and axis labels of a frame.
+/// Grid, ticks, tick labels and axis labels of a frame, ticks at round values.
 pub fn axes(out: &mut String, f: &Frame, x_label: &str, y_label: &str) {
-    let (xt, xs) = nice_ticks(f.x[0], f.x[1], 8);
-    let (yt, ys) = nice_ticks(f.y[0], f.y[1], 6);
+    let labelled = |(ticks, step): (Vec<f64>, f64)| -> Vec<(f64, String)> {
+        ticks.into_iter().map(|v| (v, fmt_tick(v, step))).collect()
+    };
+    let x = labelled(nice_ticks(f.x[0], f.x[1], 8));
+    let y = labelled(nice_ticks(f.y[0], f.y[1], 6));
+    axes_at(out, f, &x, &y, x_label, y_label);
+}
+
+/// Grid, ticks and axis labels of a frame, ticks where given (data units)
+/// with their labels.
+pub fn axes_at(
+    out: &mut String,
+    f: &Frame,
+    x_ticks: &[(f64, String)],
+    y_ticks: &[(f64, String)],
+    x_label: &str,
+    y_label: &str,
+) {
     let bottom = f.top + f.height;
     let _ = write!(
         out,
         r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="#fff" stroke="#444"/>"##,
         f.left, f.top, f.width, f.height
     );
-    for x in xt {
-        let px = f.px(x);
+    for (x, label) in x_ticks {
+        let px = f.px(*x);
         let _ = write!(
             out,
             r##"<line x1="{px:.1}" y1="{:.1}" x2="{px:.1}" y2="{bottom:.1}" stroke="#e4e4e4"/><line x1="{px:.1}" y1="{bottom:.1}" x2="{px:.1}" y2="{:.1}" stroke="#444"/><text x="{px:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
             f.top,
             bottom + 4.0,
             bottom + 16.0,
-            esc(&fmt_tick(x, xs))
+            esc(label)
         );
     }
-    for y in yt {
-        let py = f.py(y);
+    for (y, label) in y_ticks {
+        let py = f.py(*y);
         let _ = write!(
             out,
             r##"<line x1="{:.1}" y1="{py:.1}" x2="{:.1}" y2="{py:.1}" stroke="#e4e4e4"/><line x1="{:.1}" y1="{py:.1}" x2="{:.1}" y2="{py:.1}" stroke="#444"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
@@ -172,7 +188,7 @@ pub fn axes(out: &mut String, f: &Frame, x_label: &str, y_label: &str) {
             f.left,
             f.left - 6.0,
             py + 4.0,
-            esc(&fmt_tick(y, ys))
+            esc(label)
         );
     }
     let _ = write!(
@@ -478,45 +494,20 @@ pub fn cdf_chart(title: &str, unit: &str, series: &[Series]) -> String {
         r#"<svg xmlns="http://www.w3.org/2000/svg" class="cdf" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-size="11"><text x="{left}" y="18" font-weight="bold">{}</text>"#,
         esc(title)
     );
-    let by = f.top + f.height;
-    let _ = write!(
-        out,
-        r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="#fff" stroke="#444"/>"##,
-        f.left, f.top, f.width, f.height
-    );
-    for d in (d0 as i32)..=(d1 as i32) {
-        let px = f.px(f64::from(d));
-        let label = fmt_tick(10f64.powi(d), 10f64.powi(d.min(0)));
-        let _ = write!(
-            out,
-            r##"<line x1="{px:.1}" y1="{:.1}" x2="{px:.1}" y2="{by:.1}" stroke="#e4e4e4"/><text x="{px:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
-            f.top,
-            by + 16.0,
-            esc(&label)
-        );
-    }
-    for q in [0.0, 0.25, 0.5, 0.75, 0.9, 1.0] {
-        let py = f.py(q);
-        let _ = write!(
-            out,
-            r##"<line x1="{:.1}" y1="{py:.1}" x2="{:.1}" y2="{py:.1}" stroke="#e4e4e4"/><text x="{:.1}" y="{:.1}" text-anchor="end">{q}</text>"##,
-            f.left,
-            f.left + f.width,
-            f.left - 6.0,
-            py + 4.0
-        );
-    }
-    let _ = write!(
-        out,
-        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">latency ({}, log scale)</text>"#,
-        f.left + f.width / 2.0,
-        by + 34.0,
-        esc(unit)
-    );
-    let (lx, ly) = (f.left - 46.0, f.top + f.height / 2.0);
-    let _ = write!(
-        out,
-        r#"<text x="{lx:.1}" y="{ly:.1}" text-anchor="middle" transform="rotate(-90 {lx:.1} {ly:.1})">fraction ≤ latency</text>"#
+    let decades: Vec<(f64, String)> = ((d0 as i32)..=(d1 as i32))
+        .map(|d| (f64::from(d), fmt_tick(10f64.powi(d), 10f64.powi(d.min(0)))))
+        .collect();
+    let fractions: Vec<(f64, String)> = [0.0, 0.25, 0.5, 0.75, 0.9, 1.0]
+        .iter()
+        .map(|q| (*q, q.to_string()))
+        .collect();
+    axes_at(
+        &mut out,
+        &f,
+        &decades,
+        &fractions,
+        &format!("latency ({unit}, log scale)"),
+        "fraction ≤ latency",
     );
     let mut entries = Vec::new();
     for Series {
