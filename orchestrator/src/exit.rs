@@ -1,13 +1,15 @@
 //! Exit codes, documented in the README:
 //! 0 success; 1 the run failed (a process died, I/O); 2 bad input (a
 //! scenario, a flag, an argument); 3 a loop is unstable (`check`, or `run`
-//! without `--force`).
+//! without `--force`); 4 the run flew to its end but failed its task (a
+//! contact, an overlap, the goal or a lap not done, a fault unrecovered).
 
 use std::process::ExitCode;
 
 pub const FAILED: u8 = 1;
 pub const BAD_INPUT: u8 = 2;
 pub const UNSTABLE: u8 = 3;
+pub const TASK_FAILED: u8 = 4;
 
 /// An error that carries its exit code.
 #[derive(Debug, thiserror::Error)]
