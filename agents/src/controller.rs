@@ -26,14 +26,16 @@
 use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
 use protocol::wire::{
-    AgentState, Header, MAX_CIRCLES, Measurement, Mode, Obstacles, Setpoint, Slot,
+    AgentState, Header, MAX_NEARBY, Measurement, Mode, Nearby, Obstacles, Setpoint, Slot,
 };
 
 use crate::avoidance::{
     AvoidParams, FormationLayout, MasterPlanner, ObstacleView, SlaveInputs, SlavePlanner,
 };
 use crate::formation::{FormationSchedule, Trigger};
+use crate::memory::{MAX_REMEMBERED, ObstacleMemory};
 use crate::route::{RouteStatus, RouteTracker};
+use crate::safety::{Disc, MAX_CONSTRAINTS, SafetyFilter, SafetyParams};
 
 /// Largest yaw rate any agent commands (rad/s).
 pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
@@ -87,10 +89,17 @@ impl Default for LeaderView {
 }
 
 /// One tick's inputs, in domain form.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Observation {
+    /// The plant tick this observation belongs to.
+    pub tick: u64,
     pub t_s: f64,
     pub yaw_rad: f64,
+    /// Own measured velocity, world axes.
+    pub velocity_mps: DVec2,
+    /// Robots within sensing range, nearest first (`nearby[..nearby_len]`).
+    pub nearby: [Nearby; MAX_NEARBY],
+    pub nearby_len: usize,
     /// Only for an agent on the reference matrix.
     pub absolute_position_m: Option<DVec2>,
     /// Leader position minus own position, and leader yaw minus own yaw.
@@ -109,9 +118,16 @@ impl Observation {
         leader: Option<&AgentState>,
         obstacles: Option<&Obstacles>,
     ) -> Self {
+        let nearby = m.nearby();
+        let mut near = [Nearby::default(); MAX_NEARBY];
+        near[..nearby.len()].copy_from_slice(nearby);
         Self {
+            tick: m.header.tick,
             t_s,
             yaw_rad: m.yaw_rad,
+            velocity_mps: DVec2::from_array(m.velocity_mps),
+            nearby: near,
+            nearby_len: nearby.len(),
             absolute_position_m: m.absolute_position().map(DVec2::from_array),
             leader_rel: m
                 .leader()
@@ -143,6 +159,8 @@ pub struct Command {
     pub phase: u32,
     pub turning: bool,
     pub done: bool,
+    /// |velocity − the planner's velocity|: what the safety filter changed.
+    pub filter_correction_mps: f64,
 }
 
 impl Command {
@@ -164,6 +182,7 @@ impl Command {
                 progress: self.progress,
                 _pad: 0,
             },
+            filter_correction_mps: self.filter_correction_mps,
         }
     }
 
@@ -242,22 +261,6 @@ struct Avoid {
 }
 
 impl Avoid {
-    fn views(obs: &Observation) -> ([ObstacleView; MAX_CIRCLES], usize) {
-        let rot = DVec2::from_angle(obs.yaw_rad);
-        let mut out = [ObstacleView {
-            center: DVec2::ZERO,
-            radius_m: 0.0,
-        }; MAX_CIRCLES];
-        let seen = obs.obstacles.as_slice();
-        for (o, c) in out.iter_mut().zip(seen) {
-            *o = ObstacleView {
-                center: rot.rotate(DVec2::from_array(c.center_m)),
-                radius_m: c.radius_m,
-            };
-        }
-        (out, seen.len())
-    }
-
     fn dt(&mut self, t_s: f64) -> f64 {
         let dt = self.last_t_s.map_or(0.0, |t| (t_s - t).max(0.0));
         self.last_t_s = Some(t_s);
@@ -285,6 +288,147 @@ pub struct Controller {
     yaw: Yaw,
     leader: Option<usize>,
     avoid: Option<Avoid>,
+    guard: Guard,
+}
+
+/// The safety layer: what the agent remembers and the filter under its
+/// command (see [`crate::safety`] and [`crate::memory`]).
+#[derive(Debug, Clone, PartialEq)]
+struct Guard {
+    filter: SafetyFilter,
+    memory: ObstacleMemory,
+    /// Camera range: the planner is shown what is remembered within it.
+    range_m: f64,
+    /// Own velocity last tick (odometry integrates by the trapezoid rule).
+    last_velocity: Option<DVec2>,
+    discs: [Disc; MAX_CONSTRAINTS],
+}
+
+/// How far ahead a moving obstacle's path is swept for the planner (s): it
+/// plans round where the obstacle is going, not only where it is.
+const SWEEP_S: f64 = 2.0;
+
+impl Guard {
+    fn new(s: &Scenario, id: usize) -> Self {
+        let a = &s.agents[id];
+        let lag = |name: &str| {
+            plant_sim::world::AxisModel::named(name, s.dt_s)
+                .map(|m| m.velocity_lag(s.dt_s, 30.0))
+                .ok()
+        };
+        // A model that cannot be built (the plant refuses the scenario
+        // then) falls back to an ideal unit-gain lag of one tick.
+        let fallback = plant_sim::world::VelocityLag {
+            tau_s: s.dt_s,
+            gain: 1.0,
+        };
+        let lx = lag(&a.model_x).unwrap_or(fallback);
+        let ly = lag(&a.model_y).unwrap_or(fallback);
+        let params = SafetyParams {
+            radius_m: a.radius_m,
+            margin_m: s.sensing.margin_m,
+            max_speed_mps: a.max_speed_mps,
+            tau_s: lx.tau_s.max(ly.tau_s),
+            gain_max: lx.gain.max(ly.gain).max(1e-3),
+            gain_min: lx.gain.min(ly.gain).max(1e-3),
+            dt_s: s.dt_s,
+            horizon_s: 1.0,
+        };
+        Self {
+            filter: SafetyFilter::new(params),
+            memory: ObstacleMemory::new(s.sensing.fov),
+            range_m: s.sensing.fov.range_m(),
+            last_velocity: None,
+            discs: [Disc {
+                center_m: DVec2::ZERO,
+                radius_m: 0.0,
+                velocity_mps: DVec2::ZERO,
+                robot: false,
+            }; MAX_CONSTRAINTS],
+        }
+    }
+
+    /// Take in this tick's pose and camera frame.
+    fn observe(&mut self, obs: &Observation) {
+        let v = obs.velocity_mps;
+        let step = (v + self.last_velocity.unwrap_or(v)) * 0.5;
+        self.last_velocity = Some(v);
+        self.memory.locate(
+            obs.tick,
+            obs.t_s,
+            obs.absolute_position_m,
+            step,
+            obs.yaw_rad,
+        );
+        if obs.obstacles.header.tick != 0 || obs.obstacles.len != 0 {
+            self.memory.fuse(
+                obs.obstacles.header.tick,
+                obs.t_s,
+                obs.obstacles.as_slice(),
+                obs.tick,
+            );
+        }
+        self.memory.forget_far(obs.t_s);
+    }
+
+    /// What the planner should plan round: the remembered obstacles within
+    /// camera range, relative to the robot (world axes), a moving one as the
+    /// region it sweeps over the next [`SWEEP_S`].
+    fn views(&self, t_s: f64) -> ([ObstacleView; MAX_REMEMBERED], usize) {
+        let here = self.memory.position();
+        let mut out = [ObstacleView {
+            center: DVec2::ZERO,
+            radius_m: 0.0,
+        }; MAX_REMEMBERED];
+        let mut n = 0;
+        for r in self.memory.iter() {
+            let w = ObstacleMemory::velocity_of(r);
+            let c = r.center_at(t_s) - here + w * (0.5 * SWEEP_S);
+            let radius = r.radius_m + w.length() * 0.5 * SWEEP_S;
+            if c.length() - radius <= self.range_m {
+                out[n] = ObstacleView {
+                    center: c,
+                    radius_m: radius,
+                };
+                n += 1;
+            }
+        }
+        (out, n)
+    }
+
+    /// The planner's velocity, made safe.
+    fn filter(&mut self, nominal: DVec2, obs: &Observation) -> (DVec2, f64) {
+        let here = self.memory.position();
+        let v = obs.velocity_mps;
+        let mut n = 0;
+        let near = &obs.nearby[..obs.nearby_len.min(MAX_NEARBY)];
+        for nb in near {
+            if n == MAX_CONSTRAINTS {
+                break;
+            }
+            self.discs[n] = Disc {
+                center_m: DVec2::from_array(nb.rel_position_m),
+                radius_m: nb.radius_m,
+                velocity_mps: v + DVec2::from_array(nb.rel_velocity_mps),
+                robot: true,
+            };
+            n += 1;
+        }
+        for r in self.memory.iter() {
+            if n == MAX_CONSTRAINTS {
+                break;
+            }
+            self.discs[n] = Disc {
+                center_m: r.center_at(obs.t_s) - here,
+                radius_m: r.radius_m,
+                velocity_mps: ObstacleMemory::velocity_of(r),
+                robot: false,
+            };
+            n += 1;
+        }
+        let out = self.filter.filter(nominal, v, &self.discs[..n]);
+        (out.velocity_mps, out.correction_mps)
+    }
 }
 
 /// Wrap an angle to (−π, π].
@@ -392,6 +536,7 @@ impl Controller {
             role,
             leader: s.leader[id],
             avoid,
+            guard: Guard::new(s, id),
             max_speed_mps: a.max_speed_mps,
             yaw: Yaw {
                 enabled: s.yaw.enabled,
@@ -440,9 +585,19 @@ impl Controller {
         }
     }
 
-    /// One control step.
+    /// One control step: the planner's command, through the safety filter.
     pub fn step(&mut self, obs: &Observation) -> Command {
-        let (views, n_views) = Avoid::views(obs);
+        self.guard.observe(obs);
+        let mut cmd = self.plan(obs);
+        let (u, correction) = self.guard.filter(cmd.velocity_mps, obs);
+        cmd.velocity_mps = u;
+        cmd.filter_correction_mps = correction;
+        cmd
+    }
+
+    /// The formation planner's command (the NI law and avoidance).
+    fn plan(&mut self, obs: &Observation) -> Command {
+        let (views, n_views) = self.guard.views(obs.t_s);
         let views = &views[..n_views];
         match &mut self.role {
             Role::Master { route, k_r } => {
@@ -464,6 +619,7 @@ impl Controller {
                         phase: 0,
                         turning: false,
                         done: st.done,
+                        filter_correction_mps: 0.0,
                     };
                 };
                 let RouteStatus {
@@ -560,6 +716,7 @@ impl Controller {
                     phase: phase as u32,
                     turning,
                     done,
+                    filter_correction_mps: 0.0,
                 }
             }
             Role::Slave {
@@ -680,6 +837,7 @@ impl Controller {
                     phase: schedule.active_phase() as u32,
                     turning: l.turning,
                     done: l.done,
+                    filter_correction_mps: 0.0,
                 }
             }
         }
@@ -731,6 +889,7 @@ enabled = false
                 ..Default::default()
             },
             obstacles: Obstacles::default(),
+            ..Default::default()
         }
     }
 
@@ -745,6 +904,7 @@ enabled = false
             leader_rel: None,
             leader: LeaderView::default(),
             obstacles: Obstacles::default(),
+            ..Default::default()
         });
         // u = K_r (y − r) = −0.28 (0 − 5) = +1.4 in x.
         assert!((cmd.velocity_mps - DVec2::new(1.4, 0.0)).length() < 1e-12);
@@ -846,13 +1006,13 @@ enabled = false
             let cb = b.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
             prop_assert_eq!(ca.velocity_mps, cb.velocity_mps);
             let mut m1 = Controller::from_scenario(&s, 0);
-            let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default() });
+            let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default(), ..Default::default() });
             let mut shifted = s.clone();
             if let protocol::scenario::Route::Path { waypoints_m, .. } = &mut shifted.route {
                 for w in waypoints_m.iter_mut() { w[0] += tx; w[1] += ty; }
             }
             let mut m2 = Controller::from_scenario(&shifted, 0);
-            let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default() });
+            let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default(), ..Default::default() });
             prop_assert!((c1.velocity_mps - c2.velocity_mps).length() < 1e-9);
         }
     }

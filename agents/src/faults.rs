@@ -147,6 +147,7 @@ mod tests {
                 ..LeaderView::default()
             },
             obstacles: Obstacles::default(),
+            ..Default::default()
         }
     }
 

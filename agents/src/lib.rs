@@ -13,5 +13,7 @@ pub mod avoidance;
 pub mod controller;
 pub mod faults;
 pub mod formation;
+pub mod memory;
 pub mod process;
 pub mod route;
+pub mod safety;

@@ -118,6 +118,9 @@ struct SetpointMsg {
     /// point applied was held (it was not this tick's answer).
     loop_ns: Option<u64>,
     hop_ns: Option<u64>,
+    /// How far the safety filter moved the planner's velocity, m/s.
+    #[serde(default)]
+    filter_correction_mps: f64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -125,6 +128,14 @@ struct NeighbourMsg {
     agent: u32,
     rel_position_m: [f64; 2],
     rel_yaw_rad: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct NearbyMsg {
+    agent: u32,
+    rel_position_m: [f64; 2],
+    rel_velocity_mps: [f64; 2],
+    radius_m: f64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -138,6 +149,8 @@ struct MeasurementMsg {
     /// A master's own position; followers measure relative ones only.
     absolute_position_m: Option<[f64; 2]>,
     neighbours: Vec<NeighbourMsg>,
+    /// Robots within sensing range, nearest first (what the safety filter sees).
+    nearby: Vec<NearbyMsg>,
     /// The slot the plant echoed (none before it held a set point).
     echo: Option<SlotMsg>,
 }
@@ -255,6 +268,10 @@ fn schemas() -> Vec<(&'static str, Value)> {
                     "neighbours": {"type": "array", "items": {"type": "object", "properties": {
                         "agent": int(), "rel_position_m": vec2("neighbour minus own position, m"),
                         "rel_yaw_rad": num()}}},
+                    "nearby": {"type": "array", "items": {"type": "object", "properties": {
+                        "agent": int(), "rel_position_m": vec2("its minus own position, m"),
+                        "rel_velocity_mps": vec2("its minus own velocity, m/s"),
+                        "radius_m": num()}}},
                     "echo": {"anyOf": [slot_schema(), {"type": "null"}]}}),
             ),
         ),
@@ -270,7 +287,9 @@ fn schemas() -> Vec<(&'static str, Value)> {
                     "loop_ns": {"type": ["integer", "null"], "minimum": 1,
                         "description": "measurement published → this set point received, ns"},
                     "hop_ns": {"type": ["integer", "null"], "minimum": 1,
-                        "description": "set point sent → received, ns"}}),
+                        "description": "set point sent → received, ns"},
+                    "filter_correction_mps": {"type": "number", "minimum": 0,
+                        "description": "how far the safety filter moved the planner's velocity, m/s"}}),
             ),
         ),
         (
@@ -610,6 +629,7 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
         },
     )?;
     let world = World::new(s).context("the scenario's world")?;
+    let mut grid = world.proximity();
     let mut faults: Vec<&Value> = d.metrics["faults"]
         .as_array()
         .map(|a| a.iter().collect())
@@ -649,8 +669,9 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
                 robots,
             },
         )?;
+        grid.rebuild(&f.states);
         for i in 0..n {
-            let m = world.measurement_of(|j| f.states[j], i, Header::default());
+            let m = world.measurement_of(&f.states, &mut grid, i, Header::default());
             let a = &f.applied[i];
             let echo = (a.flags & FLAG_NO_ECHO == 0)
                 .then(|| prev.map(|p| slot_msg(&p.applied[i].slot)))
@@ -672,6 +693,16 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
                         rel_yaw_rad: nb.rel_yaw_rad,
                     })
                     .collect(),
+                nearby: m
+                    .nearby()
+                    .iter()
+                    .map(|nb| NearbyMsg {
+                        agent: nb.agent,
+                        rel_position_m: nb.rel_position_m,
+                        rel_velocity_mps: nb.rel_velocity_mps,
+                        radius_m: nb.radius_m,
+                    })
+                    .collect(),
                 echo,
             };
             out.put(meas_ch[i], t_s, &msg)?;
@@ -688,6 +719,7 @@ fn encode(d: &RunData, path: &Path) -> Result<()> {
                 braked: a.flags & FLAG_BRAKED != 0,
                 loop_ns: a.loop_ns,
                 hop_ns: a.hop_ns,
+                filter_correction_mps: a.filter_correction_mps,
             };
             out.put(sp_ch[i], t_s, &msg)?;
             if let Some(p) = prev
@@ -887,6 +919,7 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                     flags,
                     loop_ns: sp.loop_ns,
                     hop_ns: sp.hop_ns,
+                    filter_correction_mps: sp.filter_correction_mps,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -987,6 +1020,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
                     },
                     loop_ns: (k != 2 && k != 3).then_some(1 + 1000 * k),
                     hop_ns: (k == 4).then_some(u32::MAX as u64),
+                    filter_correction_mps: if k == 3 { 1.0 / 3.0 } else { 0.0 },
                 })
                 .collect();
             rec.write(k, &states, &applied).unwrap();

@@ -15,6 +15,7 @@ pub mod models;
 pub mod ni;
 pub mod poly;
 pub mod process;
+pub mod proximity;
 pub mod record;
 pub mod report;
 pub mod ss;

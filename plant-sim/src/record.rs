@@ -6,12 +6,12 @@
 //! writes the same bytes, which is what the determinism check compares.
 //!
 //! Layout: a 24-byte file header `b"FMTR"`, version u32, agents u32, pad u32,
-//! dt f64; then one frame per tick: tick u64, then per robot 13 f64
+//! dt f64; then one frame per tick: tick u64, then per robot 14 f64
 //! (position x y, velocity x y, yaw, yaw rate, set point vx vy ω, formation
-//! offset x y, tracked offset x y), 8 u32 (mode, waypoint, flags, lap,
+//! offset x y, tracked offset x y, safety-filter correction), 8 u32 (mode, waypoint, flags, lap,
 //! phase, progress, done, valid) and 2 u32 (loop and hop latency of this
 //! tick's answer, ns, saturated; 0 when the set point applied is not this
-//! tick's answer) = 144 bytes.
+//! tick's answer) = 152 bytes.
 //!
 //! The applied set point's whole [`Slot`] is kept because the plant echoes
 //! it in the next measurement: with it, every measurement the plant sent is
@@ -23,10 +23,11 @@ use std::path::Path;
 use protocol::wire::{RobotState, Setpoint, Slot};
 
 const MAGIC: &[u8; 4] = b"FMTR";
-/// 4: per-sample latency (3 had none; 2 only mode and waypoint of the slot).
-const VERSION: u32 = 4;
+/// 5: the safety filter's correction (4 had none; 3 no per-sample latency;
+/// 2 only mode and waypoint of the slot).
+const VERSION: u32 = 5;
 /// Bytes per robot per frame.
-pub const ROBOT_BYTES: usize = 13 * 8 + 10 * 4;
+pub const ROBOT_BYTES: usize = 14 * 8 + 10 * 4;
 
 /// Frame flag: the set point was stale (held or braked) this tick.
 pub const FLAG_STALE: u32 = 1 << 0;
@@ -52,6 +53,8 @@ pub struct Applied {
     /// (the hop). `None` when the set point applied was held or none.
     pub loop_ns: Option<u64>,
     pub hop_ns: Option<u64>,
+    /// |u − u_nominal| of the safety filter (0: the command was the planner's).
+    pub filter_correction_mps: f64,
 }
 
 impl Applied {
@@ -64,6 +67,7 @@ impl Applied {
             flags,
             loop_ns: None,
             hop_ns: None,
+            filter_correction_mps: sp.filter_correction_mps,
         }
     }
 }
@@ -170,6 +174,7 @@ impl Recorder {
                 a.offset_m[1],
                 a.slot.tracked_offset_m[0],
                 a.slot.tracked_offset_m[1],
+                a.filter_correction_mps,
             ] {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
@@ -255,7 +260,7 @@ impl Recording {
                         yaw_rad: v(4),
                         yaw_rate_radps: v(5),
                     });
-                    let u = |k: usize| u32_at(f, o + 13 * 8 + 4 * k);
+                    let u = |k: usize| u32_at(f, o + 14 * 8 + 4 * k);
                     applied.push(Applied {
                         command: [v(6), v(7), v(8)],
                         offset_m: [v(9), v(10)],
@@ -273,6 +278,7 @@ impl Recording {
                         flags: u(2),
                         loop_ns: Some(u64::from(u(8))).filter(|v| *v > 0),
                         hop_ns: Some(u64::from(u(9))).filter(|v| *v > 0),
+                        filter_correction_mps: v(13),
                     });
                 }
                 Frame {
@@ -348,6 +354,7 @@ mod tests {
                 flags: FLAG_STALE,
                 loop_ns: Some(12_345),
                 hop_ns: None,
+                filter_correction_mps: 0.125,
             },
             Applied::default(),
         ];

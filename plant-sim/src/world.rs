@@ -10,11 +10,14 @@
 //! Pure: no IPC, no clock; one call to [`World::step`] is one tick of `dt`.
 
 use protocol::scenario::Scenario;
+use std::cell::RefCell;
+
 use protocol::wire::{
     Header, MAX_NEIGHBOURS, MEAS_HAS_ABSOLUTE, MEAS_HAS_LEADER, Measurement, Neighbour, RobotState,
 };
 
 use crate::models;
+use crate::proximity::Proximity;
 use crate::ss::StateSpace;
 
 /// Largest yaw rate a vehicle executes (rad/s).
@@ -83,6 +86,30 @@ impl AxisModel {
         self.cb * u + self.ca.iter().zip(x).map(|(c, x)| c * x).sum::<f64>()
     }
 
+    /// How this axis's velocity follows a velocity set point, fitted as a
+    /// first-order lag `v̇ = (g·u − v)/τ` to its unit step response over
+    /// `horizon_s`: `g` is the response's peak, `τ` the time it first
+    /// reaches 63 % of it. What the safety filter plans its braking with.
+    pub fn velocity_lag(&self, dt_s: f64, horizon_s: f64) -> VelocityLag {
+        let steps = (horizon_s / dt_s).ceil().clamp(1.0, 1e6) as usize;
+        let mut x = vec![0.0; self.n];
+        let mut scratch = vec![0.0; self.n];
+        let mut response = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            self.advance(&mut x, 1.0, &mut scratch);
+            response.push(self.rate(&x, 1.0));
+        }
+        let gain = response.iter().copied().fold(0.0, f64::max);
+        let reach = response
+            .iter()
+            .position(|&v| v >= 0.632 * gain)
+            .unwrap_or(steps - 1);
+        VelocityLag {
+            tau_s: ((reach + 1) as f64 * dt_s).max(dt_s),
+            gain,
+        }
+    }
+
     fn advance(&self, x: &mut [f64], u: f64, scratch: &mut [f64]) {
         let n = self.n;
         for (i, out) in scratch[..n].iter_mut().enumerate() {
@@ -91,6 +118,14 @@ impl AxisModel {
         }
         x.copy_from_slice(&scratch[..n]);
     }
+}
+
+/// A first-order fit of an axis's velocity response (see
+/// [`AxisModel::velocity_lag`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityLag {
+    pub tau_s: f64,
+    pub gain: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -120,6 +155,18 @@ pub struct World {
     scratch: Vec<f64>,
     leader: Vec<Option<usize>>,
     followers: Vec<Vec<usize>>,
+    radius_m: Vec<f64>,
+    sensing_range_m: f64,
+    /// Every robot's state at the current tick, and the grid over them that
+    /// finds who is near whom (rebuilt once a tick, on first use).
+    current: RefCell<Current>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Current {
+    tick: Option<u64>,
+    states: Vec<RobotState>,
+    grid: Proximity,
 }
 
 impl World {
@@ -165,6 +212,13 @@ impl World {
             scratch: vec![0.0; max_order],
             leader: s.leader.clone(),
             followers: (0..s.agents.len()).map(|i| s.followers(i)).collect(),
+            radius_m: s.agents.iter().map(|a| a.radius_m).collect(),
+            sensing_range_m: s.sensing.fov.range_m(),
+            current: RefCell::new(Current {
+                tick: None,
+                states: Vec::with_capacity(s.agents.len()),
+                grid: Proximity::new(s.sensing.fov.range_m()),
+            }),
         })
     }
 
@@ -239,24 +293,53 @@ impl World {
             r.applied = [0.0; 3];
         }
         self.tick = tick;
+        self.current.get_mut().tick = None;
     }
 
     /// What agent `i` measures this tick: own velocity and yaw, relative
-    /// positions to its graph neighbours (leader first), and its absolute
-    /// position only if it is on the reference matrix (the master).
+    /// positions to its graph neighbours (leader first), its absolute
+    /// position only if it is on the reference matrix (the master), and the
+    /// robots within sensing range.
     pub fn measurement(&self, i: usize, header: Header) -> Measurement {
-        self.measurement_of(|j| self.state(j), i, header)
+        let mut cur = self.current.borrow_mut();
+        if cur.tick != Some(self.tick) {
+            let Current { states, grid, tick } = &mut *cur;
+            states.clear();
+            states.extend((0..self.robots.len()).map(|j| self.state(j)));
+            grid.rebuild(states);
+            *tick = Some(self.tick);
+        }
+        let Current { states, grid, .. } = &mut *cur;
+        self.measure(states, grid, i, header)
     }
 
-    /// Robot `i`'s measurement when the robots are at `state(j)`: what
-    /// [`World::measurement`] sends, rebuilt from a recording's true states
-    /// (the slot echo is the caller's, as in the plant).
+    /// Robot `i`'s measurement when the robots are at `states` (one tick of
+    /// a recording, say): what [`World::measurement`] sends (the slot echo
+    /// is the caller's, as in the plant). `grid` must be rebuilt over
+    /// `states` ([`World::proximity`] gives one of the right range).
     pub fn measurement_of(
         &self,
-        state: impl Fn(usize) -> RobotState,
+        states: &[RobotState],
+        grid: &mut Proximity,
         i: usize,
         header: Header,
     ) -> Measurement {
+        self.measure(states, grid, i, header)
+    }
+
+    /// An empty grid of this world's sensing range, for [`World::measurement_of`].
+    pub fn proximity(&self) -> Proximity {
+        Proximity::new(self.sensing_range_m)
+    }
+
+    fn measure(
+        &self,
+        states: &[RobotState],
+        grid: &mut Proximity,
+        i: usize,
+        header: Header,
+    ) -> Measurement {
+        let state = |j: usize| states[j];
         let me = state(i);
         let mut m = Measurement {
             header,
@@ -295,6 +378,7 @@ impl World {
         for &f in &self.followers[i] {
             push(&mut m, f);
         }
+        m.nearby_len = grid.nearby(states, |j| self.radius_m[j], i, &mut m.nearby) as u32;
         m
     }
 }

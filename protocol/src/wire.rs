@@ -19,6 +19,8 @@ pub const MAX_AGENTS: usize = 1024;
 pub const MAX_NEIGHBOURS: usize = 8;
 /// Virtual obstacle circles carried in one obstacle sample.
 pub const MAX_CIRCLES: usize = 16;
+/// Robots within sensing range carried in one measurement (the nearest).
+pub const MAX_NEARBY: usize = 8;
 
 /// Common header on every sample.
 ///
@@ -153,6 +155,24 @@ pub struct Neighbour {
     pub rel_yaw_rad: f64,
 }
 const _: () = assert!(core::mem::size_of::<Neighbour>() == 32);
+
+/// Another robot within sensing range of the measuring one, whoever it is in
+/// the graph: what the safety filter keeps clear of. The plant's
+/// relative-positioning sensor reports it (omnidirectional, the camera's
+/// range; see README *Safety*).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct Nearby {
+    pub agent: u32,
+    pub _pad: u32,
+    /// Its position minus own position, world axes.
+    pub rel_position_m: [f64; 2],
+    /// Its velocity minus own velocity, world axes.
+    pub rel_velocity_mps: [f64; 2],
+    /// Its physical radius.
+    pub radius_m: f64,
+}
+const _: () = assert!(core::mem::size_of::<Nearby>() == 48);
 
 /// Measurement flag: `absolute_position_m` is valid (the agent is on Q_r).
 pub const MEAS_HAS_ABSOLUTE: u32 = 1 << 0;
@@ -335,13 +355,23 @@ pub struct Measurement {
     /// The slot of this agent's last set point, as the plant received it
     /// (`valid` = 0 before the first): how a restarted agent resumes.
     pub slot: Slot,
+    pub nearby_len: u32,
+    pub _pad2: u32,
+    /// The nearest robots within sensing range, nearest first.
+    pub nearby: [Nearby; MAX_NEARBY],
 }
-const _: () =
-    assert!(core::mem::size_of::<Measurement>() == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 48);
+const _: () = assert!(
+    core::mem::size_of::<Measurement>()
+        == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 48 + 8 + 48 * MAX_NEARBY
+);
 
 impl Measurement {
     pub fn neighbours(&self) -> &[Neighbour] {
         &self.neighbours[..(self.neighbours_len as usize).min(MAX_NEIGHBOURS)]
+    }
+
+    pub fn nearby(&self) -> &[Nearby] {
+        &self.nearby[..(self.nearby_len as usize).min(MAX_NEARBY)]
     }
 
     pub fn absolute_position(&self) -> Option<[f64; 2]> {
@@ -360,6 +390,12 @@ impl Measurement {
             && self.absolute_position_m.iter().all(|v| v.is_finite())
             && self.neighbours().iter().all(|n| {
                 n.rel_position_m.iter().all(|v| v.is_finite()) && n.rel_yaw_rad.is_finite()
+            })
+            && self.nearby().iter().all(|n| {
+                n.rel_position_m.iter().all(|v| v.is_finite())
+                    && n.rel_velocity_mps.iter().all(|v| v.is_finite())
+                    && n.radius_m.is_finite()
+                    && n.radius_m >= 0.0
             })
     }
 }
@@ -407,8 +443,11 @@ pub struct Setpoint {
     /// The scenario's offset from the leader this tick (the formation asked for).
     pub formation_offset_m: [f64; 2],
     pub slot: Slot,
+    /// How far the safety filter moved the planner's velocity, |u − u_nominal|
+    /// (0 when it left the command alone).
+    pub filter_correction_mps: f64,
 }
-const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 48);
+const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 48 + 8);
 
 impl Setpoint {
     pub fn is_finite(&self) -> bool {
@@ -416,6 +455,7 @@ impl Setpoint {
             && self.yaw_rate_radps.is_finite()
             && self.formation_offset_m.iter().all(|v| v.is_finite())
             && self.slot.tracked_offset_m.iter().all(|v| v.is_finite())
+            && self.filter_correction_mps.is_finite()
     }
 }
 

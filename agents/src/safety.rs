@@ -1,0 +1,568 @@
+//! The safety layer under every agent's command: the formation planner
+//! proposes a velocity, this filter disposes. It changes the nominal command
+//! as little as possible (least squares) so that every known obstacle and
+//! every robot nearby stays outside own radius + their radius + margin.
+//!
+//! **The plant's lag.** A set point is a velocity demand through a lagged
+//! plant, not a velocity: the vehicle's velocity follows it as a first-order
+//! lag `v̇ = (g·u − v)/τ` (fitted to the plant model's step response; see
+//! `plant_sim::world::AxisModel::velocity_lag`). So the barrier is not the
+//! gap but the gap left after braking: with `s` the closing speed along the
+//! line of centres and the whole command budget `U` spent braking, the robot
+//! closes a further
+//!
+//! `B(s) = τ·a·φ(1 + s/a)`, `φ(x) = x − 1 − ln x`, `a = g·U + w_n`
+//!
+//! (`w_n` the other's speed away from us) before it stops closing. The
+//! barrier is `h = gap − B(s)`; the discrete condition
+//! `h(k+1) ≥ (1 − γ)·h(k)` holds `h ≥ 0`, hence no contact, as long as it is
+//! feasible, and braking (`u = −U·n`) is always feasible while `h ≥ 0`. One
+//! tick ahead, `s(k+1)` is linear in `u`, and `B` is monotone, so each
+//! constraint is exactly one half-plane `n·u ≤ b`.
+//!
+//! **The solve** is the exact minimum of `|u − u_nominal|²` over those
+//! half-planes and the speed disc `|u| ≤ U`: an incremental 2-D solve (each
+//! violated constraint moves the optimum onto its line, a 1-D problem over
+//! the earlier ones), allocation-free, deterministic. If the constraints
+//! cannot all hold (boxed in), the command that violates the worst one
+//! least, among fixed directions at full braking speed and standing still,
+//! is taken.
+//!
+//! **No deadlock.** Two robots meeting head-on would each stop: a robot's
+//! nominal command pushing straight into another robot is turned a little to
+//! its right (both turn right, so they pass left side to left side: a
+//! deterministic tie-break). Static obstacles get no such push: a slot that
+//! lies behind an obstacle is held at the nearest safe point, not orbited.
+//!
+//! Each robot takes full responsibility for every pair (assuming the other
+//! keeps its velocity), so a dead or misbehaving neighbour is avoided too.
+//!
+//! Pure: no IPC, no clock; `dt` is a parameter.
+
+use glam::DVec2;
+
+/// Most constraints considered in one tick (nearest first beyond that).
+pub const MAX_CONSTRAINTS: usize = 48;
+
+/// Directions tried when the constraints cannot all be met.
+const FALLBACK_DIRECTIONS: usize = 72;
+
+/// How the vehicle's velocity follows its set point, and its limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyParams {
+    /// Own physical radius.
+    pub radius_m: f64,
+    /// Kept free beyond touching.
+    pub margin_m: f64,
+    /// The command budget (the vehicle saturates beyond it).
+    pub max_speed_mps: f64,
+    /// First-order velocity lag: time constant, and the gain from set point
+    /// to velocity (largest over the axes: the fastest it may close in).
+    pub tau_s: f64,
+    pub gain_max: f64,
+    /// Smallest gain over the axes: the weakest it may brake.
+    pub gain_min: f64,
+    pub dt_s: f64,
+    /// Time scale over which the barrier may be used up (γ = dt / this).
+    pub horizon_s: f64,
+}
+
+impl SafetyParams {
+    /// Whether the parameters make a usable filter (finite, positive).
+    pub fn is_usable(&self) -> bool {
+        [
+            self.radius_m,
+            self.margin_m,
+            self.max_speed_mps,
+            self.tau_s,
+            self.gain_max,
+            self.gain_min,
+            self.dt_s,
+            self.horizon_s,
+        ]
+        .iter()
+        .all(|v| v.is_finite() && *v >= 0.0)
+            && self.tau_s > 0.0
+            && self.gain_min > 0.0
+            && self.dt_s > 0.0
+            && self.horizon_s > 0.0
+    }
+}
+
+/// Something to keep clear of, relative to the robot (world axes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disc {
+    /// Its centre minus own position.
+    pub center_m: DVec2,
+    pub radius_m: f64,
+    /// Its velocity (absolute, world axes).
+    pub velocity_mps: DVec2,
+    /// A robot (gets the right-hand tie-break) or an obstacle.
+    pub robot: bool,
+}
+
+/// One constraint `n·u ≤ b` on the command.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct HalfPlane {
+    n: DVec2,
+    b: f64,
+}
+
+/// What the filter made of one command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Filtered {
+    pub velocity_mps: DVec2,
+    /// |filtered − nominal|.
+    pub correction_mps: f64,
+    /// False when no command met every constraint (the least-bad was taken).
+    pub feasible: bool,
+}
+
+/// `φ(x) = x − 1 − ln x`: braking distance over `τ·a` at closing ratio `x`.
+fn phi(x: f64) -> f64 {
+    x - 1.0 - x.ln()
+}
+
+/// The braking distance at closing speed `s` (see the module text).
+fn braking_m(p: &SafetyParams, s: f64, a: f64) -> f64 {
+    if s <= 0.0 {
+        0.0
+    } else {
+        p.tau_s * a * phi(1.0 + s / a)
+    }
+}
+
+/// The largest closing speed whose braking distance is `dist`: `B⁻¹`.
+/// Newton from above on the convex increasing φ converges monotonically.
+fn closing_for(p: &SafetyParams, dist: f64, a: f64) -> f64 {
+    if dist <= 0.0 {
+        return 0.0;
+    }
+    let y = dist / (p.tau_s * a);
+    if !y.is_finite() {
+        return f64::MAX;
+    }
+    let mut x = 1.0 + y + (2.0 * y).sqrt();
+    for _ in 0..50 {
+        let f = phi(x) - y;
+        let d = 1.0 - 1.0 / x;
+        if d <= 0.0 {
+            break;
+        }
+        let next = x - f / d;
+        if !(next < x) || next <= 1.0 {
+            x = next.max(1.0);
+            break;
+        }
+        if x - next <= 1e-12 * x {
+            x = next;
+            break;
+        }
+        x = next;
+    }
+    a * (x - 1.0)
+}
+
+/// The velocity filter of one agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyFilter {
+    p: SafetyParams,
+    /// β = 1 − e^(−dt/τ): the share of (g·u − v) the velocity moves in a tick.
+    beta: f64,
+    gamma: f64,
+    planes: [HalfPlane; MAX_CONSTRAINTS],
+    len: usize,
+}
+
+impl SafetyFilter {
+    pub fn new(p: SafetyParams) -> Self {
+        Self {
+            p,
+            beta: 1.0 - (-p.dt_s / p.tau_s).exp(),
+            gamma: (p.dt_s / p.horizon_s).clamp(1e-6, 1.0),
+            planes: [HalfPlane::default(); MAX_CONSTRAINTS],
+            len: 0,
+        }
+    }
+
+    pub fn params(&self) -> &SafetyParams {
+        &self.p
+    }
+
+    /// The half-plane that keeps `d` clear one tick ahead, or `None` when no
+    /// command within the budget could come near breaking it.
+    fn constraint(&self, v: DVec2, d: &Disc) -> Option<HalfPlane> {
+        let p = &self.p;
+        let rho = d.center_m.length();
+        // A centre exactly on ours has no direction: take a fixed one.
+        let n = if rho > 1e-12 {
+            d.center_m / rho
+        } else {
+            DVec2::X
+        };
+        let clear = d.radius_m + p.radius_m + p.margin_m;
+        let gap = rho - clear;
+        let v_n = n.dot(v);
+        let w_n = n.dot(d.velocity_mps);
+        let s = v_n - w_n;
+        // An other closing faster than we can flee leaves only the floor.
+        let a = (p.gain_min * p.max_speed_mps + w_n).max(1e-3);
+        let h = gap - braking_m(p, s, a);
+        let gap_next = gap - s * p.dt_s;
+        let allowed = gap_next - (1.0 - self.gamma) * h;
+        // The closing speed next tick may be at most `limit`.
+        let limit = if allowed > 0.0 {
+            closing_for(p, allowed, a)
+        } else {
+            // Already inside the barrier: open at a rate that restores it
+            // over the horizon.
+            allowed / p.horizon_s
+        };
+        // s(k+1) = (1 − β)·v_n + β·g·(n·u) − w_n  ≤ limit
+        let num = limit + w_n - (1.0 - self.beta) * v_n;
+        let worst = self.beta * p.gain_max * p.max_speed_mps;
+        if num >= worst {
+            return None;
+        }
+        let g = if num > 0.0 { p.gain_max } else { p.gain_min };
+        Some(HalfPlane {
+            n,
+            b: num / (self.beta * g),
+        })
+    }
+
+    /// Filter `nominal` given own velocity `v` (world axes) and what to keep
+    /// clear of. Returns `nominal` exactly (bit for bit) when no constraint
+    /// is violated by it.
+    pub fn filter(&mut self, nominal: DVec2, v: DVec2, discs: &[Disc]) -> Filtered {
+        let u_max = self.p.max_speed_mps;
+        let nominal = if nominal.is_finite() {
+            nominal
+        } else {
+            DVec2::ZERO
+        };
+        self.len = 0;
+        let mut target = nominal;
+        for d in discs {
+            if self.len == MAX_CONSTRAINTS {
+                break;
+            }
+            if !(d.center_m.is_finite() && d.radius_m.is_finite() && d.velocity_mps.is_finite()) {
+                continue;
+            }
+            if let Some(h) = self.constraint(v, d) {
+                let excess = h.n.dot(nominal) - h.b;
+                if d.robot && excess > 0.0 {
+                    // Head-on with a robot: lean right (deterministic tie-break).
+                    let right = DVec2::new(h.n.y, -h.n.x);
+                    target += right * excess.min(u_max) * 0.5;
+                }
+                self.planes[self.len] = h;
+                self.len += 1;
+            }
+        }
+        let planes = &self.planes[..self.len];
+        // The speed limit alone is the vehicle's (it saturates): a command
+        // that breaks no barrier is passed on untouched.
+        if planes.iter().all(|h| h.n.dot(nominal) <= h.b) {
+            return Filtered {
+                velocity_mps: nominal,
+                correction_mps: 0.0,
+                feasible: true,
+            };
+        }
+        let (u, feasible) = match solve(planes, target, u_max) {
+            Some(u) => (u, true),
+            None => (least_violating(planes, u_max), false),
+        };
+        Filtered {
+            velocity_mps: u,
+            correction_mps: (u - nominal).length(),
+            feasible,
+        }
+    }
+}
+
+/// The point of `{n·u ≤ b for all planes} ∩ {|u| ≤ r}` nearest `target`, or
+/// `None` if that set is empty.
+fn solve(planes: &[HalfPlane], target: DVec2, r: f64) -> Option<DVec2> {
+    const EPS: f64 = 1e-12;
+    let mut u = if target.length() > r {
+        target * (r / target.length())
+    } else {
+        target
+    };
+    for (i, h) in planes.iter().enumerate() {
+        if h.n.dot(u) <= h.b + EPS {
+            continue;
+        }
+        // The optimum now lies on line i: p0 + t·dir.
+        let dir = DVec2::new(-h.n.y, h.n.x);
+        let p0 = h.n * h.b;
+        let disc = r * r - h.b * h.b;
+        if disc < 0.0 {
+            return None;
+        }
+        let (mut lo, mut hi) = (-disc.sqrt(), disc.sqrt());
+        for g in &planes[..i] {
+            let denom = g.n.dot(dir);
+            let numer = g.b - g.n.dot(p0);
+            if denom.abs() < EPS {
+                if numer < -EPS {
+                    return None;
+                }
+                continue;
+            }
+            let t = numer / denom;
+            if denom > 0.0 {
+                hi = hi.min(t);
+            } else {
+                lo = lo.max(t);
+            }
+            if lo > hi + EPS {
+                return None;
+            }
+        }
+        let t = dir.dot(target - p0).clamp(lo, hi.max(lo));
+        u = p0 + dir * t;
+    }
+    Some(u)
+}
+
+/// When nothing meets every constraint: the command, among standing still
+/// and fixed directions at full speed, whose worst violation is least.
+fn least_violating(planes: &[HalfPlane], r: f64) -> DVec2 {
+    let worst = |u: DVec2| {
+        planes
+            .iter()
+            .map(|h| h.n.dot(u) - h.b)
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let mut best = DVec2::ZERO;
+    let mut best_v = worst(best);
+    for k in 0..FALLBACK_DIRECTIONS {
+        let a = k as f64 * core::f64::consts::TAU / FALLBACK_DIRECTIONS as f64;
+        for frac in [0.5, 1.0] {
+            let u = DVec2::from_angle(a) * (r * frac);
+            let v = worst(u);
+            if v < best_v {
+                best = u;
+                best_v = v;
+            }
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> SafetyParams {
+        SafetyParams {
+            radius_m: 0.2,
+            margin_m: 0.05,
+            max_speed_mps: 0.6,
+            tau_s: 2.0,
+            gain_max: 1.0,
+            gain_min: 1.0,
+            dt_s: 0.01,
+            horizon_s: 0.5,
+        }
+    }
+
+    fn obstacle(x: f64, y: f64, r: f64) -> Disc {
+        Disc {
+            center_m: DVec2::new(x, y),
+            radius_m: r,
+            velocity_mps: DVec2::ZERO,
+            robot: false,
+        }
+    }
+
+    #[test]
+    fn braking_distance_inverts() {
+        let p = params();
+        for s in [1e-6, 0.01, 0.1, 0.5, 0.6, 2.0] {
+            let a = 0.6;
+            let b = braking_m(&p, s, a);
+            let back = closing_for(&p, b, a);
+            assert!((back - s).abs() < 1e-9 * (1.0 + s), "s {s}: {back}");
+        }
+        assert_eq!(closing_for(&p, 0.0, 0.6), 0.0);
+    }
+
+    #[test]
+    fn braking_distance_is_what_the_lag_model_travels() {
+        // Integrate v̇ = (g·u − v)/τ under full reverse from 0.6 m/s.
+        let p = params();
+        let (mut v, mut x, dt) = (0.6, 0.0, 1e-5);
+        while v > 0.0 {
+            x += v * dt;
+            v += (-p.gain_min * p.max_speed_mps - v) / p.tau_s * dt;
+        }
+        let b = braking_m(&p, 0.6, p.gain_min * p.max_speed_mps);
+        assert!((x - b).abs() < 1e-4, "simulated {x}, formula {b}");
+    }
+
+    #[test]
+    fn far_from_everything_the_command_is_untouched_bit_for_bit() {
+        let mut f = SafetyFilter::new(params());
+        let u = DVec2::new(0.3, -0.123456789);
+        let out = f.filter(u, DVec2::new(0.3, 0.0), &[obstacle(5.0, 0.0, 0.3)]);
+        assert_eq!(out.velocity_mps, u);
+        assert_eq!(out.correction_mps, 0.0);
+    }
+
+    /// Fly the lag model straight at an obstacle for `secs`: the smallest gap.
+    fn fly_at(disc: Disc, v0: DVec2, nominal: DVec2, secs: f64) -> f64 {
+        let p = params();
+        let mut f = SafetyFilter::new(p);
+        let (mut pos, mut v) = (DVec2::ZERO, v0);
+        let beta = 1.0 - (-p.dt_s / p.tau_s).exp();
+        let mut gap = f64::MAX;
+        let mut c = disc.center_m;
+        for _ in 0..(secs / p.dt_s) as usize {
+            let rel = Disc {
+                center_m: c - pos,
+                ..disc
+            };
+            let u = f.filter(nominal, v, &[rel]).velocity_mps;
+            let v_next = v + (u * p.gain_max - v) * beta;
+            pos += (v + v_next) * 0.5 * p.dt_s;
+            v = v_next;
+            c += disc.velocity_mps * p.dt_s;
+            gap = gap.min((c - pos).length() - disc.radius_m - p.radius_m);
+        }
+        gap
+    }
+
+    #[test]
+    fn a_robot_at_full_speed_stops_short_of_an_obstacle_despite_its_lag() {
+        let gap = fly_at(
+            obstacle(2.0, 0.0, 0.3),
+            DVec2::new(0.6, 0.0),
+            DVec2::new(0.6, 0.0),
+            30.0,
+        );
+        assert!(gap > 0.0, "touched: gap {gap}");
+        assert!(gap < 0.2, "stopped too far off: {gap}");
+    }
+
+    #[test]
+    fn an_obstacle_walking_at_the_robot_is_fled() {
+        let d = Disc {
+            velocity_mps: DVec2::new(-0.2, 0.0),
+            ..obstacle(2.5, 0.0, 0.3)
+        };
+        let gap = fly_at(d, DVec2::ZERO, DVec2::ZERO, 20.0);
+        assert!(gap > 0.0, "run over: gap {gap}");
+    }
+
+    #[test]
+    fn a_command_at_an_obstacle_slides_past_it_off_centre() {
+        let p = params();
+        let mut f = SafetyFilter::new(p);
+        // Right at the barrier, heading at the obstacle a little off centre.
+        let out = f.filter(
+            DVec2::new(0.6, 0.05),
+            DVec2::new(0.3, 0.0),
+            &[obstacle(0.8, 0.0, 0.3)],
+        );
+        assert!(out.correction_mps > 0.0);
+        assert!(out.velocity_mps.x < 0.6);
+        assert!(out.velocity_mps.y > 0.0, "slides to the free side: {out:?}");
+    }
+
+    #[test]
+    fn two_robots_head_on_pass_each_other() {
+        let p = params();
+        let beta = 1.0 - (-p.dt_s / p.tau_s).exp();
+        let mut fa = SafetyFilter::new(p);
+        let mut fb = SafetyFilter::new(p);
+        let (mut a, mut b) = (DVec2::new(-2.0, 0.0), DVec2::new(2.0, 0.0));
+        let (mut va, mut vb) = (DVec2::ZERO, DVec2::ZERO);
+        let mut gap = f64::MAX;
+        for _ in 0..6000 {
+            let goal_a = DVec2::new(3.0, 0.0) - a;
+            let goal_b = DVec2::new(-3.0, 0.0) - b;
+            let ua = fa
+                .filter(
+                    (goal_a * 0.5).clamp_length_max(0.6),
+                    va,
+                    &[Disc {
+                        center_m: b - a,
+                        radius_m: 0.2,
+                        velocity_mps: vb,
+                        robot: true,
+                    }],
+                )
+                .velocity_mps;
+            let ub = fb
+                .filter(
+                    (goal_b * 0.5).clamp_length_max(0.6),
+                    vb,
+                    &[Disc {
+                        center_m: a - b,
+                        radius_m: 0.2,
+                        velocity_mps: va,
+                        robot: true,
+                    }],
+                )
+                .velocity_mps;
+            va += (ua - va) * beta;
+            vb += (ub - vb) * beta;
+            a += va * p.dt_s;
+            b += vb * p.dt_s;
+            gap = gap.min((a - b).length() - 0.4);
+        }
+        assert!(gap > 0.0, "collided: {gap}");
+        assert!(a.x > 2.5 && b.x < -2.5, "deadlocked: a {a} b {b}");
+    }
+
+    #[test]
+    fn boxed_in_the_least_bad_command_is_taken() {
+        let p = params();
+        let mut f = SafetyFilter::new(p);
+        let out = f.filter(
+            DVec2::new(0.6, 0.0),
+            DVec2::new(0.5, 0.0),
+            &[obstacle(0.5, 0.0, 0.1), obstacle(-0.5, 0.0, 0.1)],
+        );
+        assert!(!out.feasible);
+        assert!(
+            out.velocity_mps.x < 0.0,
+            "brakes away from the nearer threat"
+        );
+    }
+
+    #[test]
+    fn the_solve_is_the_nearest_feasible_point() {
+        // Two half-planes x ≤ 0.1, y ≤ 0.2 and the disc: from (1, 1) the
+        // nearest point is their corner.
+        let planes = [
+            HalfPlane {
+                n: DVec2::X,
+                b: 0.1,
+            },
+            HalfPlane {
+                n: DVec2::Y,
+                b: 0.2,
+            },
+        ];
+        let u = solve(&planes, DVec2::new(1.0, 1.0), 0.6).expect("feasible");
+        assert!((u - DVec2::new(0.1, 0.2)).length() < 1e-12, "{u}");
+        // Infeasible: x ≤ −1 with a 0.6 disc.
+        assert!(
+            solve(
+                &[HalfPlane {
+                    n: DVec2::X,
+                    b: -1.0
+                }],
+                DVec2::ZERO,
+                0.6
+            )
+            .is_none()
+        );
+    }
+}
