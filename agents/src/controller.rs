@@ -336,7 +336,7 @@ impl Guard {
         };
         Self {
             filter: SafetyFilter::new(params),
-            memory: ObstacleMemory::new(s.sensing.fov),
+            memory: ObstacleMemory::new(s.sensing.fov, s.sensing.proximity_m),
             range_m: s.sensing.fov.range_m(),
             last_velocity: None,
             discs: [Disc {

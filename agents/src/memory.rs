@@ -57,6 +57,8 @@ impl Remembered {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObstacleMemory {
     fov: Fov,
+    /// Range of the all-round proximity ring (0: none).
+    ring_m: f64,
     entries: [Option<Remembered>; MAX_REMEMBERED],
     /// Odometry: own position estimate and when it was last advanced.
     position_m: DVec2,
@@ -68,9 +70,14 @@ pub struct ObstacleMemory {
 }
 
 impl ObstacleMemory {
-    pub fn new(fov: Fov) -> Self {
+    pub fn new(fov: Fov, ring_m: f64) -> Self {
         Self {
             fov,
+            ring_m: if ring_m.is_finite() {
+                ring_m.max(0.0)
+            } else {
+                0.0
+            },
             entries: [None; MAX_REMEMBERED],
             position_m: DVec2::ZERO,
             last_t_s: None,
@@ -132,7 +139,7 @@ impl ObstacleMemory {
             if !(center.is_finite() && radius.is_finite() && radius > 0.0) {
                 continue;
             }
-            let whole = in_plain_view(&self.fov, at, yaw, center, radius);
+            let whole = self.in_plain_view(at, yaw, center, radius);
             self.take(center, radius, whole, t_s, &mut matched);
         }
         // Entries in plain view that nothing matched: gone (after a few frames).
@@ -140,7 +147,14 @@ impl ObstacleMemory {
             let Some(r) = e else { continue };
             if m {
                 r.misses = 0;
-            } else if in_plain_view(&self.fov, at, yaw, r.center_at(t_s), r.radius_m) {
+            } else if in_plain_view(
+                &self.fov,
+                self.ring_m,
+                at,
+                yaw,
+                r.center_at(t_s),
+                r.radius_m,
+            ) {
                 r.misses += 1;
                 if r.misses >= MISSES_TO_DROP {
                     *e = None;
@@ -234,6 +248,10 @@ impl ObstacleMemory {
         }
     }
 
+    fn in_plain_view(&self, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
+        in_plain_view(&self.fov, self.ring_m, at, yaw, center, radius)
+    }
+
     /// Forget what is out of reach: farther than the camera range beyond
     /// its radius.
     pub fn forget_far(&mut self, t_s: f64) {
@@ -264,11 +282,15 @@ impl ObstacleMemory {
     }
 }
 
-/// Whether a circle lies wholly inside the field of view from (`at`, `yaw`)
-/// with some room: if so the camera must see it when it is there.
-fn in_plain_view(fov: &Fov, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
+/// Whether a circle lies wholly inside the camera's field of view or the
+/// proximity ring (`ring_m`) from (`at`, `yaw`), with some room: if so the
+/// robot must see it when it is there.
+fn in_plain_view(fov: &Fov, ring_m: f64, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
     let d = center - at;
     let dist = d.length();
+    if dist + radius < 0.95 * ring_m {
+        return true;
+    }
     match *fov {
         Fov::Disc { range_m } => dist + radius < 0.9 * range_m,
         Fov::Sector {
@@ -308,7 +330,7 @@ mod tests {
 
     #[test]
     fn an_obstacle_that_left_a_sector_view_is_still_remembered_in_place() {
-        let mut m = ObstacleMemory::new(sector());
+        let mut m = ObstacleMemory::new(sector(), 0.0);
         let v = DVec2::new(0.5, 0.0);
         m.locate(0, 0.0, None, v, 0.0);
         m.fuse(0, 0.0, &[circle(1.5, 0.5, 0.25)], 0);
@@ -338,7 +360,7 @@ mod tests {
 
     #[test]
     fn a_growing_view_replaces_and_a_partial_one_keeps() {
-        let mut m = ObstacleMemory::new(sector());
+        let mut m = ObstacleMemory::new(sector(), 0.0);
         m.locate(0, 0.0, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
         m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.1)], 0);
         m.locate(1, 0.01, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
@@ -355,7 +377,7 @@ mod tests {
 
     #[test]
     fn a_walking_obstacle_is_tracked_with_its_velocity() {
-        let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 });
+        let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 }, 0.0);
         for k in 0..100u64 {
             let t = k as f64 * 0.01;
             m.locate(k, t, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
@@ -369,7 +391,7 @@ mod tests {
 
     #[test]
     fn one_dropped_frame_keeps_and_an_emptied_view_forgets() {
-        let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 });
+        let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 }, 0.0);
         m.locate(0, 0.0, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
         m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.2)], 0);
         m.locate(1, 0.01, Some(DVec2::ZERO), DVec2::ZERO, 0.0);

@@ -72,9 +72,8 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
             }
             for (i, det) in detectors.iter_mut().enumerate() {
                 let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
-                let detection = det.detect(pose, footprints);
                 let out = seen[i].get_or_insert_with(Obstacles::default);
-                sensing::scene::to_wire(&detection, pose, out);
+                det.sense(pose, footprints, out);
                 out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
                 if let Some(l) = log.as_mut() {
                     l.push(out);

@@ -29,6 +29,8 @@ pub mod raw {
         pub range_sigma_m: Option<f64>,
         pub dropout_probability: Option<f64>,
         pub latency_ticks: Option<usize>,
+        /// Range of the all-round proximity ring (0: none).
+        pub proximity_m: Option<f64>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -78,6 +80,10 @@ pub mod defaults {
     /// A depth camera's ±43.5° (87° horizontal field, e.g. RealSense D435).
     pub const HALF_ANGLE_RAD: f64 = 0.759;
     pub const MARGIN_M: f64 = 0.05;
+    /// The all-round proximity ring's range: a safety sensor (sonar ring,
+    /// 2-D safety scanner) that sees what a forward camera cannot, e.g. an
+    /// obstacle walking at the robot from the side.
+    pub const PROXIMITY_M: f64 = 1.0;
 }
 
 /// The field of view of every robot.
@@ -105,6 +111,8 @@ pub struct SensingSpec {
     pub range_sigma_m: f64,
     pub dropout_probability: f64,
     pub latency_ticks: usize,
+    /// All-round proximity ring range, within the camera's range (0: none).
+    pub proximity_m: f64,
 }
 
 /// An obstacle's footprint at its own (time-zero) position, world frame.
@@ -232,6 +240,7 @@ pub fn resolve_sensing(
         range_sigma_m: None,
         dropout_probability: None,
         latency_ticks: None,
+        proximity_m: None,
     };
     let r = raw.unwrap_or(&empty);
     let range_m = positive(r.range_m, "sensing.range_m", defaults::RANGE_M)?;
@@ -290,8 +299,16 @@ pub fn resolve_sensing(
             format!("at most 64, got {latency_ticks}"),
         ));
     }
+    let proximity_m = non_negative(r.proximity_m, "sensing.proximity_m", defaults::PROXIMITY_M)?;
+    if r.proximity_m.is_some() && proximity_m > range_m {
+        return Err(err(
+            "sensing.proximity_m",
+            format!("must be at most sensing.range_m ({range_m}), got {proximity_m}"),
+        ));
+    }
     Ok(SensingSpec {
         fov,
+        proximity_m: proximity_m.min(range_m),
         robot_radius_m,
         robot_diameter_m,
         margin_m: non_negative(r.margin_m, "sensing.margin_m", defaults::MARGIN_M)?,
@@ -512,6 +529,7 @@ mod tests {
             range_sigma_m: None,
             dropout_probability: None,
             latency_ticks: None,
+            proximity_m: None,
         };
         assert_eq!(
             resolve_sensing(Some(&bad), 0.2).unwrap_err().field,

@@ -105,8 +105,7 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
             for (i, det) in detectors.iter_mut().enumerate() {
                 let r = w.robots[i];
                 let pose = Pose::new(DVec2::from_array(r.position_m), r.yaw_rad);
-                let detection = det.detect(pose, footprints);
-                scene::to_wire(&detection, pose, &mut out);
+                det.sense(pose, footprints, &mut out);
                 seq += 1;
                 out.header = Header::new(k, seq, PUBLISHER_SENSE, monotonic_ns());
                 circles += out.len;
@@ -116,7 +115,7 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
                     .with_context(|| format!("sense: publish agent/{i}/obstacles"))?;
             }
             recorder.end().context("sense: write obstacles.bin")?;
-            let rejected = detectors.iter().map(|d| d.stats().rejected).sum::<u64>();
+            let rejected = detectors.iter().map(|d| d.rejected()).sum::<u64>();
             seq += 1;
             done.send_copy(SenseDone {
                 header: Header::new(k, seq, PUBLISHER_SENSE, monotonic_ns()),

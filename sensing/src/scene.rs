@@ -110,8 +110,38 @@ pub fn detector_config(sensing: &SensingSpec) -> DetectorConfig {
     }
 }
 
-/// One detector per robot, seeded per robot when noise is on.
-pub fn detectors(s: &Scenario) -> Result<Vec<Detector>, crate::detector::DetectorError> {
+/// What one robot senses obstacles with: its depth camera and, where it
+/// sees more than the camera, an all-round proximity ring of short range
+/// (`sensing.proximity_m`). A disc camera already sees all round, so it has
+/// no ring.
+#[derive(Debug)]
+pub struct RobotSensors {
+    camera: Detector,
+    proximity: Option<Detector>,
+}
+
+impl RobotSensors {
+    /// Rejected circles so far, over both sensors.
+    pub fn rejected(&self) -> u64 {
+        self.camera.stats().rejected + self.proximity.as_ref().map_or(0, |d| d.stats().rejected)
+    }
+
+    /// Sense the footprints from `pose` into the wire sample `out` (circles
+    /// in the robot frame; the header is the caller's).
+    pub fn sense(&mut self, pose: Pose, footprints: &[PreparedFootprint], out: &mut Obstacles) {
+        let camera = self.camera.detect(pose, footprints);
+        match self.proximity.as_mut() {
+            None => to_wire(&[&camera], pose, out),
+            Some(ring) => {
+                let ring = ring.detect(pose, footprints);
+                to_wire(&[&camera, &ring], pose, out)
+            }
+        }
+    }
+}
+
+/// One robot's sensors per robot, seeded per robot when noise is on.
+pub fn detectors(s: &Scenario) -> Result<Vec<RobotSensors>, crate::detector::DetectorError> {
     let config = detector_config(&s.sensing);
     let noise = SensorNoise {
         range_sigma_m: s.sensing.range_sigma_m,
@@ -119,26 +149,47 @@ pub fn detectors(s: &Scenario) -> Result<Vec<Detector>, crate::detector::Detecto
         latency_ticks: s.sensing.latency_ticks,
     };
     let noisy = noise != SensorNoise::default();
+    let ring = matches!(s.sensing.fov, Fov::Sector { .. }) && s.sensing.proximity_m > 0.0;
+    let build = |config: DetectorConfig, stream: u64| {
+        let d = Detector::new(config)?;
+        if noisy {
+            d.with_noise(noise, Rng::stream(s.seed, stream))
+        } else {
+            Ok(d)
+        }
+    };
     (0..s.n_agents())
         .map(|i| {
-            let d = Detector::new(config)?;
-            if noisy {
-                // Stream 1000 + i: apart from the streams chaos and placement use.
-                d.with_noise(noise, Rng::stream(s.seed, 1000 + i as u64))
-            } else {
-                Ok(d)
-            }
+            Ok(RobotSensors {
+                // Streams 1000 + i and 3000 + i: apart from the streams chaos
+                // and placement use.
+                camera: build(config, 1000 + i as u64)?,
+                proximity: if ring {
+                    Some(build(
+                        DetectorConfig {
+                            fov: FieldOfView::Disc {
+                                range_m: s.sensing.proximity_m,
+                            },
+                            ..config
+                        },
+                        3000 + i as u64,
+                    )?)
+                } else {
+                    None
+                },
+            })
         })
         .collect()
 }
 
-/// A detection as the wire sample: circles in the robot frame. If more are
-/// seen than a sample holds, the nearest are kept (that case allocates).
-/// Invalid circles never reach here: the detector rejects them.
-pub fn to_wire(detection: &Detection<'_>, pose: Pose, out: &mut Obstacles) {
-    let circles = detection.circles;
-    let mut write = |n: usize, k: usize| {
-        let g = &circles[k];
+/// Detections as the wire sample: circles in the robot frame, the camera's
+/// first. If more are seen than a sample holds, the nearest are kept (that
+/// case allocates). Invalid circles never reach here: the detector rejects
+/// them.
+pub fn to_wire(detections: &[&Detection<'_>], pose: Pose, out: &mut Obstacles) {
+    let total: usize = detections.iter().map(|d| d.circles.len()).sum();
+    let all = || detections.iter().flat_map(|d| d.circles.iter());
+    let mut write = |n: usize, g: &crate::circles::GroupedCircle| {
         let local = g.circle.to_robot_frame(&pose);
         out.circles[n] = ObstacleCircle {
             center_m: local.center.to_array(),
@@ -147,20 +198,20 @@ pub fn to_wire(detection: &Detection<'_>, pose: Pose, out: &mut Obstacles) {
             _pad: 0,
         };
     };
-    if circles.len() <= MAX_CIRCLES {
-        (0..circles.len()).for_each(|k| write(k, k));
+    if total <= MAX_CIRCLES {
+        all().enumerate().for_each(|(n, g)| write(n, g));
     } else {
-        let mut order: Vec<usize> = (0..circles.len()).collect();
-        order.sort_by(|&a, &b| {
-            let da = circles[a].circle.center.distance(pose.position);
-            let db = circles[b].circle.center.distance(pose.position);
+        let mut order: Vec<&crate::circles::GroupedCircle> = all().collect();
+        order.sort_by(|a, b| {
+            let da = a.circle.center.distance(pose.position);
+            let db = b.circle.center.distance(pose.position);
             da.total_cmp(&db)
         });
-        for (n, &k) in order.iter().take(MAX_CIRCLES).enumerate() {
-            write(n, k);
+        for (n, g) in order.into_iter().take(MAX_CIRCLES).enumerate() {
+            write(n, g);
         }
     }
-    out.len = circles.len().min(MAX_CIRCLES) as u32;
+    out.len = total.min(MAX_CIRCLES) as u32;
 }
 
 #[cfg(test)]
@@ -199,9 +250,8 @@ box = { center_m = [1.0, 0.0], size_m = [0.36, 0.36] }
         let mut det = detectors(&s).unwrap();
         // Robot at (0, 1) heading −y (yaw −π/2): the box is straight ahead-right.
         let pose = Pose::new(DVec2::new(0.0, 1.0), -std::f64::consts::FRAC_PI_2);
-        let d = det[0].detect(pose, scene.at_tick(0));
         let mut w = Obstacles::default();
-        to_wire(&d, pose, &mut w);
+        det[0].sense(pose, scene.at_tick(0), &mut w);
         assert_eq!(w.len, 1);
         let c = w.circles[0];
         // World (1, 0) − (0, 1) = (1, −1); rotated by +π/2: (1, 1) in the robot frame.
@@ -209,6 +259,42 @@ box = { center_m = [1.0, 0.0], size_m = [0.36, 0.36] }
         // Fully visible 36 cm square: 25.456 cm (CONVENTIONS.md).
         assert!((c.radius_m - 0.254_558).abs() < 1e-5, "{}", c.radius_m);
         assert!(w.is_valid());
+    }
+
+    #[test]
+    fn a_sector_camera_robot_also_senses_all_round_within_its_ring() {
+        let s = Scenario::parse(
+            "test.toml",
+            r#"
+dt_s = 0.1
+[[agents]]
+id = 0
+kind = "ugv"
+start_m = [0.0, 0.0]
+[goal]
+position_m = [3.0, 0.0]
+[sensing]
+fov = "sector"
+proximity_m = 1.0
+[[obstacles]]
+circle = { center_m = [0.0, 0.7], radius_m = 0.1 }
+[[obstacles]]
+circle = { center_m = [0.0, -1.8], radius_m = 0.1 }
+"#,
+        )
+        .unwrap();
+        let mut scene = Scene::new(&s).unwrap();
+        let mut det = detectors(&s).unwrap();
+        let mut w = Obstacles::default();
+        // Heading +x: both circles are beside the robot, outside the sector;
+        // the ring sees the near one only.
+        det[0].sense(Pose::new(DVec2::ZERO, 0.0), scene.at_tick(0), &mut w);
+        assert_eq!(w.len, 1);
+        assert!(
+            (w.circles[0].center_m[1] - 0.7).abs() < 1e-6,
+            "{:?}",
+            w.circles[0]
+        );
     }
 
     #[test]
