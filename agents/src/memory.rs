@@ -34,6 +34,26 @@ const MISSES_TO_DROP: u32 = 3;
 const STILL_MPS: f64 = 0.03;
 /// Weight of a new velocity sample in the smoothed estimate.
 const VELOCITY_GAIN: f64 = 0.2;
+/// Faster than any obstacle walks: a centre that jumps more is another view.
+const MAX_OBSTACLE_MPS: f64 = 1.5;
+/// Views this close in centre and radius are merged into one circle.
+const MERGE_M: f64 = 0.03;
+/// A moving obstacle unseen is extrapolated at most this long (s).
+const EXTRAPOLATE_S: f64 = 2.0;
+
+/// The smallest circle enclosing two circles.
+fn enclosing(a: DVec2, ra: f64, b: DVec2, rb: f64) -> (DVec2, f64) {
+    let d = (b - a).length();
+    if d + rb <= ra {
+        return (a, ra);
+    }
+    if d + ra <= rb {
+        return (b, rb);
+    }
+    let r = 0.5 * (d + ra + rb);
+    let u = (b - a) / d;
+    (a + u * (r - ra), r)
+}
 
 /// One remembered obstacle circle, odometry frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,7 +69,7 @@ pub struct Remembered {
 impl Remembered {
     /// Its centre at `t_s`, moved on by its velocity since last seen.
     pub fn center_at(&self, t_s: f64) -> DVec2 {
-        self.center_m + self.velocity_mps * (t_s - self.seen_s).max(0.0)
+        self.center_m + self.velocity_mps * (t_s - self.seen_s).clamp(0.0, EXTRAPOLATE_S)
     }
 }
 
@@ -169,12 +189,11 @@ impl ObstacleMemory {
     fn take(&mut self, center: DVec2, radius: f64, whole: bool, t_s: f64, matched: &mut [bool]) {
         const TOL: f64 = 1e-6;
         let mut absorbed = false;
+        // Containment either way: the bigger view stands for both.
         for (k, e) in self.entries.iter_mut().enumerate() {
             let Some(r) = e else { continue };
-            let old = r.center_at(t_s);
-            let d = (center - old).length();
+            let d = (center - r.center_at(t_s)).length();
             if d + r.radius_m <= radius + TOL {
-                // The new view contains the old: it supersedes it.
                 if absorbed {
                     *e = None;
                 } else {
@@ -189,31 +208,73 @@ impl ObstacleMemory {
                     absorbed = true;
                 }
             } else if d + radius <= r.radius_m + TOL {
-                // A partial view of something known.
                 matched[k] = true;
                 absorbed = true;
-            } else if !absorbed
-                && whole
-                && (radius - r.radius_m).abs() <= 0.02 + 0.1 * r.radius_m
-                && d < r.radius_m + radius
-            {
-                // The same obstacle, moved: track it.
+            }
+        }
+        if absorbed {
+            return;
+        }
+        // A whole view of about the size of one not yet matched this frame,
+        // overlapping it: the same obstacle, moved.
+        if whole {
+            let here = center;
+            let candidate = self
+                .entries
+                .iter()
+                .enumerate()
+                .filter(|(k, e)| !matched[*k] && e.is_some())
+                .filter_map(|(k, e)| e.map(|r| (k, r)))
+                .filter(|(_, r)| {
+                    (radius - r.radius_m).abs() <= 0.02 + 0.1 * r.radius_m
+                        && (here - r.center_at(t_s)).length() < r.radius_m + radius
+                })
+                .min_by(|a, b| {
+                    let da = (here - a.1.center_at(t_s)).length();
+                    let db = (here - b.1.center_at(t_s)).length();
+                    da.total_cmp(&db).then(a.0.cmp(&b.0))
+                });
+            if let Some((k, r)) = candidate {
                 let dt = t_s - r.seen_s;
                 let mut v = r.velocity_mps;
                 if dt > 0.0 {
                     let sample = (center - r.center_m) / dt;
-                    v += (sample - v) * VELOCITY_GAIN;
+                    // A jump no obstacle makes is a different view, not motion.
+                    if sample.length() <= MAX_OBSTACLE_MPS {
+                        v += (sample - v) * VELOCITY_GAIN;
+                    } else {
+                        v = DVec2::ZERO;
+                    }
                 }
-                let moving = v.length() >= STILL_MPS;
-                *r = Remembered {
+                self.entries[k] = Some(Remembered {
                     center_m: center,
-                    radius_m: radius.max(if moving { radius } else { r.radius_m }),
+                    radius_m: radius,
                     velocity_mps: v,
+                    seen_s: t_s,
+                    misses: 0,
+                });
+                matched[k] = true;
+                return;
+            }
+        }
+        // A view shifted a little from one remembered (a partial view
+        // sliding): one circle enclosing both, so nothing seen is lost.
+        for (k, e) in self.entries.iter_mut().enumerate() {
+            let Some(r) = e else { continue };
+            let old = r.center_at(t_s);
+            let d = (center - old).length();
+            if d <= MERGE_M && (radius - r.radius_m).abs() <= MERGE_M {
+                let (c, rr) = enclosing(old, r.radius_m, center, radius);
+                *r = Remembered {
+                    center_m: c,
+                    radius_m: rr,
+                    velocity_mps: r.velocity_mps,
                     seen_s: t_s,
                     misses: 0,
                 };
                 matched[k] = true;
                 absorbed = true;
+                break;
             }
         }
         if absorbed {
