@@ -26,7 +26,8 @@
 use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
 use protocol::wire::{
-    AgentState, Header, MAX_NEARBY, Measurement, Mode, Nearby, Obstacles, Setpoint, Slot,
+    AgentState, Header, MAX_NEARBY, Measurement, Mode, Nearby, ObstacleCircle, Obstacles,
+    SENSOR_CAMERA, Setpoint, Slot,
 };
 
 use crate::avoidance::{
@@ -292,11 +293,19 @@ pub struct Controller {
 }
 
 /// The safety layer: what the agent remembers and the filter under its
-/// command (see [`crate::safety`] and [`crate::memory`]).
+/// command (see [`crate::safety`] and [`crate::memory`]). Two memories of
+/// one camera frame: the planner's remembers the camera's circles, grouped
+/// by the paper's rule as the constructions want them; the filter's
+/// remembers only ungrouped circles (each one obstacle's visible part, from
+/// the camera or the proximity ring), because a grouped circle of two
+/// obstacles may cover the gap the robot is in, or the robot itself.
 #[derive(Debug, Clone, PartialEq)]
 struct Guard {
     filter: SafetyFilter,
+    /// What the planner plans round.
     memory: ObstacleMemory,
+    /// What the filter keeps clear of.
+    safe: ObstacleMemory,
     /// Camera range: the planner is shown what is remembered within it.
     range_m: f64,
     /// Own velocity last tick (odometry integrates by the trapezoid rule).
@@ -336,7 +345,8 @@ impl Guard {
         };
         Self {
             filter: SafetyFilter::new(params),
-            memory: ObstacleMemory::new(s.sensing.fov, s.sensing.proximity_m),
+            memory: ObstacleMemory::new(s.sensing.fov, 0.0),
+            safe: ObstacleMemory::new(s.sensing.fov, s.sensing.proximity_m),
             range_m: s.sensing.fov.range_m(),
             last_velocity: None,
             discs: [Disc {
@@ -353,22 +363,30 @@ impl Guard {
         let v = obs.velocity_mps;
         let step = (v + self.last_velocity.unwrap_or(v)) * 0.5;
         self.last_velocity = Some(v);
-        self.memory.locate(
-            obs.tick,
-            obs.t_s,
-            obs.absolute_position_m,
-            step,
-            obs.yaw_rad,
-        );
-        if obs.obstacles.header.tick != 0 || obs.obstacles.len != 0 {
-            self.memory.fuse(
-                obs.obstacles.header.tick,
-                obs.t_s,
-                obs.obstacles.as_slice(),
+        let seen = obs.obstacles.as_slice();
+        let frame = (obs.obstacles.header.tick != 0 || !seen.is_empty())
+            .then_some(obs.obstacles.header.tick);
+        let camera = |c: &ObstacleCircle| c.sensor == SENSOR_CAMERA;
+        let ungrouped = |c: &ObstacleCircle| c.members <= 1;
+        for (memory, keep) in [
+            (
+                &mut self.memory,
+                &camera as &dyn Fn(&ObstacleCircle) -> bool,
+            ),
+            (&mut self.safe, &ungrouped),
+        ] {
+            memory.locate(
                 obs.tick,
+                obs.t_s,
+                obs.absolute_position_m,
+                step,
+                obs.yaw_rad,
             );
+            if let Some(f) = frame {
+                memory.fuse(f, obs.t_s, seen, obs.tick, keep);
+            }
+            memory.forget_far(obs.t_s);
         }
-        self.memory.forget_far(obs.t_s);
     }
 
     /// What the planner should plan round: the remembered obstacles within
@@ -398,7 +416,7 @@ impl Guard {
 
     /// The planner's velocity, made safe.
     fn filter(&mut self, nominal: DVec2, obs: &Observation) -> (DVec2, f64) {
-        let here = self.memory.position();
+        let here = self.safe.position();
         let v = obs.velocity_mps;
         let mut n = 0;
         let near = &obs.nearby[..obs.nearby_len.min(MAX_NEARBY)];
@@ -414,7 +432,7 @@ impl Guard {
             };
             n += 1;
         }
-        for r in self.memory.iter() {
+        for r in self.safe.iter() {
             if n == MAX_CONSTRAINTS {
                 break;
             }

@@ -64,6 +64,9 @@ pub struct Remembered {
     /// When it was last matched by a detection.
     pub seen_s: f64,
     misses: u32,
+    /// The last whole view's centre and time: velocity is measured between
+    /// whole views only (a view cut by an edge moves its centre too).
+    track: Option<(DVec2, f64)>,
 }
 
 impl Remembered {
@@ -139,10 +142,17 @@ impl ObstacleMemory {
         (t == tick).then_some((p, yaw))
     }
 
-    /// Fuse one camera frame taken at tick `frame_tick` (circles in the robot
-    /// frame of that tick). A frame older than the pose history is placed at
-    /// the current pose.
-    pub fn fuse(&mut self, frame_tick: u64, t_s: f64, circles: &[ObstacleCircle], now_tick: u64) {
+    /// Fuse one frame taken at tick `frame_tick` (circles in the robot frame
+    /// of that tick; those `keep` refuses are not this memory's). A frame
+    /// older than the pose history is placed at the current pose.
+    pub fn fuse(
+        &mut self,
+        frame_tick: u64,
+        t_s: f64,
+        circles: &[ObstacleCircle],
+        now_tick: u64,
+        keep: impl Fn(&ObstacleCircle) -> bool,
+    ) {
         if self.last_frame_tick == Some(frame_tick) {
             return;
         }
@@ -153,7 +163,7 @@ impl ObstacleMemory {
             .unwrap_or((self.position_m, 0.0));
         let rot = DVec2::from_angle(yaw);
         let mut matched = [false; MAX_REMEMBERED];
-        for c in circles {
+        for c in circles.iter().filter(|c| keep(c)) {
             let center = at + rot.rotate(DVec2::from_array(c.center_m));
             let radius = c.radius_m;
             if !(center.is_finite() && radius.is_finite() && radius > 0.0) {
@@ -188,125 +198,106 @@ impl ObstacleMemory {
     /// detection may move a remembered obstacle).
     fn take(&mut self, center: DVec2, radius: f64, whole: bool, t_s: f64, matched: &mut [bool]) {
         const TOL: f64 = 1e-6;
-        let mut absorbed = false;
-        // Containment either way: the bigger view stands for both.
-        for (k, e) in self.entries.iter_mut().enumerate() {
-            let Some(r) = e else { continue };
-            let d = (center - r.center_at(t_s)).length();
-            if d + r.radius_m <= radius + TOL {
-                if absorbed {
-                    *e = None;
-                } else {
-                    *r = Remembered {
-                        center_m: center,
-                        radius_m: radius,
-                        velocity_mps: r.velocity_mps,
-                        seen_s: t_s,
-                        misses: 0,
-                    };
-                    matched[k] = true;
-                    absorbed = true;
-                }
-            } else if d + radius <= r.radius_m + TOL {
-                matched[k] = true;
-                absorbed = true;
-            }
-        }
-        if absorbed {
-            return;
-        }
-        // A whole view of about the size of one not yet matched this frame,
-        // overlapping it: the same obstacle, moved.
-        if whole {
-            let here = center;
-            let candidate = self
-                .entries
-                .iter()
-                .enumerate()
-                .filter(|(k, e)| !matched[*k] && e.is_some())
-                .filter_map(|(k, e)| e.map(|r| (k, r)))
-                .filter(|(_, r)| {
-                    (radius - r.radius_m).abs() <= 0.02 + 0.1 * r.radius_m
-                        && (here - r.center_at(t_s)).length() < r.radius_m + radius
-                })
-                .min_by(|a, b| {
-                    let da = (here - a.1.center_at(t_s)).length();
-                    let db = (here - b.1.center_at(t_s)).length();
-                    da.total_cmp(&db).then(a.0.cmp(&b.0))
-                });
-            if let Some((k, r)) = candidate {
-                let dt = t_s - r.seen_s;
-                let mut v = r.velocity_mps;
-                if dt > 0.0 {
-                    let sample = (center - r.center_m) / dt;
-                    // A jump no obstacle makes is a different view, not motion.
-                    if sample.length() <= MAX_OBSTACLE_MPS {
-                        v += (sample - v) * VELOCITY_GAIN;
-                    } else {
-                        v = DVec2::ZERO;
-                    }
-                }
-                self.entries[k] = Some(Remembered {
-                    center_m: center,
-                    radius_m: radius,
-                    velocity_mps: v,
-                    seen_s: t_s,
-                    misses: 0,
-                });
-                matched[k] = true;
-                return;
-            }
-        }
-        // A view shifted a little from one remembered (a partial view
-        // sliding): one circle enclosing both, so nothing seen is lost.
-        for (k, e) in self.entries.iter_mut().enumerate() {
-            let Some(r) = e else { continue };
-            let old = r.center_at(t_s);
-            let d = (center - old).length();
-            if d <= MERGE_M && (radius - r.radius_m).abs() <= MERGE_M {
-                let (c, rr) = enclosing(old, r.radius_m, center, radius);
-                *r = Remembered {
-                    center_m: c,
-                    radius_m: rr,
-                    velocity_mps: r.velocity_mps,
-                    seen_s: t_s,
-                    misses: 0,
-                };
-                matched[k] = true;
-                absorbed = true;
-                break;
-            }
-        }
-        if absorbed {
-            return;
-        }
-        let slot = self
-            .entries
-            .iter()
-            .position(Option::is_none)
-            .unwrap_or_else(|| {
-                // Full: forget the farthest.
-                let here = self.position_m;
-                self.entries
-                    .iter()
-                    .enumerate()
-                    .max_by(|a, b| {
-                        let da = a.1.map_or(0.0, |r| (r.center_at(t_s) - here).length());
-                        let db = b.1.map_or(0.0, |r| (r.center_at(t_s) - here).length());
-                        da.total_cmp(&db).then(b.0.cmp(&a.0))
-                    })
-                    .map_or(0, |(k, _)| k)
-            });
-        self.entries[slot] = Some(Remembered {
-            center_m: center,
-            radius_m: radius,
-            velocity_mps: DVec2::ZERO,
+        let at = |r: &Remembered| r.center_at(t_s);
+        let fresh = |center_m, radius_m, old: Option<&Remembered>| Remembered {
+            center_m,
+            radius_m,
+            velocity_mps: old.map_or(DVec2::ZERO, |o| o.velocity_mps),
             seen_s: t_s,
             misses: 0,
-        });
-        if let Some(m) = matched.get_mut(slot) {
-            *m = true;
+            track: old.and_then(|o| o.track),
+        };
+        // Which entry this view is of, and what it remembers now.
+        let mut hit = None;
+        for (k, e) in self.entries.iter_mut().enumerate() {
+            let Some(r) = e else { continue };
+            let d = (center - at(r)).length();
+            if d + r.radius_m <= radius + TOL {
+                // The new view contains the old: it stands for both.
+                if hit.is_some() {
+                    *e = None;
+                } else {
+                    *r = fresh(center, radius, Some(r));
+                    hit = Some(k);
+                }
+            } else if hit.is_none() && d + radius <= r.radius_m + TOL {
+                // A partial view of something known.
+                r.center_m = at(r);
+                r.seen_s = t_s;
+                hit = Some(k);
+            }
         }
+        if hit.is_none() && whole {
+            // About the size of one not yet matched this frame, overlapping
+            // it: the same obstacle, moved.
+            hit = (0..MAX_REMEMBERED)
+                .filter(|&k| !matched[k])
+                .filter_map(|k| self.entries[k].map(|r| (k, r)))
+                .filter(|(_, r)| {
+                    (radius - r.radius_m).abs() <= 0.02 + 0.1 * r.radius_m
+                        && (center - at(r)).length() < r.radius_m + radius
+                })
+                .min_by(|a, b| {
+                    let da = (center - at(&a.1)).length();
+                    let db = (center - at(&b.1)).length();
+                    da.total_cmp(&db).then(a.0.cmp(&b.0))
+                })
+                .map(|(k, r)| {
+                    self.entries[k] = Some(fresh(center, radius, Some(&r)));
+                    k
+                });
+        }
+        if hit.is_none() {
+            // A view shifted a little from one remembered (a partial view
+            // sliding): one circle enclosing both, so nothing seen is lost.
+            hit = (0..MAX_REMEMBERED).find(|&k| {
+                self.entries[k].is_some_and(|r| {
+                    (center - at(&r)).length() <= MERGE_M && (radius - r.radius_m).abs() <= MERGE_M
+                })
+            });
+            if let Some(k) = hit {
+                let r = self.entries[k].expect("found");
+                let (c, rr) = enclosing(at(&r), r.radius_m, center, radius);
+                self.entries[k] = Some(fresh(c, rr, Some(&r)));
+            }
+        }
+        let k = hit.unwrap_or_else(|| {
+            let k = self.free_slot(t_s);
+            self.entries[k] = Some(fresh(center, radius, None));
+            k
+        });
+        matched[k] = true;
+        if whole && let Some(r) = self.entries[k].as_mut() {
+            if let Some((c0, t0)) = r.track
+                && t_s > t0
+            {
+                let sample = (center - c0) / (t_s - t0);
+                // A jump no obstacle makes is another view, not motion.
+                if sample.length() <= MAX_OBSTACLE_MPS {
+                    r.velocity_mps += (sample - r.velocity_mps) * VELOCITY_GAIN;
+                } else {
+                    r.velocity_mps = DVec2::ZERO;
+                }
+            }
+            r.track = Some((center, t_s));
+        }
+    }
+
+    /// A free entry, or the farthest one's when full.
+    fn free_slot(&self, t_s: f64) -> usize {
+        if let Some(k) = self.entries.iter().position(Option::is_none) {
+            return k;
+        }
+        let here = self.position_m;
+        self.entries
+            .iter()
+            .enumerate()
+            .max_by(|a, b| {
+                let da = a.1.map_or(0.0, |r| (r.center_at(t_s) - here).length());
+                let db = b.1.map_or(0.0, |r| (r.center_at(t_s) - here).length());
+                da.total_cmp(&db).then(b.0.cmp(&a.0))
+            })
+            .map_or(0, |(k, _)| k)
     }
 
     fn in_plain_view(&self, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
@@ -378,7 +369,7 @@ mod tests {
             center_m: [x, y],
             radius_m: r,
             members: 1,
-            _pad: 0,
+            sensor: 0,
         }
     }
 
@@ -394,7 +385,7 @@ mod tests {
         let mut m = ObstacleMemory::new(sector(), 0.0);
         let v = DVec2::new(0.5, 0.0);
         m.locate(0, 0.0, None, v, 0.0);
-        m.fuse(0, 0.0, &[circle(1.5, 0.5, 0.25)], 0);
+        m.fuse(0, 0.0, &[circle(1.5, 0.5, 0.25)], 0, |_| true);
         // Drive on 2 s: the camera sees it while it is ahead, in the sector,
         // then it is beside and behind, out of view.
         for k in 1..=200u64 {
@@ -403,7 +394,7 @@ mod tests {
             let rel = DVec2::new(1.5 - 0.5 * t, 0.5);
             let frame = [circle(rel.x, rel.y, 0.25)];
             let visible = rel.x > 0.0 && rel.y.atan2(rel.x) < 0.759;
-            m.fuse(k, t, if visible { &frame } else { &[] }, k);
+            m.fuse(k, t, if visible { &frame } else { &[] }, k, |_| true);
             m.forget_far(t);
         }
         let r: Vec<_> = m.iter().collect();
@@ -423,14 +414,14 @@ mod tests {
     fn a_growing_view_replaces_and_a_partial_one_keeps() {
         let mut m = ObstacleMemory::new(sector(), 0.0);
         m.locate(0, 0.0, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-        m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.1)], 0);
+        m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.1)], 0, |_| true);
         m.locate(1, 0.01, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-        m.fuse(1, 0.01, &[circle(1.05, 0.0, 0.2)], 1);
+        m.fuse(1, 0.01, &[circle(1.05, 0.0, 0.2)], 1, |_| true);
         let r: Vec<_> = m.iter().copied().collect();
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].radius_m, 0.2);
         m.locate(2, 0.02, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-        m.fuse(2, 0.02, &[circle(1.0, 0.0, 0.05)], 2);
+        m.fuse(2, 0.02, &[circle(1.0, 0.0, 0.05)], 2, |_| true);
         let r: Vec<_> = m.iter().copied().collect();
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].radius_m, 0.2);
@@ -442,7 +433,7 @@ mod tests {
         for k in 0..100u64 {
             let t = k as f64 * 0.01;
             m.locate(k, t, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-            m.fuse(k, t, &[circle(1.5 - 0.3 * t, 0.0, 0.2)], k);
+            m.fuse(k, t, &[circle(1.5 - 0.3 * t, 0.0, 0.2)], k, |_| true);
         }
         let r: Vec<_> = m.iter().copied().collect();
         assert_eq!(r.len(), 1, "{r:?}");
@@ -454,13 +445,13 @@ mod tests {
     fn one_dropped_frame_keeps_and_an_emptied_view_forgets() {
         let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 }, 0.0);
         m.locate(0, 0.0, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-        m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.2)], 0);
+        m.fuse(0, 0.0, &[circle(1.0, 0.0, 0.2)], 0, |_| true);
         m.locate(1, 0.01, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-        m.fuse(1, 0.01, &[], 1);
+        m.fuse(1, 0.01, &[], 1, |_| true);
         assert_eq!(m.iter().count(), 1);
         for k in 2..5u64 {
             m.locate(k, k as f64 * 0.01, Some(DVec2::ZERO), DVec2::ZERO, 0.0);
-            m.fuse(k, k as f64 * 0.01, &[], k);
+            m.fuse(k, k as f64 * 0.01, &[], k, |_| true);
         }
         assert_eq!(m.iter().count(), 0);
     }

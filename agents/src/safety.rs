@@ -210,6 +210,13 @@ impl SafetyFilter {
         let h = gap - braking_m(p, s, a);
         let gap_next = gap - s * p.dt_s;
         let allowed = gap_next - (1.0 - self.gamma) * h;
+        // The fastest it could close next tick, at full speed towards: if
+        // even that keeps the barrier, no command breaks it (one logarithm,
+        // the common case, instead of the inverse).
+        let fastest = (1.0 - self.beta) * v_n + self.beta * p.gain_max * p.max_speed_mps - w_n;
+        if allowed > 0.0 && braking_m(p, fastest, a) <= allowed {
+            return None;
+        }
         // The closing speed next tick may be at most `limit`.
         let limit = if allowed > 0.0 {
             closing_for(p, allowed, a)

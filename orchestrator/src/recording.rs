@@ -49,7 +49,7 @@ use plant_sim::world::World;
 use protocol::latency::LatencyFile;
 use protocol::scenario::Scenario;
 use protocol::wire::{
-    Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, Slot,
+    Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, SENSOR_RING, Slot,
 };
 use sensing::record::ObstacleFrame;
 use serde::{Deserialize, Serialize};
@@ -160,6 +160,9 @@ struct CircleMsg {
     center_m: [f64; 2],
     radius_m: f64,
     members: u32,
+    /// "camera" or "ring" (the proximity ring).
+    #[serde(default)]
+    sensor: String,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -299,7 +302,8 @@ fn schemas() -> Vec<(&'static str, Value)> {
                 json!({"tick": tick(), "t_s": t(), "agent": int(), "circles": {"type": "array",
                     "items": {"type": "object", "properties": {
                         "center_m": vec2("robot frame: x ahead, y left, m"),
-                        "radius_m": num(), "members": int()}}}}),
+                        "radius_m": num(), "members": int(),
+                        "sensor": {"enum": ["camera", "ring"]}}}}}),
             ),
         ),
         (
@@ -792,6 +796,12 @@ fn put_obstacles(out: &mut Out, channels: &[u16], o: &ObstacleFrame, dt_s: f64) 
                     center_m: c.center_m,
                     radius_m: c.radius_m,
                     members: c.members,
+                    sensor: if c.sensor == SENSOR_RING {
+                        "ring"
+                    } else {
+                        "camera"
+                    }
+                    .to_string(),
                 })
                 .collect(),
         };
@@ -862,7 +872,7 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                             center_m: c.center_m,
                             radius_m: c.radius_m,
                             members: c.members,
-                            _pad: 0,
+                            sensor: u32::from(c.sensor == "ring"),
                         })
                         .collect();
                 }
@@ -1036,7 +1046,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
                 center_m: [1.0 / 7.0, -0.3],
                 radius_m: 0.25,
                 members: 2,
-                _pad: 0,
+                sensor: SENSOR_RING,
             };
             obs.push(&o);
             obs.push(&protocol::wire::Obstacles::default());
@@ -1087,7 +1097,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
             center_m: [1.0, 0.0],
             radius_m: 0.2,
             members: 1,
-            _pad: 0,
+            sensor: 0,
         };
         let o = ObstacleFrame {
             tick: 3,

@@ -519,8 +519,16 @@ pub struct ObstacleCircle {
     pub radius_m: f64,
     /// How many visible obstacles were grouped into this circle.
     pub members: u32,
-    pub _pad: u32,
+    /// Which sensor saw it: [`SENSOR_CAMERA`] or [`SENSOR_RING`].
+    pub sensor: u32,
 }
+
+/// [`ObstacleCircle::sensor`]: the depth camera (circles grouped by the
+/// paper's rule, for the formation planner).
+pub const SENSOR_CAMERA: u32 = 0;
+/// [`ObstacleCircle::sensor`]: the all-round proximity ring (never grouped:
+/// each circle one obstacle's visible part, for the safety filter).
+pub const SENSOR_RING: u32 = 1;
 const _: () = assert!(core::mem::size_of::<ObstacleCircle>() == 32);
 
 /// What one robot's depth camera sees at one tick.

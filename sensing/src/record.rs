@@ -5,7 +5,8 @@
 //! Layout: a 16-byte header `b"FMOB"`, version u32, agents u32, pad u32;
 //! then one frame per published tick: its length in bytes u32 (after this
 //! field), pad u32, tick u64, then per robot circles u32, pad u32 and per
-//! circle centre x y, radius (f64, robot frame) and members u32, pad u32.
+//! circle centre x y, radius (f64, robot frame), members u32 and sensor u32
+//! (0 camera, 1 proximity ring; 0 in files written before the ring).
 //!
 //! Written unbuffered, one `write` per frame, so a detector killed at any
 //! moment leaves every frame it finished (a torn last one is cut when a
@@ -87,7 +88,7 @@ impl ObstacleRecorder {
                 self.buf.extend_from_slice(&v.to_le_bytes());
             }
             self.buf.extend_from_slice(&c.members.to_le_bytes());
-            self.buf.extend_from_slice(&0u32.to_le_bytes());
+            self.buf.extend_from_slice(&c.sensor.to_le_bytes());
         }
         self.pushed += 1;
     }
@@ -209,7 +210,7 @@ fn parse(bytes: &[u8]) -> Result<(usize, Vec<ObstacleFrame>), &'static str> {
                             center_m: [f64_at(f, o), f64_at(f, o + 8)],
                             radius_m: f64_at(f, o + 16),
                             members: u32_at(f, o + 24),
-                            _pad: 0,
+                            sensor: u32_at(f, o + 28),
                         }
                     })
                     .collect(),
@@ -236,7 +237,7 @@ mod tests {
                 center_m: [c as f64, -0.5],
                 radius_m: 0.25 + c as f64,
                 members: 1 + c as u32,
-                _pad: 0,
+                sensor: (c % 2) as u32,
             };
         }
         o

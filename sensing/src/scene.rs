@@ -11,6 +11,8 @@ use glam::DVec2;
 use protocol::obstacles::{Fov, ObstacleSpec, SensingSpec, Shape};
 use protocol::rng::Rng;
 use protocol::scenario::Scenario;
+#[cfg(test)]
+use protocol::wire::SENSOR_RING;
 use protocol::wire::{MAX_CIRCLES, ObstacleCircle, Obstacles};
 
 use crate::detector::{Detection, Detector, DetectorConfig, SensorNoise};
@@ -110,10 +112,11 @@ pub fn detector_config(sensing: &SensingSpec) -> DetectorConfig {
     }
 }
 
-/// What one robot senses obstacles with: its depth camera and, where it
-/// sees more than the camera, an all-round proximity ring of short range
-/// (`sensing.proximity_m`). A disc camera already sees all round, so it has
-/// no ring.
+/// What one robot senses obstacles with: its depth camera (circles grouped
+/// by the paper's rule, what the formation planner plans round) and an
+/// all-round proximity ring of short range (`sensing.proximity_m`; circles
+/// never grouped, what the safety filter keeps clear of: a grouped circle
+/// of two obstacles can cover the robot itself).
 #[derive(Debug)]
 pub struct RobotSensors {
     camera: Detector,
@@ -149,7 +152,7 @@ pub fn detectors(s: &Scenario) -> Result<Vec<RobotSensors>, crate::detector::Det
         latency_ticks: s.sensing.latency_ticks,
     };
     let noisy = noise != SensorNoise::default();
-    let ring = matches!(s.sensing.fov, Fov::Sector { .. }) && s.sensing.proximity_m > 0.0;
+    let ring = s.sensing.proximity_m > 0.0;
     let build = |config: DetectorConfig, stream: u64| {
         let d = Detector::new(config)?;
         if noisy {
@@ -170,6 +173,8 @@ pub fn detectors(s: &Scenario) -> Result<Vec<RobotSensors>, crate::detector::Det
                             fov: FieldOfView::Disc {
                                 range_m: s.sensing.proximity_m,
                             },
+                            // Only overlapping parts are one obstacle.
+                            robot_diameter_m: 0.0,
                             ..config
                         },
                         3000 + i as u64,
@@ -188,27 +193,33 @@ pub fn detectors(s: &Scenario) -> Result<Vec<RobotSensors>, crate::detector::Det
 /// them.
 pub fn to_wire(detections: &[&Detection<'_>], pose: Pose, out: &mut Obstacles) {
     let total: usize = detections.iter().map(|d| d.circles.len()).sum();
-    let all = || detections.iter().flat_map(|d| d.circles.iter());
-    let mut write = |n: usize, g: &crate::circles::GroupedCircle| {
+    // (sensor, circle): the camera is detection 0, the ring detection 1.
+    let all = || {
+        detections
+            .iter()
+            .enumerate()
+            .flat_map(|(sensor, d)| d.circles.iter().map(move |g| (sensor as u32, g)))
+    };
+    let mut write = |n: usize, (sensor, g): (u32, &crate::circles::GroupedCircle)| {
         let local = g.circle.to_robot_frame(&pose);
         out.circles[n] = ObstacleCircle {
             center_m: local.center.to_array(),
             radius_m: local.radius_m,
             members: g.members.len() as u32,
-            _pad: 0,
+            sensor,
         };
     };
     if total <= MAX_CIRCLES {
-        all().enumerate().for_each(|(n, g)| write(n, g));
+        all().enumerate().for_each(|(n, c)| write(n, c));
     } else {
-        let mut order: Vec<&crate::circles::GroupedCircle> = all().collect();
+        let mut order: Vec<(u32, &crate::circles::GroupedCircle)> = all().collect();
         order.sort_by(|a, b| {
-            let da = a.circle.center.distance(pose.position);
-            let db = b.circle.center.distance(pose.position);
+            let da = a.1.circle.center.distance(pose.position);
+            let db = b.1.circle.center.distance(pose.position);
             da.total_cmp(&db)
         });
-        for (n, g) in order.into_iter().take(MAX_CIRCLES).enumerate() {
-            write(n, g);
+        for (n, c) in order.into_iter().take(MAX_CIRCLES).enumerate() {
+            write(n, c);
         }
     }
     out.len = total.min(MAX_CIRCLES) as u32;
