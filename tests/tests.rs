@@ -6,6 +6,7 @@
 mod util;
 
 mod cli_check;
+mod hardening;
 mod obstacles;
 mod readme;
 mod recording;

@@ -10,6 +10,18 @@ pub const FAILED: u8 = 1;
 pub const BAD_INPUT: u8 = 2;
 pub const UNSTABLE: u8 = 3;
 pub const TASK_FAILED: u8 = 4;
+/// A role process (plant, detector, agent) found the disk full: the
+/// orchestrator stops the run at once instead of restarting it (a restart
+/// cannot write either). Internal: `formica run` then exits 1.
+pub const NO_SPACE: u8 = 28;
+
+/// Whether `e` was caused by a full disk (ENOSPC) anywhere in its chain.
+pub fn is_no_space(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.raw_os_error() == Some(libc::ENOSPC))
+    })
+}
 
 /// An error that carries its exit code.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +56,8 @@ pub fn report(e: &anyhow::Error) -> ExitCode {
         line.push_str(": ");
         line.push_str(&cause.to_string());
     }
-    eprintln!("error: {}", line.replace('\n', " "));
+    // Not eprintln!: a closed stderr must not turn an error into a panic.
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "error: {}", line.replace('\n', " "));
     ExitCode::from(code)
 }

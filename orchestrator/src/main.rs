@@ -17,6 +17,7 @@ mod recording;
 mod report;
 mod roles;
 mod run;
+mod rundir;
 mod spawn;
 mod supervise;
 mod top;
@@ -49,8 +50,13 @@ enum Command {
     Run(run::RunArgs),
     /// Certify plants, gains or a whole scenario (NI analysis, real closed-loop poles).
     Check(check::CheckArgs),
-    /// Remove every leftover iceoryx2 file of formica runs that are no longer alive.
-    Clean,
+    /// Remove every leftover iceoryx2 file of formica runs that are no longer
+    /// alive, and the half-written `*.<pid>.part` files killed runs left in
+    /// their run directories.
+    Clean {
+        /// Run directories to look in (default: each one under ./runs/).
+        dirs: Vec<std::path::PathBuf>,
+    },
     /// List the swarms running on this machine (run id, pid, uptime, processes).
     Ps,
     /// Watch a running swarm's agents live: mode, formation error, loop time, restarts.
@@ -79,10 +85,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    // Die quietly on a closed pipe (`formica ... | head`) instead of panicking.
-    // SAFETY: restoring the default disposition of SIGPIPE has no preconditions.
-    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     protocol::services::quiet_iceoryx2();
+    // Stop signals end a run cleanly; SIGPIPE is ignored (see signals).
     protocol::signals::install();
     let cli = Cli::parse();
     let verbosity = if cli.quiet {
@@ -100,14 +104,20 @@ fn main() -> ExitCode {
             | Command::Agent(_)
             | Command::Sense(roles::SenseArgs { command: None, .. })
     );
-    if !role && !matches!(cli.command, Command::Clean) {
+    if !role && !matches!(cli.command, Command::Run(_) | Command::Bench(_)) {
+        // A listing cut short (`formica ps | head`) ends quietly instead of
+        // panicking in println!; a swarm ignores SIGPIPE, its writes may fail.
+        // SAFETY: restoring the default disposition of SIGPIPE has no preconditions.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+    if !role && !matches!(cli.command, Command::Clean { .. }) {
         // What a SIGKILLed orchestrator left goes before anything else.
         hygiene::clean_dead_runs();
     }
     let result = match &cli.command {
         Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
         Command::Check(args) => return check::run(args),
-        Command::Clean => roles::clean(),
+        Command::Clean { dirs } => roles::clean(dirs),
         Command::Ps => roles::ps(),
         Command::Top(args) => top::run(args),
         Command::Bench(args) => bench::run(args).map(|()| ExitCode::SUCCESS),
@@ -126,6 +136,11 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(code) => code,
+        // The orchestrator tells a full disk from a crash by this code.
+        Err(e) if role && exit::is_no_space(&e) => {
+            exit::report(&e);
+            ExitCode::from(exit::NO_SPACE)
+        }
         Err(e) => exit::report(&e),
     }
 }

@@ -38,6 +38,9 @@ pub struct AgentMetrics {
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
     pub scenario: String,
+    /// How the run ended: `completed`, `interrupted` (a signal stopped it) or
+    /// `failed: <why>`; the numbers below are of what was flown.
+    pub outcome: String,
     /// The run's id: its services are `formica/<run_id>/…`, its files `fm_<run_id>_…`.
     pub run_id: Option<String>,
     pub clock: &'static str,
@@ -364,6 +367,7 @@ pub fn compute(
     let sim_s = ticks as f64 * s.dt_s;
     Metrics {
         scenario: s.name.clone(),
+        outcome: "completed".to_string(),
         run_id: None,
         clock,
         in_process,

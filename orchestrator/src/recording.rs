@@ -525,8 +525,20 @@ pub fn write(dir: &Path) -> Result<RunData> {
         latency,
     };
     let out = dir.join(FILE);
-    let tmp = dir.join(format!("{FILE}.{}.part", std::process::id()));
-    encode(&data, &tmp).with_context(|| format!("write {}", tmp.display()))?;
+    let tmp = crate::rundir::part_path(&out);
+    let _ = std::fs::remove_file(&tmp);
+    if let Err(e) = encode(&data, &tmp, crate::rundir::Sharing::of_dir(dir)) {
+        // Half a file helps no one, and on a full disk it holds the space.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(match e.downcast::<std::io::Error>() {
+            Ok(io) => crate::rundir::io_error(&tmp, io),
+            Err(e) => match e.downcast::<mcap::McapError>() {
+                Ok(mcap::McapError::Io(io)) => crate::rundir::io_error(&tmp, io),
+                Ok(m) => anyhow::Error::new(m).context(format!("write {}", tmp.display())),
+                Err(e) => e.context(format!("write {}", tmp.display())),
+            },
+        });
+    }
     std::fs::rename(&tmp, &out).with_context(|| format!("rename to {}", out.display()))?;
     Ok(data)
 }
@@ -548,10 +560,10 @@ fn latency_files(dir: &Path) -> Vec<LatencyFile> {
         .collect()
 }
 
-fn encode(d: &RunData, path: &Path) -> Result<()> {
+fn encode(d: &RunData, path: &Path, sharing: crate::rundir::Sharing) -> Result<()> {
     let s = &d.scenario;
     let n = s.n_agents();
-    let file = std::fs::File::create(path)?;
+    let file = crate::rundir::create_new(path, sharing)?;
     let opts = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Lz4))
         .profile("")
@@ -923,7 +935,7 @@ mod tests {
     use sensing::record::ObstacleRecorder;
 
     const SCENARIO: &str = r#"
-name = "round trip"
+name = "round-trip"
 dt_s = 0.1
 duration_s = 1.0
 edges = [[0, 1]]

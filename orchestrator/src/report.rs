@@ -51,19 +51,25 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
             dir.display()
         )));
     }
-    if let Some(run) = std::fs::read_to_string(dir.join("run_id"))
-        .ok()
-        .filter(|r| crate::roles::live_pid(r.trim()).is_ok())
-    {
+    if let Some(holder) = crate::rundir::holder(dir) {
+        let run = std::fs::read_to_string(dir.join("run_id")).unwrap_or_default();
         return Err(exit::bad_input(format!(
-            "report: {}: run {} is still flying; its report is written when it ends (`formica top {}` shows it live)",
+            "report: {}: {holder} is still flying there; its report is written when it ends (`formica top {}` shows it live)",
             dir.display(),
-            run.trim(),
             run.trim()
         )));
     }
+    // What a run killed while writing left: half files nobody finishes.
+    for p in crate::rundir::remove_stale_parts(dir) {
+        tracing::info!("removed {}", p.display());
+    }
     let mcap = dir.join(recording::FILE);
-    let inputs = if mcap.exists() {
+    // An orchestrator killed (SIGKILL) before the end wrote no metrics:
+    // they are computed here from what its processes recorded.
+    let rebuilt = !dir.join("metrics.json").exists()
+        && dir.join("trajectory.bin").exists()
+        && rebuild_metrics(dir)?;
+    let inputs = if mcap.exists() && !rebuilt {
         recording::read(&mcap).map_err(|e| exit::bad_input(format!("report: {e:#}")))?
     } else {
         let data = recording::write(dir).map_err(|e| {
@@ -82,6 +88,52 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
     write_from(dir, &inputs)
 }
 
+/// Compute `DIR/metrics.json` of a run whose orchestrator died before
+/// writing it, from the recording its plant kept (`outcome`: interrupted).
+/// Returns whether it was written.
+fn rebuild_metrics(dir: &Path) -> Result<bool> {
+    let text = std::fs::read_to_string(dir.join("scenario.toml"))
+        .with_context(|| format!("report: {}: read scenario.toml", dir.display()))?;
+    let s = Scenario::parse("scenario.toml", &text)
+        .map_err(|e| exit::bad_input(format!("report: {}: {e}", dir.display())))?;
+    let path = dir.join("trajectory.bin");
+    let rec = Recording::read(&path)
+        .map_err(|e| exit::bad_input(format!("report: {}: {e}", path.display())))?;
+    if rec.frames.is_empty() {
+        return Ok(false);
+    }
+    let plant: Value = std::fs::read_to_string(dir.join("plant.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null);
+    let get = |k: &str| plant[k].as_u64().unwrap_or(0);
+    let sim_s = rec.frames.len() as f64 * s.dt_s;
+    let counters = crate::metrics::Counters {
+        // The orchestrator's clock died with it; the plant's, if it finished.
+        wall_s: plant["wall_s"].as_f64().unwrap_or(sim_s),
+        deadline_misses: get("deadline_misses"),
+        stale_setpoints: get("stale_setpoints"),
+        rejected_samples: get("rejected_samples"),
+        restarts: 0,
+        faults: Vec::new(),
+    };
+    let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, &counters);
+    m.outcome = "interrupted: the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string();
+    m.run_id = std::fs::read_to_string(dir.join("run_id"))
+        .ok()
+        .map(|r| r.trim().to_string());
+    (m.latency_us, m.cpu) = crate::metrics::latency_from_dir(dir, s.n_agents(), m.wall_s);
+    let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
+    let path = dir.join("metrics.json");
+    crate::rundir::write_atomic(&path, json.as_bytes(), crate::rundir::Sharing::of_dir(dir))
+        .context("report")?;
+    tracing::warn!(
+        "{} was missing; computed it from the recording",
+        path.display()
+    );
+    Ok(true)
+}
+
 /// Write `DIR/report.html` of a run's recording (as [`recording::write`]
 /// returned it, or [`recording::read`] read it back).
 pub fn write_from(dir: &Path, inputs: &RunData) -> Result<std::path::PathBuf> {
@@ -93,7 +145,8 @@ pub fn write_from(dir: &Path, inputs: &RunData) -> Result<std::path::PathBuf> {
     }
     let html = render(inputs);
     let out = dir.join("report.html");
-    std::fs::write(&out, html).with_context(|| format!("report: write {}", out.display()))?;
+    crate::rundir::write_atomic(&out, html.as_bytes(), crate::rundir::Sharing::of_dir(dir))
+        .context("report")?;
     Ok(out)
 }
 
@@ -211,6 +264,17 @@ fn verdict(s: &Scenario, m: &Value) -> Verdict {
     }
     if !unrecovered.is_empty() {
         failures.push(format!("not recovered: {}", unrecovered.join(", ")));
+    }
+    // A run that did not fly to its end never passes, however good its
+    // numbers so far. (Recordings from before `outcome` have none.)
+    match m["outcome"].as_str() {
+        Some("completed") => {}
+        Some(o) => failures.insert(0, format!("run {o}")),
+        None if m.is_null() => failures.insert(
+            0,
+            "no metrics: the run ended before it could write them".to_string(),
+        ),
+        None => {}
     }
     Verdict {
         pass: failures.is_empty(),
@@ -1178,7 +1242,8 @@ mod tests {
     }
 
     const SCENARIO: &str = r#"
-name = "synthetic <&> \"run\""
+name = "synthetic"
+description = "synthetic <&> \"run\""
 dt_s = 0.1
 duration_s = 30.0
 edges = [[0, 1], [0, 2]]
@@ -1209,7 +1274,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
 
     pub(super) fn metrics() -> Value {
         serde_json::json!({
-            "scenario": "synthetic", "run_id": "rtest", "clock": "lockstep",
+            "scenario": "synthetic", "outcome": "completed", "run_id": "rtest", "clock": "lockstep",
             "sim_s": 30.0, "trajectory_sha256": "00",
             "agents": [
                 {"id": 0, "kind": "ugv", "role": "master", "leader": null,
@@ -1302,7 +1367,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
                 "no section {id}"
             );
         }
-        // The scenario name is escaped, never raw markup.
+        // The scenario's text is escaped, never raw markup.
         assert!(html.contains("synthetic &lt;&amp;&gt; &quot;run&quot;"));
         assert!(!html.contains("synthetic <&>"));
         // Marks: the fault, the restart, the mode changes.
@@ -1359,6 +1424,12 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
             assert!(!v.pass, "passed with {why}");
             assert!(v.line().contains(why), "{} lacks {why}", v.line());
         };
+        fails(&|m| m["outcome"] = "interrupted".into(), "run interrupted");
+        fails(
+            &|m| m["outcome"] = "failed: restart budget exhausted".into(),
+            "run failed: restart budget exhausted",
+        );
+        fails(&|m| *m = Value::Null, "no metrics");
         fails(&|m| m["min_separation_m"] = (-0.01).into(), "overlapped");
         fails(
             &|m| m["min_clearance_m"] = (-0.02).into(),

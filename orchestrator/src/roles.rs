@@ -138,7 +138,7 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
     }
 }
 
-pub fn clean() -> Result<ExitCode> {
+pub fn clean(dirs: &[PathBuf]) -> Result<ExitCode> {
     let dead = crate::hygiene::dead_runs(&crate::run::live_dir());
     let mut total = 0;
     for run in &dead {
@@ -152,6 +152,22 @@ pub fn clean() -> Result<ExitCode> {
         "formica clean: removed {total} files of {} dead runs",
         dead.len()
     );
+    let dirs = if dirs.is_empty() {
+        std::fs::read_dir("runs")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect()
+    } else {
+        dirs.to_vec()
+    };
+    for dir in &dirs {
+        for f in crate::rundir::remove_stale_parts(dir) {
+            println!("removed {}", f.display());
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -3,6 +3,7 @@
 //! supervise them, stop them in order, clean up, and write the run directory
 //! (the scenario as run, the trajectory recording, `metrics.json`).
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -15,6 +16,7 @@ use protocol::signals;
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
+use crate::rundir::{self, RunDir, Sharing};
 use crate::spawn;
 use crate::supervise::{Launch, Swarm};
 
@@ -34,9 +36,14 @@ pub struct RunArgs {
     /// Step everything in this one process (the determinism reference).
     #[arg(long)]
     pub in_process: bool,
-    /// Run even if `formica check` finds a loop unstable.
+    /// Run even if `formica check` finds a loop unstable, and replace the
+    /// earlier run an existing --out holds.
     #[arg(long)]
     pub force: bool,
+    /// Let other users read the run directory (0755 directories, 0644
+    /// files); without it the run's files are the user's alone (0700/0600).
+    #[arg(long)]
+    pub share: bool,
     /// Start agents from this executable instead of formica itself (tests
     /// and fault fixtures).
     #[arg(long, hide = true)]
@@ -117,57 +124,75 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         ));
     }
     let run_id = new_run_id();
-    let out = match &args.out {
-        Some(d) => d.clone(),
-        None => PathBuf::from("runs").join(format!("{}-{}", scenario.name, run_id)),
+    let sharing = if args.share {
+        Sharing::Readable
+    } else {
+        Sharing::Private
     };
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("create run directory {}", out.display()))?;
-    // A reused directory must not mix anything of an earlier run in: the
-    // detector continues an `obstacles.bin` it finds, and a failed run's
-    // recording would pick up the old metrics.
-    let _ = std::fs::remove_dir_all(out.join("latency"));
-    for f in [
-        "obstacles.bin",
-        "metrics.json",
-        "plant.json",
-        "report.html",
-        crate::recording::FILE,
-    ] {
-        let _ = std::fs::remove_file(out.join(f));
-    }
+    // Every file the run's processes create gets the run's permissions.
+    // SAFETY: umask has no preconditions.
+    unsafe { libc::umask(sharing.umask() as libc::mode_t) };
+    let (out, given) = match &args.out {
+        Some(d) => (d.clone(), true),
+        None => (
+            PathBuf::from("runs").join(format!("{}-{}", scenario.name, run_id)),
+            false,
+        ),
+    };
+    // Held until the run's files are all written: a second run with the
+    // same --out is refused (exit 2) instead of mixing its files in.
+    let dir = RunDir::claim(&out, given, args.force, sharing, &run_id)?;
     // The run id, for `formica chaos RUN` from another terminal.
-    std::fs::write(out.join("run_id"), format!("{run_id}\n"))
-        .with_context(|| format!("write {}", out.join("run_id").display()))?;
+    let path = out.join("run_id");
+    rundir::create_new(&path, sharing)
+        .and_then(|mut f| f.write_all(format!("{run_id}\n").as_bytes()))
+        .map_err(|e| rundir::io_error(&path, e))?;
     let scenario_copy = out.join("scenario.toml");
-    std::fs::copy(&args.scenario, &scenario_copy)
-        .with_context(|| format!("copy the scenario into {}", out.display()))?;
+    let text = std::fs::read(&args.scenario)
+        .with_context(|| format!("read {}", args.scenario.display()))?;
+    rundir::create_new(&scenario_copy, sharing)
+        .and_then(|mut f| f.write_all(&text))
+        .map_err(|e| rundir::io_error(&scenario_copy, e))?;
     let ticks = scenario.ticks();
     let clock = scenario.clock;
 
-    let counters = if args.in_process {
-        crate::inprocess::run(&scenario, ticks, &out)
+    let flown = if args.in_process {
+        crate::inprocess::run(&scenario, ticks, &out).map(|c| (c, None))
     } else {
         run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)
     };
-    let counters = counters.inspect_err(|_| {
-        // A failed run still keeps what its processes recorded.
-        if !args.metrics_only
-            && out.join("trajectory.bin").exists()
-            && let Err(e) = crate::recording::write(&out)
-        {
-            tracing::warn!("no {}: {e:#}", crate::recording::FILE);
+    let recorded = out.join("trajectory.bin");
+    let (counters, failure) = match flown {
+        Ok(flown) => flown,
+        Err(e) => {
+            // Nothing flew (the swarm could not be set up), or too little to
+            // judge; what the processes recorded is still kept.
+            if !args.metrics_only
+                && recorded.exists()
+                && let Err(e) = crate::recording::write(&out)
+            {
+                tracing::warn!("no {}: {e:#}", crate::recording::FILE);
+            }
+            return Err(e);
         }
-    })?;
-
-    let rec =
-        Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
+    };
+    let outcome = Outcome::of(failure.as_ref(), signals::terminated());
+    let rec = match Recording::read(&recorded) {
+        Ok(rec) => rec,
+        // A swarm that failed before its first tick recorded nothing.
+        Err(e) => {
+            return Err(failure
+                .unwrap_or(e.into())
+                .context("no trajectory was recorded"));
+        }
+    };
     let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    m.outcome = outcome.to_string();
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
-    std::fs::write(out.join("metrics.json"), json).context("write metrics.json")?;
+    rundir::write_atomic(&out.join("metrics.json"), json.as_bytes(), sharing)?;
     if !args.metrics_only {
         let mcap = out.join(crate::recording::FILE);
         let recorded = crate::recording::write(&out)
@@ -180,16 +205,59 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
             tracing::warn!("no report.html: {e:#}");
         }
     }
+    drop(dir);
     if !quiet {
         print_summary(&m, &out);
     }
-    if signals::terminated() {
-        bail!(
+    match outcome {
+        Outcome::Completed if m.unrecovered > 0 => Err(crate::exit::Coded {
+            code: crate::exit::TASK_FAILED,
+            message: format!(
+                "the run flew to its end but {} of its {} faults were never recovered from (the formation error stayed over tolerance); {} holds the record",
+                m.unrecovered,
+                m.faults.len(),
+                out.display()
+            ),
+        }
+        .into()),
+        Outcome::Completed => Ok(m),
+        Outcome::Interrupted => bail!(
             "interrupted: the run was stopped early; {} holds what was recorded",
             out.display()
-        );
+        ),
+        Outcome::Failed(why) => bail!("{why}; {} holds what was recorded", out.display()),
     }
-    Ok(m)
+}
+
+/// How a run ended, as `metrics.json`'s `outcome` says it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    /// Flown to its end.
+    Completed,
+    /// Stopped early by a signal (Ctrl-C, SIGTERM, SIGHUP, SIGUSR1).
+    Interrupted,
+    /// Stopped by a failure (a restart budget exhausted, a full disk…).
+    Failed(String),
+}
+
+impl Outcome {
+    pub fn of(failure: Option<&anyhow::Error>, terminated: bool) -> Outcome {
+        match (failure, terminated) {
+            (Some(e), _) => Outcome::Failed(format!("{e:#}").replace('\n', " ")),
+            (None, true) => Outcome::Interrupted,
+            (None, false) => Outcome::Completed,
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Outcome::Completed => f.write_str("completed"),
+            Outcome::Interrupted => f.write_str("interrupted"),
+            Outcome::Failed(why) => write!(f, "failed: {why}"),
+        }
+    }
 }
 
 fn run_processes(
@@ -200,7 +268,7 @@ fn run_processes(
     out: &Path,
     args: &RunArgs,
     quiet: bool,
-) -> Result<Counters> {
+) -> Result<(Counters, Option<anyhow::Error>)> {
     let started_at = Instant::now();
     let spec = RunSpec::new(run_id, s.follower_counts())?;
     // The orchestrator's own node: it registers the run with iceoryx2 and
@@ -222,7 +290,7 @@ fn run_processes(
         ]
     };
 
-    let result = (|| -> Result<Counters> {
+    let result = (|| -> Result<(Counters, Option<anyhow::Error>)> {
         let mut plant_args = common("plant");
         plant_args.extend([
             "--clock".into(),
@@ -250,6 +318,7 @@ fn run_processes(
             placement: args.placement,
             startup_timeout: Duration::from_secs_f64(args.startup_timeout),
             rt_priority: args.rt_priority,
+            out: out.to_path_buf(),
             agent_args: Box::new(move |i| {
                 let mut a = agent_common.clone();
                 a.extend(["--id".into(), i.to_string()]);
@@ -275,11 +344,13 @@ fn run_processes(
             tracing::warn!("stopped with SIGKILL after the grace period: {killed:?}");
         }
         let supervised = swarm.into_outcome();
-        outcome?;
-        let stats: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(out.join("plant.json")).context("read plant.json")?,
-        )
-        .context("parse plant.json")?;
+        // A failed run is still measured: the plant's counters when it
+        // wrote them, what the dead plants reported otherwise.
+        let stats: serde_json::Value = match std::fs::read_to_string(out.join("plant.json")) {
+            Ok(text) => serde_json::from_str(&text).context("parse plant.json")?,
+            Err(e) if outcome.is_ok() => return Err(e).context("read plant.json"),
+            Err(_) => serde_json::Value::Null,
+        };
         let get = |k: &str| stats[k].as_u64().unwrap_or(0);
         let dead = supervised.dead_plant_counters;
         // The plant's own ticking time; across a plant restart, the whole run.
@@ -287,14 +358,15 @@ fn run_processes(
             supervised.dead_plant_counters == [0; 4]
                 && !supervised.faults.iter().any(|f| f.target == "plant")
         });
-        Ok(Counters {
+        let counters = Counters {
             wall_s: ticking.unwrap_or_else(|| started_at.elapsed().as_secs_f64()),
             deadline_misses: get("deadline_misses") + dead[0],
             stale_setpoints: get("stale_setpoints") + dead[1],
             rejected_samples: get("rejected_samples") + dead[2],
             restarts: supervised.restarts,
             faults: supervised.faults,
-        })
+        };
+        Ok((counters, outcome.err()))
     })();
 
     // Whatever happened, leave nothing behind.
@@ -321,8 +393,16 @@ fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>>
     Ok(Some((id, f.to_string())))
 }
 
+/// `println!` that cannot panic: a closed stdout (`formica run … | head`)
+/// loses the summary, never the run's record.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 fn print_summary(m: &Metrics, out: &Path) {
-    println!(
+    say!(
         "{}: {} ticks ({:.1} s simulated) in {:.2} s wall ({:.0}× real time), clock {}{}",
         m.scenario,
         m.ticks,
@@ -341,7 +421,7 @@ fn print_summary(m: &Metrics, out: &Path) {
             .filter_map(|a| a.formation_error_m.as_ref().map(|e| (a.id, e.max)))
             .max_by(|a, b| a.1.total_cmp(&b.1));
         if let Some((id, e)) = worst {
-            println!(
+            say!(
                 "  {} agents; worst formation error max {e:.4} m (agent {id}); first {LISTED}:",
                 m.agents.len()
             );
@@ -349,22 +429,26 @@ fn print_summary(m: &Metrics, out: &Path) {
     }
     for a in m.agents.iter().take(LISTED) {
         if let Some(e) = &a.formation_error_m {
-            println!(
+            say!(
                 "  agent {} ({}, {}): formation error max {:.4} m, rms {:.4} m",
-                a.id, a.kind, a.role, e.max, e.rms
+                a.id,
+                a.kind,
+                a.role,
+                e.max,
+                e.rms
             );
         } else {
-            println!("  agent {} ({}, {})", a.id, a.kind, a.role);
+            say!("  agent {} ({}, {})", a.id, a.kind, a.role);
         }
     }
     let fmt = |v: Option<f64>| v.map_or("not reached".to_string(), |t| format!("{t:.2} s"));
     if m.lap_time_s.is_some() || m.goal_time_s.is_none() {
-        println!("  lap time: {}", fmt(m.lap_time_s));
+        say!("  lap time: {}", fmt(m.lap_time_s));
     }
     if m.goal_time_s.is_some() {
-        println!("  goal time: {}", fmt(m.goal_time_s));
+        say!("  goal time: {}", fmt(m.goal_time_s));
     }
-    println!(
+    say!(
         "  min separation {:.3} m, deadline misses {}, stale set points {}, rejected samples {}",
         m.min_separation_m.unwrap_or(f64::NAN),
         m.deadline_misses,
@@ -379,7 +463,7 @@ fn print_summary(m: &Metrics, out: &Path) {
         let (dm, dx) = med(m.faults.iter().filter_map(|f| f.detection_ms).collect());
         let (rm, rx) = med(m.faults.iter().filter_map(|f| f.rejoin_ms).collect());
         let f = |v: Option<f64>| v.map_or("—".into(), |x| format!("{x:.1}"));
-        println!(
+        say!(
             "  faults {}: restarts {}, unrecovered {}, detection median {} ms (max {}), rejoin median {} ms (max {}), shm leftovers {}",
             m.faults.len(),
             m.restarts,
@@ -393,7 +477,7 @@ fn print_summary(m: &Metrics, out: &Path) {
     }
     if let Some(l) = m.latency_us.get("loop") {
         let hop = m.latency_us.get("measurement");
-        println!(
+        say!(
             "  latency: loop p50 {:.1} µs p99 {:.1} µs max {:.0} µs; measurement hop p50 {:.1} µs p99 {:.1} µs; CPU {:.1} % per agent",
             l.p50,
             l.p99,
@@ -404,19 +488,19 @@ fn print_summary(m: &Metrics, out: &Path) {
         );
     }
     if let Some(c) = m.min_clearance_m {
-        println!("  min clearance to obstacles {c:.3} m");
+        say!("  min clearance to obstacles {c:.3} m");
     }
     for w in &m.avoidances {
         let restored = w.restored_after_s.map_or("not restored".to_string(), |r| {
             format!("restored {r:.2} s later")
         });
-        println!(
+        say!(
             "  avoidance {:.2}–{:.2} s ({}): {restored}",
             w.start_s,
             w.end_s,
             w.modes.join(", ")
         );
     }
-    println!("  trajectory sha256 {}", m.trajectory_sha256);
-    println!("  run directory {}", out.display());
+    say!("  trajectory sha256 {}", m.trajectory_sha256);
+    say!("  run directory {}", out.display());
 }

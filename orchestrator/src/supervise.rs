@@ -15,6 +15,7 @@
 //! this loop keeps and republishes on `plant/resume` for it.
 
 use std::collections::VecDeque;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -109,6 +110,8 @@ pub struct Launch {
     /// SCHED_FIFO priority for the plant and detector (agents stay normal:
     /// hundreds of real-time processes on two cores would starve the rest).
     pub rt_priority: Option<i32>,
+    /// The run directory (named when a process finds its disk full).
+    pub out: PathBuf,
 }
 
 /// The supervised swarm.
@@ -164,7 +167,8 @@ impl Progress {
             // A line that wraps can no longer be redrawn in place.
             let width = terminal_columns().saturating_sub(1);
             let line: String = status_line(l, dt_s).chars().take(width).collect();
-            eprint!("\r{line:<width$}");
+            // A closed stderr must not stop the swarm: the write may fail.
+            let _ = write!(std::io::stderr(), "\r{line:<width$}");
         }
     }
 
@@ -172,7 +176,7 @@ impl Progress {
         if self.on && self.shown {
             // Clear the line for the summary.
             let width = terminal_columns().saturating_sub(1);
-            eprint!("\r{:width$}\r", "");
+            let _ = write!(std::io::stderr(), "\r{:width$}\r", "");
         }
     }
 }
@@ -727,6 +731,15 @@ impl<'a> Swarm<'a> {
                 self.outcome.dead_plant_counters[1] += st.stale_setpoints;
                 self.outcome.dead_plant_counters[2] += st.rejected_samples;
                 self.outcome.dead_plant_counters[3] += st.late_ticks;
+            }
+            if st.code() == Some(i32::from(crate::exit::NO_SPACE)) {
+                // A restarted process could not write either; stopping now
+                // keeps what was written and frees the swarm's cores.
+                bail!(
+                    "no space left on {}: {role} could not write its part of the record; free some space, then `formica report {}` rebuilds the report from what was kept",
+                    self.launch.out.display(),
+                    self.launch.out.display()
+                );
             }
             let c = &mut self.children[idx];
             let restart = match c.policy.restart {

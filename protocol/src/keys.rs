@@ -78,7 +78,7 @@ const KIND: &str = "\"ugv\" | \"uav\"";
 #[rustfmt::skip]
 pub const KEYS: &[KeyDoc] = &[
     key("name", STR, "", Value("\"unnamed\""),
-        "names the run directory `runs/<name>-<run id>/` and the report"),
+        "names the run directory `runs/<name>-<run id>/` and the report; 1–64 of `A-Z a-z 0-9 . _ -`, not starting with `.`"),
     key("description", STR, "", Value("\"\""),
         "free text, shown in the report"),
     key("dt_s", NUM, "s", Value("0.01"),

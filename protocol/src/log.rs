@@ -33,7 +33,11 @@ pub fn init(verbosity: i8) -> String {
     let (filter, spec) = match EnvFilter::try_new(&spec) {
         Ok(f) => (f, spec),
         Err(e) => {
-            eprintln!("warning: RUST_LOG={spec:?} is not a tracing filter ({e}); ignoring it");
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "warning: RUST_LOG={spec:?} is not a tracing filter ({e}); ignoring it"
+            );
             // Children get the filter in force, so the warning is said once.
             let fallback = filter_for(verbosity);
             (EnvFilter::new(&fallback), fallback)
@@ -42,6 +46,10 @@ pub fn init(verbosity: i8) -> String {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        // Its report of a failed write is an eprintln!, which panics on a
+        // closed stderr (`formica -vv run … 2>&1 | head -2`): a lost log
+        // line must not stop a swarm.
+        .log_internal_errors(false)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
     spec

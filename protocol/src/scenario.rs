@@ -107,7 +107,7 @@ pub mod raw {
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]
     pub struct File {
-        pub name: Option<String>,
+        pub name: Option<Spanned<String>>,
         pub description: Option<String>,
         pub dt_s: Option<Spanned<f64>>,
         pub duration_s: Option<Spanned<f64>>,
@@ -460,6 +460,32 @@ impl Ctx<'_> {
             message: message.into(),
         }
     }
+}
+
+/// Longest scenario `name`.
+pub const MAX_NAME_LEN: usize = 64;
+
+/// A scenario's `name` becomes a path component (`runs/<name>-<run id>/`):
+/// it must not climb out of `runs/` (`../..`), start at the root (`/etc/x`)
+/// or hide (`.x`), so it is one word of `[A-Za-z0-9._-]`.
+fn check_name(name: &str) -> Result<(), String> {
+    let safe = |c: char| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-');
+    if name.is_empty() || name.len() > MAX_NAME_LEN {
+        return Err(format!(
+            "{name:?}: give 1 to {MAX_NAME_LEN} characters from [A-Za-z0-9._-]"
+        ));
+    }
+    if let Some(c) = name.chars().find(|c| !safe(*c)) {
+        return Err(format!(
+            "{name:?}: {c:?} is not allowed (the name is part of the run directory's path); use [A-Za-z0-9._-]"
+        ));
+    }
+    if name.starts_with('.') {
+        return Err(format!(
+            "{name:?}: must not start with '.' (the name is part of the run directory's path)"
+        ));
+    }
+    Ok(())
 }
 
 /// 1-based line and column of a byte offset.
@@ -1140,8 +1166,15 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         chaos.extend(plan);
     }
 
+    let name = match raw.name {
+        Some(n) => {
+            check_name(n.get_ref()).map_err(|m| cx.at(Some(n.span()), "name", m))?;
+            n.into_inner()
+        }
+        None => "unnamed".into(),
+    };
     let scenario = Scenario {
-        name: raw.name.unwrap_or_else(|| "unnamed".into()),
+        name,
         description: raw.description.unwrap_or_default(),
         dt_s,
         duration_s,
@@ -1473,6 +1506,24 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
         let e = err(&GOOD.replace("duration_s = 10", "duration_s = 10\nspeeed = 3"));
         assert_eq!(e.line, 5, "{e}");
         assert!(e.message.contains("speeed"), "{e}");
+    }
+
+    #[test]
+    fn a_name_that_is_not_one_safe_path_word_is_refused() {
+        for bad in ["/etc/x", "../../..", "a/b", ".hidden", "", "a b", "ü"] {
+            let e = err(&GOOD.replace("name = \"t\"", &format!("name = {bad:?}")));
+            assert_eq!((e.field.as_str(), e.line), ("name", 2), "{bad:?}: {e}");
+        }
+        let long = "x".repeat(MAX_NAME_LEN + 1);
+        let e = err(&GOOD.replace("name = \"t\"", &format!("name = {long:?}")));
+        assert_eq!(e.field, "name", "{e}");
+        for good in ["paper-case1", "a.b_c-9", &"x".repeat(MAX_NAME_LEN)] {
+            let s = Scenario::parse(
+                "s.toml",
+                &GOOD.replace("name = \"t\"", &format!("name = {good:?}")),
+            );
+            assert_eq!(s.expect("a safe name").name, *good);
+        }
     }
 
     #[test]

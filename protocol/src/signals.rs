@@ -3,7 +3,7 @@
 //! iceoryx2 can install its own SIGINT/SIGTERM handlers, but then a WaitSet
 //! reports both as the end of the loop, and any EINTR as an interrupt. formica
 //! creates its nodes and WaitSets with signal handling disabled and installs
-//! this handler instead: SIGTERM and SIGINT set a flag (without SA_RESTART, so
+//! this handler instead: SIGTERM, SIGINT, SIGHUP and SIGUSR1 set a flag (without SA_RESTART, so
 //! a blocking wait returns), and every loop asks [`terminated`]. An
 //! interrupted wait is never, by itself, a reason to exit.
 
@@ -18,9 +18,20 @@ extern "C" fn on_signal(sig: libc::c_int) {
     TERMINATED.store(true, Ordering::SeqCst);
 }
 
-/// Install the handler for SIGTERM and SIGINT (idempotent).
+/// The signals that ask a formica process to stop cleanly: Ctrl-C, kill,
+/// a closed terminal (SIGHUP) and SIGUSR1 (whose default would kill the
+/// process with nothing recorded; formica gives it no other meaning).
+pub const STOP_SIGNALS: [libc::c_int; 4] =
+    [libc::SIGTERM, libc::SIGINT, libc::SIGHUP, libc::SIGUSR1];
+
+/// Install the handler for [`STOP_SIGNALS`] (idempotent), and ignore
+/// SIGPIPE: a write to a closed pipe (`formica -vv run … | head`) fails
+/// with an error the writer ignores instead of killing the process, so
+/// a closed terminal or pager never stops a swarm.
 pub fn install() {
-    for sig in [libc::SIGTERM, libc::SIGINT] {
+    // SAFETY: setting a signal's disposition to ignore has no preconditions.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_IGN) };
+    for sig in STOP_SIGNALS {
         // SAFETY: a zeroed sigaction with a valid handler and an empty mask is
         // a valid argument; `on_signal` only touches atomics.
         unsafe {
@@ -33,7 +44,7 @@ pub fn install() {
     }
 }
 
-/// Whether SIGTERM or SIGINT arrived.
+/// Whether one of [`STOP_SIGNALS`] arrived.
 pub fn terminated() -> bool {
     TERMINATED.load(Ordering::SeqCst)
 }

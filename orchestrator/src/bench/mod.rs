@@ -146,6 +146,7 @@ fn run_args(scenario: PathBuf, out: PathBuf, b: &BenchArgs) -> RunArgs {
         out: Some(out),
         in_process: false,
         force: false,
+        share: false,
         agent_exe: None,
         chaos: None,
         placement: b.placement,
