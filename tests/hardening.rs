@@ -351,3 +351,97 @@ fn assert_metrics_rebuilt(out: &Path) -> serde_json::Value {
     assert!(out.join("run.mcap").exists());
     m
 }
+
+/// `formica ARGS` as user nobody (`setpriv`), when this test runs as root;
+/// None otherwise (the caller skips, saying so).
+fn as_nobody(args: &[&str]) -> Option<std::process::Output> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        return None;
+    }
+    let o = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"])
+        .arg(util::formica())
+        .args(args)
+        .current_dir("/")
+        .stdin(Stdio::null())
+        .output()
+        .ok()?;
+    Some(o)
+}
+
+#[test]
+fn another_user_cannot_read_write_stop_or_sweep_a_run() {
+    let dir = TempDir::new("nobody");
+    let out = dir.join("run");
+    let mut child = util::spawn_realtime(SCENARIO, &out, &["--duration", "30"]);
+    util::wait_for_frames(&out, 3, 20);
+    let id = run_id(&out);
+    let files = util::leftovers(&id);
+    let checks = || {
+        // Every shared-memory file of the run is owner-only.
+        for f in files.iter().filter(|f| f.starts_with("/dev/shm/")) {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(f).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode & 0o077, 0, "{f} is {mode:o}");
+        }
+        let Some(o) = as_nobody(&["clean"]) else {
+            eprintln!("skipped the second-user part: not root");
+            return;
+        };
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let o = as_nobody(&["chaos", &id, "kill agent 1"]).unwrap();
+        assert_eq!(o.status.code(), Some(2), "nobody reached the swarm");
+        let o = as_nobody(&["ps"]).unwrap();
+        assert!(!String::from_utf8_lossy(&o.stdout).contains(&id));
+        let o = as_nobody(&["report", &out.display().to_string()]).unwrap();
+        assert!(!o.status.success(), "nobody wrote a report");
+        // Reading the run's files or its shared memory directly: refused.
+        let shm = files.iter().find(|f| f.contains("global_mgmt")).cloned();
+        for f in [
+            out.join("metrics.json").display().to_string(),
+            out.join("trajectory.bin").display().to_string(),
+        ]
+        .into_iter()
+        .chain(shm)
+        {
+            let st = Command::new("setpriv")
+                .args([
+                    "--reuid=65534",
+                    "--regid=65534",
+                    "--clear-groups",
+                    "--",
+                    "dd",
+                    "of=/dev/null",
+                    "count=1",
+                ])
+                .arg(format!("if={f}"))
+                .stderr(Stdio::null())
+                .status()
+                .unwrap();
+            assert!(!st.success(), "nobody read {f}");
+        }
+        // A `clean` in another PID namespace sees no orchestrator pid, but
+        // the run's lock still says it is alive.
+        let st = Command::new("unshare")
+            .args(["-p", "-f", "--mount-proc"])
+            .arg(util::formica())
+            .arg("clean")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        if st.is_ok_and(|s| s.success()) {
+            assert_eq!(util::leftovers(&id), files, "a live run was swept");
+        } else {
+            eprintln!("skipped the PID-namespace part: unshare -p failed");
+        }
+    };
+    let result = std::panic::catch_unwind(checks);
+    let live = util::leftovers(&id);
+    signal(&child, libc::SIGTERM);
+    let st = wait(&mut child);
+    result.unwrap();
+    assert_eq!(live.len(), files.len(), "nobody swept the run");
+    assert_eq!(st.code(), Some(1), "stopped by our SIGTERM only");
+    assert_complete_record(&out, "interrupted");
+}

@@ -290,6 +290,8 @@ fn logs_follow_verbosity_and_rust_log_and_reach_the_agents() {
             "kill agent 1 at 1s",
             "--out",
             out.as_str(),
+            // One directory for the three runs: each replaces the last.
+            "--force",
         ];
         if !extra.is_empty() {
             a.push(extra);

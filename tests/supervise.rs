@@ -29,6 +29,28 @@ fn assert_clean(dir: &TempDir) {
     );
 }
 
+/// A run that flew to its end: exit 0, or 4 when some fault was never
+/// recovered from (what `metrics.json` then counts).
+fn run_flown(args: &[&str], dir: &TempDir) -> serde_json::Value {
+    let out = dir.path().display().to_string();
+    let mut a = vec!["run"];
+    a.extend_from_slice(args);
+    a.extend_from_slice(&["--out", &out, "-q"]);
+    let o = util::formica_run(&a, WATCHDOG);
+    let m = util::metrics(dir.path());
+    let unrecovered = m["unrecovered"].as_u64().unwrap_or(0);
+    let want = if unrecovered > 0 { 4 } else { 0 };
+    assert_eq!(
+        o.status.code(),
+        Some(want),
+        "formica {a:?}: {}",
+        util::stderr(&o)
+    );
+    assert_eq!(m["outcome"], "completed");
+    assert_clean(dir);
+    m
+}
+
 fn run_ok(args: &[&str], dir: &TempDir) -> serde_json::Value {
     let out = dir.path().display().to_string();
     let mut a = vec!["run"];
@@ -100,7 +122,7 @@ fn killed_agents_get_their_slot_back() {
 #[test]
 fn plant_and_detector_restarts_do_not_teleport_robots() {
     let dir = TempDir::new("plantkill");
-    let m = run_ok(
+    let m = run_flown(
         &[
             "scenarios/paper-test2-one-obstacle.toml",
             "--duration",

@@ -94,12 +94,20 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
 
+/// This user's iceoryx2 root (formica keeps one per user).
+pub fn iceoryx2_root() -> PathBuf {
+    // SAFETY: geteuid has no preconditions.
+    PathBuf::from(format!("/tmp/formica-{}/iceoryx2", unsafe {
+        libc::geteuid()
+    }))
+}
+
 /// Files a run left in /dev/shm or iceoryx2's directory.
 pub fn leftovers(run_id: &str) -> Vec<String> {
     let prefix = format!("fm_{run_id}_");
     let mut out = Vec::new();
-    for root in ["/dev/shm", "/tmp/iceoryx2"] {
-        walk(Path::new(root), &prefix, &mut out);
+    for root in [PathBuf::from("/dev/shm"), iceoryx2_root()] {
+        walk(&root, &prefix, &mut out);
     }
     out
 }

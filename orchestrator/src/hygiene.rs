@@ -1,15 +1,42 @@
 //! Leaving nothing behind: a run's iceoryx2 resources are found by their file
 //! prefix (`fm_<run>_`, see `protocol::services::FILE_PREFIX`) in `/dev/shm`
-//! and under iceoryx2's runtime directory.
+//! and under this user's iceoryx2 root (`/tmp/formica-<uid>/iceoryx2`).
+//!
+//! A run is alive while its orchestrator holds the `flock` on its live
+//! marker (`/tmp/formica-<uid>/live/<run>`): the kernel drops the lock when
+//! that process ends in any way, so liveness is right across PID namespaces
+//! (`unshare -p formica clean` once swept a live run whose pid it could not
+//! see) and after PID reuse (a reused pid kept a dead run "alive"). Only
+//! this user's files are ever touched: `/dev/shm` is shared by everyone.
 
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::os::fd::AsRawFd;
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use iceoryx2::prelude::*;
 use protocol::services::{FILE_PREFIX, Ipc, RunSpec};
 
-/// Where iceoryx2 keeps its node and service files (its default root).
-pub const IOX_ROOT: &str = "/tmp/iceoryx2";
 pub const SHM_ROOT: &str = "/dev/shm";
+
+/// This user's iceoryx2 root (node and service files); None if the user's
+/// directory is not safe to use (every command that needs it says why).
+pub fn iox_root() -> Option<PathBuf> {
+    protocol::services::iceoryx2_root().ok()
+}
+
+/// Where live runs register, so the next formica command can tell a dead
+/// run's leftovers from a live run's files.
+pub fn live_dir() -> anyhow::Result<PathBuf> {
+    let dir = protocol::services::user_dir()?.join("live");
+    match std::fs::DirBuilder::new().create(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(anyhow::anyhow!("create {}: {e}", dir.display())),
+    }
+    Ok(dir)
+}
 
 /// Remove the stale resources of every dead node of a run (iceoryx2's own
 /// cleanup, which also tells live peers through the notifier-dead event).
@@ -26,15 +53,22 @@ pub fn cleanup_dead_nodes(spec: &RunSpec) -> usize {
     removed
 }
 
-/// Every file of a run (or of all runs when `run_id` is `None`).
+fn my_uid() -> u32 {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() }
+}
+
+/// Every file of a run (or of all runs when `run_id` is `None`) that
+/// belongs to this user.
 pub fn files_of(run_id: Option<&str>) -> Vec<PathBuf> {
     let prefix = match run_id {
         Some(id) => format!("{FILE_PREFIX}{id}_"),
         None => FILE_PREFIX.to_string(),
     };
     let mut out = Vec::new();
-    for root in [SHM_ROOT, IOX_ROOT] {
-        walk(Path::new(root), &prefix, &mut out);
+    walk(Path::new(SHM_ROOT), &prefix, &mut out);
+    if let Some(root) = iox_root() {
+        walk(&root, &prefix, &mut out);
     }
     out.sort();
     out
@@ -44,14 +78,21 @@ fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
+    let me = my_uid();
     for e in entries.flatten() {
         let path = e.path();
         let name = e.file_name();
         let name = name.to_string_lossy();
-        let is_dir = e.file_type().map(|t| t.is_dir()).unwrap_or(false);
+        // Another user's files are never this user's to list or remove.
+        let Ok(meta) = path.symlink_metadata() else {
+            continue;
+        };
+        if meta.uid() != me {
+            continue;
+        }
         if name.starts_with(prefix) {
             out.push(path);
-        } else if is_dir {
+        } else if meta.is_dir() {
             walk(&path, prefix, out);
         }
     }
@@ -62,10 +103,9 @@ pub fn sweep(run_id: Option<&str>) -> Vec<PathBuf> {
     let files = files_of(run_id);
     let mut removed = Vec::new();
     for f in files {
-        let ok = if f.is_dir() {
-            std::fs::remove_dir_all(&f).is_ok()
-        } else {
-            std::fs::remove_file(&f).is_ok()
+        let ok = match f.symlink_metadata() {
+            Ok(m) if m.is_dir() => std::fs::remove_dir_all(&f).is_ok(),
+            _ => std::fs::remove_file(&f).is_ok(),
         };
         if ok {
             removed.push(f);
@@ -74,11 +114,88 @@ pub fn sweep(run_id: Option<&str>) -> Vec<PathBuf> {
     removed
 }
 
-/// Run ids that have files but whose orchestrator is gone: every run records
-/// its orchestrator's pid in `runs/.live/<run>`; when that pid no longer
-/// exists the run is dead and its files can go.
-pub fn dead_runs(live_dir: &Path) -> Vec<String> {
-    let mut runs: Vec<String> = files_of(None)
+/// Make a run's shared memory owner-only. iceoryx2 creates its global
+/// management segment (`fm_<run>_…global_mgmt`) readable and writable by
+/// every user, whatever its configuration: 64 bytes written into it by
+/// another user once stopped a swarm from restarting agents. Every process
+/// of a run is this user's, so owner-only costs nothing. Called right after
+/// the run's first node exists.
+pub fn make_private(run_id: &str) -> usize {
+    let mut changed = 0;
+    for f in files_of(Some(run_id)) {
+        let Ok(m) = f.symlink_metadata() else {
+            continue;
+        };
+        if m.is_file() && m.mode() & 0o077 != 0 {
+            let private = std::fs::Permissions::from_mode(m.mode() & 0o700);
+            if std::fs::set_permissions(&f, private).is_ok() {
+                changed += 1;
+            }
+        }
+    }
+    changed
+}
+
+/// Whether the marker `path` is held by a live orchestrator.
+fn held(path: &Path) -> bool {
+    let Ok(f) = OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+    else {
+        return false;
+    };
+    // SAFETY: flock on a descriptor this function owns; closing it drops
+    // the shared lock again.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_SH | libc::LOCK_NB) };
+    r != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::EWOULDBLOCK)
+}
+
+/// The orchestrator pid (as it saw itself) of live run `run`, if it is alive.
+pub fn live_pid(run: &str) -> Option<i32> {
+    let path = live_dir().ok()?.join(run);
+    if !held(&path) {
+        return None;
+    }
+    std::fs::read_to_string(&path).ok()?.trim().parse().ok()
+}
+
+/// Live runs of this user: (run id, pid).
+pub fn live_runs() -> Vec<(String, i32)> {
+    let Ok(dir) = live_dir() else {
+        return Vec::new();
+    };
+    let mut runs: Vec<(String, i32)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let run = e.file_name().to_string_lossy().to_string();
+            if run.starts_with('.') {
+                return None;
+            }
+            let pid = live_pid(&run)?;
+            Some((run, pid))
+        })
+        .collect();
+    runs.sort();
+    runs
+}
+
+/// Run ids that have files but whose orchestrator is gone (its marker is
+/// missing or no longer locked).
+pub fn dead_runs() -> Vec<String> {
+    let Ok(live) = live_dir() else {
+        return Vec::new();
+    };
+    // Runs of this user's iceoryx2 root: a run id seen only in the shared
+    // /dev/shm may be another formica's (another user, or another version
+    // beside this one), whose liveness this marker directory cannot tell.
+    let mut mine = Vec::new();
+    if let Some(root) = iox_root() {
+        walk(&root, FILE_PREFIX, &mut mine);
+    }
+    let mut runs: Vec<String> = mine
         .iter()
         .filter_map(|p| {
             let name = p.file_name()?.to_string_lossy().to_string();
@@ -86,55 +203,156 @@ pub fn dead_runs(live_dir: &Path) -> Vec<String> {
             Some(rest.split('_').next()?.to_string())
         })
         .collect();
+    // Markers left unlocked by a killed orchestrator, even with no files.
+    for e in std::fs::read_dir(&live).into_iter().flatten().flatten() {
+        let run = e.file_name().to_string_lossy().to_string();
+        if !run.starts_with('.') {
+            runs.push(run);
+        }
+    }
     runs.sort();
     runs.dedup();
     runs.into_iter()
-        .filter(|run| {
-            let pid = std::fs::read_to_string(live_dir.join(run))
-                .ok()
-                .and_then(|s| s.trim().parse::<i32>().ok());
-            match pid {
-                // SAFETY: kill(pid, 0) only checks for existence.
-                Some(pid) => (unsafe { libc::kill(pid, 0) }) != 0,
-                None => true,
-            }
-        })
+        .filter(|run| !held(&live.join(run)))
         .collect()
 }
 
-/// A run's live marker: `/tmp/formica-live/<run>` holding this process's
-/// pid, from before the run's first iceoryx2 file exists until it is gone,
-/// so no other formica process takes the run's files for a dead run's.
+/// A run's live marker: `<user dir>/live/<run>` holding this process's pid
+/// and locked (`flock`) by it, from before the run's first iceoryx2 file
+/// exists until it is gone, so no other formica process takes the run's
+/// files for a dead run's.
 #[derive(Debug)]
 pub struct LiveMarker {
-    path: PathBuf,
+    path: Option<PathBuf>,
+    _lock: Option<File>,
 }
 
 impl LiveMarker {
-    pub fn register(run_id: &str) -> Self {
-        let dir = crate::run::live_dir();
-        std::fs::create_dir_all(&dir).ok();
+    pub fn register(run_id: &str) -> anyhow::Result<Self> {
+        let dir = live_dir()?;
         let path = dir.join(run_id);
-        std::fs::write(&path, std::process::id().to_string()).ok();
-        Self { path }
+        // Locked under a temporary name, then renamed into place: a marker
+        // is never seen unlocked while its run lives (it would be taken
+        // for a dead run's and swept).
+        let tmp = dir.join(format!(".{run_id}.{}", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        let mut f = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&tmp)
+            .map_err(|e| anyhow::anyhow!("create the live marker {}: {e}", tmp.display()))?;
+        // SAFETY: flock on a descriptor this function owns.
+        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let e = std::io::Error::last_os_error();
+            let _ = std::fs::remove_file(&tmp);
+            anyhow::bail!("lock the live marker {}: {e}", tmp.display());
+        }
+        let _ = write!(f, "{}", std::process::id());
+        std::fs::rename(&tmp, &path)
+            .map_err(|e| anyhow::anyhow!("register the run at {}: {e}", path.display()))?;
+        Ok(Self {
+            path: Some(path),
+            _lock: Some(f),
+        })
     }
 }
 
 impl Drop for LiveMarker {
     fn drop(&mut self) {
-        std::fs::remove_file(&self.path).ok();
+        if let Some(p) = &self.path {
+            std::fs::remove_file(p).ok();
+        }
     }
+}
+
+/// Empty directories under this user's iceoryx2 `nodes/` that have been
+/// empty for a while (a node that is being created has one for an
+/// instant): dead nodes leave them behind, hundreds after a big swarm.
+pub fn remove_empty_node_dirs() -> Vec<PathBuf> {
+    let Some(root) = iox_root() else {
+        return Vec::new();
+    };
+    let old_enough = |m: &std::fs::Metadata| {
+        m.modified()
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > std::time::Duration::from_secs(10))
+    };
+    let me = my_uid();
+    let mut removed = Vec::new();
+    for e in std::fs::read_dir(root.join("nodes"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let p = e.path();
+        let Ok(m) = p.symlink_metadata() else {
+            continue;
+        };
+        let empty = std::fs::read_dir(&p).is_ok_and(|mut d| d.next().is_none());
+        // rmdir removes only an empty directory: a node that just wrote
+        // into it keeps it.
+        if m.is_dir() && m.uid() == me && empty && old_enough(&m) && std::fs::remove_dir(&p).is_ok()
+        {
+            removed.push(p);
+        }
+    }
+    removed
 }
 
 /// Remove what dead runs left (a SIGKILLed orchestrator cannot clean up
 /// after itself); every user-facing command starts with this. Returns the
 /// number of files removed.
 pub fn clean_dead_runs() -> usize {
-    let live = crate::run::live_dir();
+    let Ok(live) = live_dir() else {
+        return 0;
+    };
     let mut total = 0;
-    for run in dead_runs(&live) {
+    for run in dead_runs() {
         total += sweep(Some(&run)).len();
         std::fs::remove_file(live.join(&run)).ok();
     }
+    // A marker whose orchestrator died before renaming it into place.
+    for e in std::fs::read_dir(&live).into_iter().flatten().flatten() {
+        if e.file_name().to_string_lossy().starts_with('.') && !held(&e.path()) {
+            std::fs::remove_file(e.path()).ok();
+        }
+    }
     total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_is_alive_while_its_marker_is_locked_not_while_its_pid_exists() {
+        let run = format!("rlive{}", std::process::id());
+        let marker = LiveMarker::register(&run).unwrap();
+        assert_eq!(live_pid(&run), Some(std::process::id() as i32));
+        assert!(!dead_runs().contains(&run));
+        // A marker whose lock is gone is dead, though its pid (ours) exists.
+        let path = live_dir().unwrap().join(&run);
+        let unlocked = live_dir().unwrap().join(format!("{run}x"));
+        std::fs::write(&unlocked, std::process::id().to_string()).unwrap();
+        assert_eq!(live_pid(&format!("{run}x")), None);
+        assert!(dead_runs().contains(&format!("{run}x")));
+        clean_dead_runs();
+        assert!(!unlocked.exists(), "a dead marker is removed");
+        assert!(path.exists(), "a live one stays");
+        drop(marker);
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn empty_node_directories_go_only_when_old() {
+        let Some(root) = iox_root() else { return };
+        let nodes = root.join("nodes");
+        std::fs::create_dir_all(&nodes).unwrap();
+        let fresh = nodes.join(format!("formica-test-{}", std::process::id()));
+        std::fs::create_dir(&fresh).unwrap();
+        assert!(!remove_empty_node_dirs().contains(&fresh), "just made");
+        std::fs::remove_dir(&fresh).unwrap();
+    }
 }

@@ -139,14 +139,18 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
 }
 
 pub fn clean(dirs: &[PathBuf]) -> Result<ExitCode> {
-    let dead = crate::hygiene::dead_runs(&crate::run::live_dir());
+    let live = crate::hygiene::live_dir()?;
+    let dead = crate::hygiene::dead_runs();
     let mut total = 0;
     for run in &dead {
         for f in crate::hygiene::sweep(Some(run)) {
             println!("removed {}", f.display());
             total += 1;
         }
-        std::fs::remove_file(crate::run::live_dir().join(run)).ok();
+        std::fs::remove_file(live.join(run)).ok();
+    }
+    for d in crate::hygiene::remove_empty_node_dirs() {
+        println!("removed {}", d.display());
     }
     println!(
         "formica clean: removed {total} files of {} dead runs",
@@ -180,7 +184,16 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     let rs = protocol::services::RunSpec::new(run, vec![])
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
-    let publisher = rs.chaos_requests(&node)?.publisher_builder().create()?;
+    let publisher = rs
+        .chaos_requests(&node)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| {
+            let raw = format!("{e:?}");
+            let what = protocol::services::hint(&raw)
+                .unwrap_or("cannot reach the orchestrator; retry in a moment");
+            anyhow::anyhow!("chaos: {run}: {what} (iceoryx2: {raw})")
+        })?;
     let header = protocol::wire::Header::new(
         0,
         1,
@@ -198,35 +211,18 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
 }
 
 /// The orchestrator pid of running swarm `run`, or a bad-input error.
+/// Alive means its orchestrator holds the lock on its live marker (not that
+/// some process has its pid: pids are reused, and another PID namespace
+/// sees other ones).
 pub fn live_pid(run: &str) -> Result<i32> {
-    let pid = std::fs::read_to_string(crate::run::live_dir().join(run))
-        .ok()
-        .and_then(|s| s.trim().parse::<i32>().ok());
-    // SAFETY: kill(pid, 0) only checks that the process exists.
-    match pid {
-        Some(p) if unsafe { libc::kill(p, 0) } == 0 => Ok(p),
-        _ => Err(exit::bad_input(format!(
-            "RUN: no running swarm {run:?} (see `formica ps`)"
-        ))),
-    }
+    crate::hygiene::live_pid(run)
+        .ok_or_else(|| exit::bad_input(format!("RUN: no running swarm {run:?} (see `formica ps`)")))
 }
 
 /// `formica ps`: the swarms running on this machine.
 pub fn ps() -> Result<ExitCode> {
-    let live = crate::run::live_dir();
     let mut rows = Vec::new();
-    for e in std::fs::read_dir(&live).into_iter().flatten().flatten() {
-        let run = e.file_name().to_string_lossy().to_string();
-        let Some(pid) = std::fs::read_to_string(e.path())
-            .ok()
-            .and_then(|s| s.trim().parse::<i32>().ok())
-        else {
-            continue;
-        };
-        // SAFETY: kill(pid, 0) only checks that the process exists.
-        if unsafe { libc::kill(pid, 0) } != 0 {
-            continue;
-        }
+    for (run, pid) in crate::hygiene::live_runs() {
         let cmdline: Vec<String> = std::fs::read(format!("/proc/{pid}/cmdline"))
             .map(|b| {
                 b.split(|c| *c == 0)

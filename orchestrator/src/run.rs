@@ -73,12 +73,6 @@ pub struct RunArgs {
     pub metrics_only: bool,
 }
 
-/// Where live runs register their orchestrator's pid, so the next formica
-/// command can tell a dead run's leftovers from a live run's files.
-pub fn live_dir() -> PathBuf {
-    PathBuf::from("/tmp/formica-live")
-}
-
 pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let mut scenario =
         Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
@@ -275,8 +269,10 @@ fn run_processes(
     // holds descriptors without close-on-exec — the reason children mark
     // every inherited descriptor close-on-exec before they exec.
     // The marker first: from the first file on, the run is known to be alive.
-    let live = hygiene::LiveMarker::register(run_id);
+    let live = hygiene::LiveMarker::register(run_id)?;
     let node = spec.node("orchestrator")?;
+    // iceoryx2 made the run's management segment writable by every user.
+    hygiene::make_private(run_id);
     let exe = spawn::self_exe()?;
     let agent_exe = args.agent_exe.clone().unwrap_or_else(|| exe.clone());
     let scenario_arg = scenario_path.display().to_string();

@@ -61,13 +61,89 @@ pub enum ServiceError {
     RunId(String),
     #[error("open {name}: {reason}")]
     Open { name: String, reason: String },
+    #[error("{0}")]
+    UserDir(String),
 }
 
 fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
+    let raw = format!("{e:?}");
     ServiceError::Open {
         name: name.to_string(),
-        reason: format!("{e:?}"),
+        reason: match hint(&raw) {
+            Some(h) => format!("{h} (iceoryx2: {raw})"),
+            None => raw,
+        },
     }
+}
+
+/// What to do about an iceoryx2 error, in a sentence: its names alone
+/// (`InsufficientResources`) tell a user nothing.
+pub fn hint(raw: &str) -> Option<&'static str> {
+    const HINTS: &[(&str, &str)] = &[
+        (
+            "ExceedsMax",
+            "busy: every port of this service is taken (other clients, or a swarm at its limits); retry in a moment",
+        ),
+        (
+            "InsufficientResources",
+            "out of system resources (file descriptors: raise `ulimit -n`; shared memory: free space in /dev/shm); run `formica clean`, then retry",
+        ),
+        (
+            "UnableToGenerateUniqueNodeId",
+            "too many iceoryx2 nodes at once; run `formica clean` to remove dead ones, then retry",
+        ),
+        (
+            "InsufficientPermissions",
+            "not permitted: the run belongs to another user",
+        ),
+        (
+            "InternalFailure",
+            "iceoryx2 could not set it up (often a dead run's leftovers or exhausted resources); run `formica clean`, then retry",
+        ),
+        (
+            "IncompatibleTypes",
+            "this run was started by another formica version; use the binary that started it",
+        ),
+        ("DoesNotExist", "the run is not running (see `formica ps`)"),
+    ];
+    HINTS
+        .iter()
+        .find(|(name, _)| raw.contains(name))
+        .map(|(_, h)| *h)
+}
+
+/// formica's directory of this user (`/tmp/formica-<uid>`): iceoryx2's
+/// node and service files and the live markers go there, not into a
+/// directory shared with every user (whoever made `/tmp/iceoryx2` first
+/// owned every later user's files). Created 0700; refused unless it is a
+/// directory of this user that no one else may enter.
+pub fn user_dir() -> Result<std::path::PathBuf, ServiceError> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    let dir = std::path::PathBuf::from(format!("/tmp/formica-{uid}"));
+    let shown = dir.display();
+    match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(ServiceError::UserDir(format!("cannot create {shown}: {e}"))),
+    }
+    let m = std::fs::symlink_metadata(&dir)
+        .map_err(|e| ServiceError::UserDir(format!("{shown}: {e}")))?;
+    if !m.is_dir() || m.uid() != uid || m.mode() & 0o077 != 0 {
+        return Err(ServiceError::UserDir(format!(
+            "{shown} is not a private directory of yours (uid {}, mode {:o}{}): someone else may have made it; remove it and run again",
+            m.uid(),
+            m.mode() & 0o7777,
+            if m.is_symlink() { ", a link" } else { "" }
+        )));
+    }
+    Ok(dir)
+}
+
+/// iceoryx2's root for formica's runs: `<user_dir>/iceoryx2/`.
+pub fn iceoryx2_root() -> Result<std::path::PathBuf, ServiceError> {
+    Ok(user_dir()?.join("iceoryx2"))
 }
 
 /// How long an opener waits for a service another process is still
@@ -117,6 +193,12 @@ impl RunSpec {
             return Err(ServiceError::RunId(run_id.to_string()));
         }
         let mut config = Config::default();
+        let root = iceoryx2_root()?;
+        let root = format!("{}/", root.display());
+        config.global.set_root_path(
+            &Path::new(root.as_bytes())
+                .map_err(|e| ServiceError::UserDir(format!("{root}: {e:?}")))?,
+        );
         let prefix = format!("{FILE_PREFIX}{run_id}_");
         config.global.prefix = FileName::new(prefix.as_bytes())
             .map_err(|_| ServiceError::RunId(run_id.to_string()))?;
@@ -467,6 +549,33 @@ mod tests {
             "formica/rtest/agent/1/setpoint"
         );
         assert_eq!(spec.config().global.prefix.as_bytes(), b"fm_rtest_");
+        // SAFETY: geteuid has no preconditions.
+        let uid = unsafe { libc::geteuid() };
+        assert_eq!(
+            spec.config().global.root_path().as_bytes(),
+            format!("/tmp/formica-{uid}/iceoryx2/").as_bytes()
+        );
+    }
+
+    #[test]
+    fn the_user_directory_is_private() {
+        use std::os::unix::fs::MetadataExt;
+        let dir = user_dir().unwrap();
+        let m = std::fs::symlink_metadata(&dir).unwrap();
+        assert!(m.is_dir() && m.mode() & 0o077 == 0, "{:o}", m.mode());
+    }
+
+    #[test]
+    fn iceoryx2_errors_come_with_what_to_do() {
+        for raw in [
+            "ExceedsMaxSupportedPublishers",
+            "InsufficientResources",
+            "InternalFailure",
+            "UnableToGenerateUniqueNodeId",
+        ] {
+            let e = open_err("formica/r1/chaos", raw).to_string();
+            assert!(e.contains("retry") && e.contains(raw), "{e}");
+        }
     }
 
     /// Headers survive the trip through shared memory: what the receiver
@@ -494,8 +603,11 @@ mod tests {
             assert!(got.header.publish_ns <= crate::clock::monotonic_ns());
         }
         // Leave nothing behind (iceoryx2 keeps a per-prefix file on purpose).
-        for root in ["/dev/shm", "/tmp/iceoryx2"] {
-            remove_prefixed(std::path::Path::new(root), &format!("{FILE_PREFIX}{id}_"));
+        for root in [
+            std::path::PathBuf::from("/dev/shm"),
+            iceoryx2_root().unwrap(),
+        ] {
+            remove_prefixed(&root, &format!("{FILE_PREFIX}{id}_"));
         }
     }
 

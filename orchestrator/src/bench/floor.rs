@@ -122,6 +122,12 @@ const SPINS_PER_CHECK: u32 = 1024;
 pub fn measure(iterations: usize, run_prefix: &str) -> Result<Floor> {
     ensure!(iterations > 0, "floor: iterations must be > 0, got 0");
     let mut config = Config::default();
+    // The user's own iceoryx2 root, as every run's (see protocol::services).
+    let root = format!("{}/", protocol::services::iceoryx2_root()?.display());
+    config.global.set_root_path(
+        &iceoryx2::prelude::Path::new(root.as_bytes())
+            .map_err(|e| anyhow!("floor: iceoryx2 root {root}: {e:?}"))?,
+    );
     config.global.prefix = FileName::new(format!("fm_{run_prefix}_").as_bytes())
         .map_err(|e| anyhow!("floor: run prefix {run_prefix:?} is not a valid file name: {e:?}"))?;
     let world = World {
@@ -699,15 +705,24 @@ mod tests {
         }
 
         let marker = format!("fm_{prefix}_");
-        for dir in ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
-            let left: Vec<_> = std::fs::read_dir(dir)
+        let root = protocol::services::iceoryx2_root().unwrap();
+        for dir in [
+            std::path::PathBuf::from("/dev/shm"),
+            root.join("nodes"),
+            root.join("services"),
+        ] {
+            let left: Vec<_> = std::fs::read_dir(&dir)
                 .into_iter()
                 .flatten()
                 .flatten()
                 .filter(|e| e.file_name().to_string_lossy().contains(&marker))
                 .map(|e| e.path())
                 .collect();
-            assert!(left.is_empty(), "left behind in {dir}: {left:?}");
+            assert!(
+                left.is_empty(),
+                "left behind in {}: {left:?}",
+                dir.display()
+            );
         }
     }
 
