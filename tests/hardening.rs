@@ -445,3 +445,62 @@ fn another_user_cannot_read_write_stop_or_sweep_a_run() {
     assert_eq!(st.code(), Some(1), "stopped by our SIGTERM only");
     assert_complete_record(&out, "interrupted");
 }
+
+#[test]
+fn chaos_requests_are_answered_refusals_and_busy_included() {
+    let dir = TempDir::new("chaosreply");
+    let out = dir.join("run");
+    let mut child = util::spawn_realtime(SCENARIO, &out, &["--duration", "60"]);
+    util::wait_for_frames(&out, 3, 20);
+    let id = run_id(&out);
+    let chaos = |spec: &str| util::formica_run(&["chaos", &id, spec], WATCHDOG);
+    let checks = || {
+        // The words parse, but the swarm has no agent 7.
+        let o = chaos("kill agent 7");
+        let err = util::stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("refused") && err.contains('7'), "{err}");
+        // Sensor faults are set at start only.
+        let o = chaos("noise agent 1 0.05m for 1s");
+        let err = util::stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("sensor faults are set when a run starts"),
+            "{err}"
+        );
+        let o = chaos("stop agent 2 for 0.2s");
+        assert!(o.status.success(), "{}", util::stderr(&o));
+        assert!(String::from_utf8_lossy(&o.stdout).contains("1 fault(s) scheduled"));
+        // Many clients at once: each is answered or told it is busy.
+        let clients: Vec<_> = (0..40)
+            .map(|_| {
+                Command::new(util::formica())
+                    .args(["chaos", &id, "stop agent 2 for 0.01s"])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .expect("start formica chaos")
+            })
+            .collect();
+        let mut busy = 0;
+        for c in clients {
+            let o = c.wait_with_output().expect("wait");
+            if !o.status.success() {
+                let err = String::from_utf8_lossy(&o.stderr).to_string();
+                assert!(err.contains("busy") && err.contains("retry"), "{err}");
+                busy += 1;
+            }
+        }
+        eprintln!("{busy} of 40 concurrent chaos clients were told to retry");
+    };
+    let result = std::panic::catch_unwind(checks);
+    signal(&child, libc::SIGTERM);
+    wait(&mut child);
+    result.unwrap();
+    let m = assert_complete_record(&out, "interrupted");
+    let faults = m["faults"].as_array().expect("faults");
+    assert!(
+        faults.iter().any(|f| f["origin"] == "request"),
+        "{faults:?}"
+    );
+}

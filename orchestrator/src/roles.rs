@@ -184,31 +184,64 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     let rs = protocol::services::RunSpec::new(run, vec![])
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
+    let busy = |e: &dyn std::fmt::Debug| {
+        let raw = format!("{e:?}");
+        let what = protocol::services::hint(&raw)
+            .unwrap_or("cannot reach the orchestrator; retry in a moment");
+        anyhow::anyhow!("chaos: {run}: {what} (iceoryx2: {raw})")
+    };
+    // Subscribed before asking, so the answer cannot come too early.
+    let replies = rs
+        .chaos_replies(&node)
+        .map_err(|e| busy(&e))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| busy(&e))?;
     let publisher = rs
-        .chaos_requests(&node)?
+        .chaos_requests(&node)
+        .map_err(|e| busy(&e))?
         .publisher_builder()
         .create()
-        .map_err(|e| {
-            let raw = format!("{e:?}");
-            let what = protocol::services::hint(&raw)
-                .unwrap_or("cannot reach the orchestrator; retry in a moment");
-            anyhow::anyhow!("chaos: {run}: {what} (iceoryx2: {raw})")
-        })?;
+        .map_err(|e| busy(&e))?;
+    // This client's id: the orchestrator's answer carries it back.
+    let id = u64::from(std::process::id());
     let header = protocol::wire::Header::new(
         0,
-        1,
+        id,
         protocol::wire::PUBLISHER_TOOL,
         protocol::clock::monotonic_ns(),
     );
     let req = protocol::wire::ChaosRequest::new(header, spec)
         .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;
-    publisher.send_copy(req)?;
-    // A sample lives in its publisher's memory: stay until the orchestrator
-    // (which polls every millisecond) has surely taken it.
-    std::thread::sleep(std::time::Duration::from_millis(100));
-    println!("sent to {run}: {spec}");
-    Ok(ExitCode::SUCCESS)
+    publisher.send_copy(req).map_err(|e| busy(&e))?;
+    // The orchestrator polls every millisecond; a sample lives in its
+    // publisher's memory, so this client stays until it is answered.
+    let t = std::time::Instant::now();
+    while t.elapsed() < CHAOS_ANSWER_WAIT {
+        while let Ok(Some(s)) = replies.receive() {
+            let r = s.payload();
+            if r.answers != id {
+                continue;
+            }
+            if r.accepted == 0 {
+                return Err(exit::bad_input(format!(
+                    "chaos: {run} refused {spec:?}: {}",
+                    r.text()
+                )));
+            }
+            println!("sent to {run}: {spec} ({})", r.text());
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    Err(anyhow::anyhow!(
+        "chaos: {run} did not answer within {} s (its orchestrator may be stuck or ending); `formica ps` shows whether it runs",
+        CHAOS_ANSWER_WAIT.as_secs()
+    ))
 }
+
+/// How long `formica chaos` waits for the orchestrator's answer.
+const CHAOS_ANSWER_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// The orchestrator pid of running swarm `run`, or a bad-input error.
 /// Alive means its orchestrator holds the lock on its live marker (not that

@@ -126,6 +126,7 @@ pub struct Swarm<'a> {
     world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
     chaos_in: iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::ChaosRequest, ()>,
+    chaos_out: iceoryx2::port::publisher::Publisher<Ipc, protocol::wire::ChaosReply, ()>,
     resume: iceoryx2::port::publisher::Publisher<Ipc, WorldState, ()>,
     last_world: Box<WorldState>,
     last_status: Box<PlantStatus>,
@@ -268,6 +269,11 @@ impl<'a> Swarm<'a> {
             .subscriber_builder()
             .create()
             .with_context(|| sub("chaos subscriber"))?;
+        let chaos_out = spec
+            .chaos_replies(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("chaos/reply publisher"))?;
         let resume = spec
             .plant_resume(node)?
             .publisher_builder()
@@ -317,6 +323,7 @@ impl<'a> Swarm<'a> {
             world,
             sense_done,
             chaos_in,
+            chaos_out,
             resume,
             last_world: Box::default(),
             last_status: Box::default(),
@@ -547,30 +554,68 @@ impl<'a> Swarm<'a> {
         self.progress.show(l, self.s.dt_s);
     }
 
-    /// Faults injected by hand with `formica chaos`.
+    /// Faults injected by hand with `formica chaos`; each request is
+    /// answered (accepted or refused, and why) to the client that sent it.
     fn take_requests(&mut self) {
         while let Ok(Some(sample)) = self.chaos_in.receive() {
-            let Some(text) = sample.payload().text() else {
+            let asked = sample.payload().header.seq;
+            let Some(text) = sample.payload().text().map(str::to_string) else {
+                self.answer(asked, Err("the request is not UTF-8 text".into()));
                 continue;
             };
-            match chaos::parse(text, self.s.n_agents()) {
-                Ok(plan) => {
-                    tracing::info!("chaos request accepted: {text}");
-                    for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
-                        if matches!(f.kind, FaultKind::Sensor { .. }) {
-                            tracing::warn!(
-                                "chaos request {text:?}: sensor faults are set at start (--chaos)"
-                            );
-                        } else {
-                            self.schedule.push_front((f, "request"));
-                        }
-                    }
-                    let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
-                    v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
-                    self.schedule = v.into();
-                }
+            drop(sample);
+            let answer = self.schedule_request(&text);
+            match &answer {
+                Ok(_) => tracing::info!("chaos request accepted: {text}"),
                 Err(e) => tracing::warn!("chaos request {text:?} refused: {e}"),
             }
+            self.answer(asked, answer);
+        }
+    }
+
+    /// Schedule a request's faults, all or none.
+    fn schedule_request(&mut self, text: &str) -> Result<String, String> {
+        let n = self.s.n_agents();
+        let plan = chaos::parse(text, n).map_err(|e| e.to_string())?;
+        let faults = plan.schedule(n, self.s.duration_s);
+        if faults
+            .iter()
+            .any(|f| matches!(f.kind, FaultKind::Sensor { .. }))
+        {
+            return Err(
+                "sensor faults are set when a run starts (`formica run --chaos`), not on a running swarm"
+                    .into(),
+            );
+        }
+        if faults.is_empty() {
+            return Err("no fault falls within the run".into());
+        }
+        let count = faults.len();
+        for f in faults {
+            self.schedule.push_front((f, "request"));
+        }
+        let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
+        v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
+        self.schedule = v.into();
+        Ok(format!("{count} fault(s) scheduled"))
+    }
+
+    fn answer(&mut self, asked: u64, answer: Result<String, String>) {
+        let header = protocol::wire::Header::new(
+            self.tick,
+            asked,
+            protocol::wire::PUBLISHER_TOOL,
+            protocol::clock::monotonic_ns(),
+        );
+        let (ok, text) = match &answer {
+            Ok(t) => (true, t.as_str()),
+            Err(t) => (false, t.as_str()),
+        };
+        let reply = protocol::wire::ChaosReply::new(header, asked, ok, text);
+        // A client that just subscribed is seen once connections are updated.
+        let _ = self.chaos_out.update_connections();
+        if let Err(e) = self.chaos_out.send_copy(reply) {
+            tracing::warn!("chaos: cannot answer a request: {e:?}");
         }
     }
 

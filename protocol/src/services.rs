@@ -20,8 +20,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::wire::{
-    AgentState, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus, SenseDone, Setpoint,
-    WorldState,
+    AgentState, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus,
+    SenseDone, Setpoint, WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -455,6 +455,21 @@ impl RunSpec {
             Qos {
                 publishers: 4,
                 subscribers: 1,
+                history: 0,
+                buffer: 16,
+            },
+        )
+    }
+
+    /// Orchestrator → `formica chaos` clients: each request's answer, so a
+    /// refused request is an error to its client, not a line in a log.
+    pub fn chaos_replies(&self, node: &Node<Ipc>) -> Result<PubSub<ChaosReply>, ServiceError> {
+        self.pubsub(
+            node,
+            "chaos/reply",
+            Qos {
+                publishers: 1,
+                subscribers: 4,
                 history: 0,
                 buffer: 16,
             },

@@ -315,6 +315,44 @@ impl ChaosRequest {
     }
 }
 
+/// The orchestrator's answer to one [`ChaosRequest`]: `answers` is the
+/// request's `header.seq` (its client's id), `accepted` 1 when the faults
+/// were scheduled and 0 when the request was refused; `text` says which
+/// faults, or why not (NUL-padded UTF-8).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct ChaosReply {
+    pub header: Header,
+    pub answers: u64,
+    pub accepted: u32,
+    pub len: u32,
+    pub text: [u8; 208],
+}
+const _: () = assert!(core::mem::size_of::<ChaosReply>() == 256);
+
+impl ChaosReply {
+    /// `text` is cut at 208 bytes (on a character boundary).
+    pub fn new(header: Header, answers: u64, accepted: bool, text: &str) -> Self {
+        let mut end = text.len().min(208);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut t = [0u8; 208];
+        t[..end].copy_from_slice(&text.as_bytes()[..end]);
+        Self {
+            header,
+            answers,
+            accepted: u32::from(accepted),
+            len: end as u32,
+            text: t,
+        }
+    }
+
+    pub fn text(&self) -> &str {
+        std::str::from_utf8(&self.text[..(self.len as usize).min(208)]).unwrap_or("")
+    }
+}
+
 /// What agent `agent` measures at one tick. Slaves get only relative
 /// positions; the absolute position is filled only for agents on the
 /// reference matrix, as in the paper.
