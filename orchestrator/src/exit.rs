@@ -50,14 +50,45 @@ pub fn unstable(message: impl Into<String>) -> anyhow::Error {
 /// Print an error as one line and map it to its exit code.
 pub fn report(e: &anyhow::Error) -> ExitCode {
     let code = e.downcast_ref::<Coded>().map_or(FAILED, |c| c.code);
+    // Not eprintln!: a closed stderr must not turn an error into a panic.
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "error: {}", line(e));
+    ExitCode::from(code)
+}
+
+/// An error as the one line the user reads.
+fn line(e: &anyhow::Error) -> String {
     let mut line = format!("{e}");
     // Context chains read as one line: "outer: inner".
     for cause in e.chain().skip(1) {
         line.push_str(": ");
         line.push_str(&cause.to_string());
     }
-    // Not eprintln!: a closed stderr must not turn an error into a panic.
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "error: {}", line.replace('\n', " "));
-    ExitCode::from(code)
+    // An iceoryx2 error name alone tells a user nothing: say what to do.
+    if let Some(h) = protocol::services::hint(&line)
+        && !line.contains(h)
+    {
+        line.push_str(": ");
+        line.push_str(h);
+    }
+    line.replace('\n', " ")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_iceoryx2_error_name_comes_with_what_to_do() {
+        let e = anyhow::anyhow!("InsufficientResources").context("agent 3: open its node");
+        let l = super::line(&e);
+        assert!(
+            l.starts_with("agent 3: open its node: InsufficientResources: "),
+            "{l}"
+        );
+        assert!(l.contains("ulimit -n") && l.contains("retry"), "{l}");
+        let plain = anyhow::anyhow!("scenario.toml:3:1: dt_s: must be positive");
+        assert_eq!(
+            super::line(&plain),
+            "scenario.toml:3:1: dt_s: must be positive"
+        );
+    }
 }
