@@ -138,20 +138,40 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
     }
 }
 
-pub fn clean() -> Result<ExitCode> {
-    let dead = crate::hygiene::dead_runs(&crate::run::live_dir());
+pub fn clean(dirs: &[PathBuf]) -> Result<ExitCode> {
+    let live = crate::hygiene::live_dir()?;
+    let dead = crate::hygiene::dead_runs();
     let mut total = 0;
     for run in &dead {
         for f in crate::hygiene::sweep(Some(run)) {
             println!("removed {}", f.display());
             total += 1;
         }
-        std::fs::remove_file(crate::run::live_dir().join(run)).ok();
+        std::fs::remove_file(live.join(run)).ok();
+    }
+    for d in crate::hygiene::remove_empty_node_dirs() {
+        println!("removed {}", d.display());
     }
     println!(
         "formica clean: removed {total} files of {} dead runs",
         dead.len()
     );
+    let dirs = if dirs.is_empty() {
+        std::fs::read_dir("runs")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.is_dir())
+            .collect()
+    } else {
+        dirs.to_vec()
+    };
+    for dir in &dirs {
+        for f in crate::rundir::remove_stale_parts(dir) {
+            println!("removed {}", f.display());
+        }
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -164,53 +184,78 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     let rs = protocol::services::RunSpec::new(run, vec![])
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
-    let publisher = rs.chaos_requests(&node)?.publisher_builder().create()?;
+    let busy = |e: &dyn std::fmt::Debug| {
+        let raw = format!("{e:?}");
+        let what = protocol::services::hint(&raw)
+            .unwrap_or("cannot reach the orchestrator; retry in a moment");
+        anyhow::anyhow!("chaos: {run}: {what} (iceoryx2: {raw})")
+    };
+    // Subscribed before asking, so the answer cannot come too early.
+    let replies = rs
+        .chaos_replies(&node)
+        .map_err(|e| busy(&e))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| busy(&e))?;
+    let publisher = rs
+        .chaos_requests(&node)
+        .map_err(|e| busy(&e))?
+        .publisher_builder()
+        .create()
+        .map_err(|e| busy(&e))?;
+    // This client's id: the orchestrator's answer carries it back.
+    let id = u64::from(std::process::id());
     let header = protocol::wire::Header::new(
         0,
-        1,
+        id,
         protocol::wire::PUBLISHER_TOOL,
         protocol::clock::monotonic_ns(),
     );
     let req = protocol::wire::ChaosRequest::new(header, spec)
         .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;
-    publisher.send_copy(req)?;
-    // A sample lives in its publisher's memory: stay until the orchestrator
-    // (which polls every millisecond) has surely taken it.
-    std::thread::sleep(std::time::Duration::from_millis(100));
-    println!("sent to {run}: {spec}");
-    Ok(ExitCode::SUCCESS)
+    publisher.send_copy(req).map_err(|e| busy(&e))?;
+    // The orchestrator polls every millisecond; a sample lives in its
+    // publisher's memory, so this client stays until it is answered.
+    let t = std::time::Instant::now();
+    while t.elapsed() < CHAOS_ANSWER_WAIT {
+        while let Ok(Some(s)) = replies.receive() {
+            let r = s.payload();
+            if r.answers != id {
+                continue;
+            }
+            if r.accepted == 0 {
+                return Err(exit::bad_input(format!(
+                    "chaos: {run} refused {spec:?}: {}",
+                    r.text()
+                )));
+            }
+            println!("sent to {run}: {spec} ({})", r.text());
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    Err(anyhow::anyhow!(
+        "chaos: {run} did not answer within {} s (its orchestrator may be stuck or ending); `formica ps` shows whether it runs",
+        CHAOS_ANSWER_WAIT.as_secs()
+    ))
 }
 
+/// How long `formica chaos` waits for the orchestrator's answer.
+const CHAOS_ANSWER_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// The orchestrator pid of running swarm `run`, or a bad-input error.
+/// Alive means its orchestrator holds the lock on its live marker (not that
+/// some process has its pid: pids are reused, and another PID namespace
+/// sees other ones).
 pub fn live_pid(run: &str) -> Result<i32> {
-    let pid = std::fs::read_to_string(crate::run::live_dir().join(run))
-        .ok()
-        .and_then(|s| s.trim().parse::<i32>().ok());
-    // SAFETY: kill(pid, 0) only checks that the process exists.
-    match pid {
-        Some(p) if unsafe { libc::kill(p, 0) } == 0 => Ok(p),
-        _ => Err(exit::bad_input(format!(
-            "RUN: no running swarm {run:?} (see `formica ps`)"
-        ))),
-    }
+    crate::hygiene::live_pid(run)
+        .ok_or_else(|| exit::bad_input(format!("RUN: no running swarm {run:?} (see `formica ps`)")))
 }
 
 /// `formica ps`: the swarms running on this machine.
 pub fn ps() -> Result<ExitCode> {
-    let live = crate::run::live_dir();
     let mut rows = Vec::new();
-    for e in std::fs::read_dir(&live).into_iter().flatten().flatten() {
-        let run = e.file_name().to_string_lossy().to_string();
-        let Some(pid) = std::fs::read_to_string(e.path())
-            .ok()
-            .and_then(|s| s.trim().parse::<i32>().ok())
-        else {
-            continue;
-        };
-        // SAFETY: kill(pid, 0) only checks that the process exists.
-        if unsafe { libc::kill(pid, 0) } != 0 {
-            continue;
-        }
+    for (run, pid) in crate::hygiene::live_runs() {
         let cmdline: Vec<String> = std::fs::read(format!("/proc/{pid}/cmdline"))
             .map(|b| {
                 b.split(|c| *c == 0)

@@ -146,6 +146,7 @@ fn run_args(scenario: PathBuf, out: PathBuf, b: &BenchArgs) -> RunArgs {
         out: Some(out),
         in_process: false,
         force: false,
+        share: false,
         agent_exe: None,
         chaos: None,
         placement: b.placement,
@@ -277,7 +278,7 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
     progress("raw iceoryx2 floor and Unix-socket baseline");
     let prefix = protocol::services::new_run_id();
     let floor = {
-        let _live = LiveMarker::register(&prefix);
+        let _live = LiveMarker::register(&prefix)?;
         floor::measure(if b.quick { 200 } else { 20_000 }, &prefix)?
     };
 
