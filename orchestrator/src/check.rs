@@ -123,6 +123,14 @@ pub fn plan(args: &CheckArgs) -> Result<Plan, InputError> {
                 return Err(InputError::new("--tf", "needs two values: NUM DEN"));
             };
             let tf = TransferFunction::parse(num, den).map_err(tf_error)?;
+            // P ≡ 0 is NI by definition, so it passed as "NI yes": no
+            // user means that plant.
+            if tf.num().is_zero() {
+                return Err(InputError::new(
+                    "--tf NUM",
+                    "every coefficient is 0: P(s) = 0 is no plant (it would pass every NI test vacuously)",
+                ));
+            }
             ("custom".to_string(), tf, &[])
         }
         (None, Some(name)) => {
@@ -297,6 +305,11 @@ mod tests {
             (&["--plant", "ugv-x", "--dt", "inf"], "--dt:"),
             (&["--plant", "ugv-x", "--gain", "NaN"], "--gain:"),
             (&["--plant", "ugv-x", "--gain", "abc"], "--gain:"),
+            (&["--tf", "0 0", "1 2 1", "--gain", "-1"], "--tf NUM:"),
+            (
+                &["--tf", "1e308", "1 1e308 1e308", "--gain", "-1"],
+                "--tf NUM:",
+            ),
         ];
         for (argv, want) in cases {
             let e = plan(&args(argv)).unwrap_err().to_string();

@@ -64,7 +64,8 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
         clock: a.clock,
         ticks,
         out_dir: a.out.clone(),
-        startup_timeout: Duration::from_secs_f64(a.startup_timeout),
+        startup_timeout: Duration::try_from_secs_f64(a.startup_timeout)
+            .map_err(|e| exit::bad_input(format!("--startup-timeout: {e}")))?,
         resume: a.resume,
     })?;
     Ok(ExitCode::SUCCESS)
@@ -127,9 +128,23 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(SenseCommand::Probe { case }) => {
-            let text = std::fs::read_to_string(case).map_err(|e| {
-                exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
-            })?;
+            // Bounded like a scenario file (`/dev/zero` never ends).
+            let mut text = String::new();
+            let max = protocol::limits::MAX_SCENARIO_BYTES;
+            std::fs::File::open(case)
+                .and_then(|f| {
+                    std::io::Read::read_to_string(&mut std::io::Read::take(f, max + 1), &mut text)
+                })
+                .map_err(|e| {
+                    exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
+                })?;
+            if text.len() as u64 > max {
+                return Err(exit::bad_input(format!(
+                    "{}: larger than {} MiB",
+                    case.display(),
+                    max >> 20
+                )));
+            }
             let out = sensing::probe::probe(&text)
                 .map_err(|e| exit::bad_input(format!("{}: {e}", case.display())))?;
             println!("{out}");

@@ -89,10 +89,26 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         }
         scenario.duration_s = d;
     }
-    if !(args.startup_timeout.is_finite() && args.startup_timeout > 0.0) {
-        return Err(crate::exit::bad_input(
-            "--startup-timeout: must be positive".to_string(),
-        ));
+    // The flags are bounded like the keys they override (a --duration of
+    // 1e300 ran "for ever"; --clock realtime with a tiny dt_s missed every tick).
+    let realtime = scenario.clock == Clock::Realtime;
+    let duration_field = if args.duration.is_some() {
+        "--duration"
+    } else {
+        "duration_s"
+    };
+    protocol::limits::run_length(scenario.dt_s, scenario.duration_s, realtime, duration_field)
+        .map_err(|(field, m)| {
+            crate::exit::bad_input(format!("{}: {field}: {m}", args.scenario.display()))
+        })?;
+    if !(args.startup_timeout.is_finite()
+        && args.startup_timeout > 0.0
+        && args.startup_timeout <= protocol::limits::MAX_TIME_S)
+    {
+        return Err(crate::exit::bad_input(format!(
+            "--startup-timeout: must be positive and at most {} s",
+            protocol::limits::MAX_TIME_S
+        )));
     }
     if !args.force {
         let verdict = crate::certify::certify(&scenario);

@@ -617,8 +617,20 @@ impl<'a> Swarm<'a> {
                     self.children[idx].killed_on_purpose = true;
                 }
                 FaultKind::Stop { for_s } => {
+                    // The parser bounds `for`; a time that still does not fit
+                    // an Instant is refused here rather than panicking the
+                    // orchestrator (and losing the swarm).
+                    let Some(until) = Duration::try_from_secs_f64(for_s)
+                        .ok()
+                        .and_then(|d| now.checked_add(d))
+                    else {
+                        tracing::warn!(
+                            "fault refused: stop {} for {for_s} s is too long",
+                            f.target
+                        );
+                        continue;
+                    };
                     p.signal(libc::SIGSTOP);
-                    let until = now + Duration::from_secs_f64(for_s);
                     self.children[idx].stopped_until = Some(until);
                     self.resumes.push((idx, until));
                     rec.detected_s = Some(now_s);

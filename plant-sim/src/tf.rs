@@ -74,6 +74,26 @@ pub enum TfError {
         /// The denominator as written.
         written: String,
     },
+    /// The denominator's degree is above [`MAX_DEGREE`].
+    #[error(
+        "degree {degree} is above {MAX_DEGREE}: the roots of a polynomial that long are numerical noise in double precision (a repeated pole of multiplicity m is only good to about eps^(1/m)); factor the plant into smaller loops"
+    )]
+    TooHigh {
+        /// Degree of the denominator.
+        degree: usize,
+    },
+    /// A coefficient's magnitude is outside what the analysis resolves.
+    #[error(
+        "{part} coefficient {index} is {value:e}: non-zero coefficients must have magnitudes in [1e-150, 1e150] (squares and products of larger ones overflow to infinity, and the verdict would be wrong); rescale s or the gain"
+    )]
+    OutOfRange {
+        /// Numerator or denominator.
+        part: Part,
+        /// 1-based position of the coefficient.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
     /// `deg N > deg D`.
     #[error(
         "improper transfer function: numerator degree {num_degree} exceeds denominator degree {den_degree} (a physical plant has deg N <= deg D)"
@@ -93,8 +113,11 @@ impl TfError {
         match self {
             TfError::NotANumber { part, .. }
             | TfError::NonFinite { part, .. }
+            | TfError::OutOfRange { part, .. }
             | TfError::Empty { part } => *part,
-            TfError::ZeroDenominator | TfError::ZeroLeadingDenominator { .. } => Part::Denominator,
+            TfError::ZeroDenominator
+            | TfError::ZeroLeadingDenominator { .. }
+            | TfError::TooHigh { .. } => Part::Denominator,
             TfError::Improper { .. } => Part::Numerator,
         }
     }
@@ -130,6 +153,13 @@ impl TransferFunction {
     pub fn new(num: &[f64], den: &[f64]) -> Result<Self, TfError> {
         check_finite(Part::Numerator, num)?;
         check_finite(Part::Denominator, den)?;
+        check_range(Part::Numerator, num)?;
+        check_range(Part::Denominator, den)?;
+        if den.len() > MAX_DEGREE + 1 {
+            return Err(TfError::TooHigh {
+                degree: den.len() - 1,
+            });
+        }
         if num.is_empty() {
             return Err(TfError::Empty {
                 part: Part::Numerator,
@@ -345,6 +375,29 @@ impl fmt::Display for PolyInS<'_> {
     }
 }
 
+/// Highest denominator degree a transfer function may have: the paper's
+/// plants are of degree 4, and root finding past ~30 (Wilkinson) gives
+/// poles that are noise, at a cost that grows as the cube of the degree.
+pub const MAX_DEGREE: usize = 30;
+
+/// Non-zero coefficients within `[1e-150, 1e150]`: the analysis squares and
+/// multiplies them (`1e308` overflowed to infinity and called a stable
+/// plant unstable).
+fn check_range(part: Part, c: &[f64]) -> Result<(), TfError> {
+    match c
+        .iter()
+        .enumerate()
+        .find(|(_, v)| **v != 0.0 && !(1e-150..=1e150).contains(&v.abs()))
+    {
+        Some((i, &value)) => Err(TfError::OutOfRange {
+            part,
+            index: i + 1,
+            value,
+        }),
+        None => Ok(()),
+    }
+}
+
 fn check_finite(part: Part, c: &[f64]) -> Result<(), TfError> {
     match c.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         Some((i, &value)) => Err(TfError::NonFinite {
@@ -487,5 +540,20 @@ mod tests {
                 .to_string(),
             "(-s^2 + 2) / (s^3 - 2 s^2 + 1)"
         );
+    }
+
+    #[test]
+    fn ill_posed_plants_are_refused_with_a_reason() {
+        // 1e308 squared is infinity: a stable plant was called unstable.
+        let e = TransferFunction::parse("1e308", "1 1e308 1e308").unwrap_err();
+        assert!(matches!(e, TfError::OutOfRange { index: 1, .. }), "{e}");
+        assert_eq!(e.part(), Part::Numerator);
+        // Degree 1500 hung `check` (and ignored Ctrl-C); degree 60 gave noise.
+        let long = vec!["1"; 1501].join(" ");
+        let e = TransferFunction::parse("1", &long).unwrap_err();
+        assert_eq!(e, TfError::TooHigh { degree: 1500 });
+        assert!(e.to_string().contains("above 30"), "{e}");
+        let ok = vec!["1"; MAX_DEGREE + 1].join(" ");
+        assert!(TransferFunction::parse("1", &ok).is_ok());
     }
 }

@@ -20,6 +20,7 @@
 
 use serde::Deserialize;
 
+use crate::limits;
 use crate::rng::Rng;
 
 /// What a fault hits.
@@ -136,7 +137,7 @@ impl Random {
         }
         loop {
             t += rng.exponential(self.rate_per_s);
-            if t >= end {
+            if t >= end || out.len() >= limits::MAX_RANDOM_FAULTS {
                 return out;
             }
             out.push(Fault {
@@ -194,9 +195,25 @@ pub struct ChaosError {
     pub message: String,
 }
 
-fn seconds(word: &str) -> Option<f64> {
-    let v: f64 = word.strip_suffix('s').unwrap_or(word).parse().ok()?;
-    (v.is_finite() && v >= 0.0).then_some(v)
+/// A time: `at` and `for` become wall-clock `Duration`s and `Instant`s in
+/// the orchestrator, so they are bounded like every time
+/// ([`limits::MAX_TIME_S`]).
+fn seconds(word: &str) -> Result<f64, String> {
+    let v: f64 = word
+        .strip_suffix('s')
+        .unwrap_or(word)
+        .parse()
+        .map_err(|_| format!("{word:?} is not a time like 1.5s"))?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(format!("{word:?}: a time must be finite and ≥ 0"));
+    }
+    if v > limits::MAX_TIME_S {
+        return Err(format!(
+            "{word:?}: at most {} s (one day)",
+            limits::MAX_TIME_S
+        ));
+    }
+    Ok(v)
 }
 
 fn metres(word: &str) -> Option<f64> {
@@ -234,6 +251,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                         "rate {rate_word:?}: write a positive rate like 0.5/s"
                     ))
                 })?;
+            if rate_per_s > limits::MAX_FAULT_RATE_PER_S {
+                return Err(e(format!(
+                    "rate {rate_word:?}: at most {}/s",
+                    limits::MAX_FAULT_RATE_PER_S
+                )));
+            }
             let mut r = Random {
                 rate_per_s,
                 seed: 0,
@@ -272,18 +295,24 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                     }
                     "from" => {
                         let v = next(&mut i, "a time")?;
-                        r.from_s = seconds(v).ok_or_else(|| e(format!("time {v:?}")))?;
+                        r.from_s = seconds(v).map_err(|m| e(format!("from: {m}")))?;
                     }
                     "until" => {
                         let v = next(&mut i, "a time")?;
-                        r.until_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                        r.until_s = Some(seconds(v).map_err(|m| e(format!("until: {m}")))?);
                     }
                     "count" => {
                         let v = next(&mut i, "a number of kills")?;
-                        r.count = Some(
-                            v.parse()
-                                .map_err(|_| e(format!("count {v:?}: not a whole number")))?,
-                        );
+                        let count: usize = v
+                            .parse()
+                            .map_err(|_| e(format!("count {v:?}: not a whole number")))?;
+                        if count > limits::MAX_RANDOM_FAULTS {
+                            return Err(e(format!(
+                                "count {count}: at most {}",
+                                limits::MAX_RANDOM_FAULTS
+                            )));
+                        }
+                        r.count = Some(count);
                     }
                     other => {
                         return Err(e(format!(
@@ -294,6 +323,14 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             }
             if !has_targets {
                 return Err(e("name the targets: `agents` or `agents 1,2`".into()));
+            }
+            if let Some(until) = r.until_s
+                && until <= r.from_s
+            {
+                return Err(e(format!(
+                    "from {}s is not before until {until}s: the window is empty",
+                    r.from_s
+                )));
             }
             plan.random.push(r);
             continue;
@@ -316,9 +353,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             "kill" | "stop" => None,
             "noise" => {
                 let v = next(&mut i, "a σ like 0.05m")?;
-                Some(SensorFault::Noise {
-                    sigma_m: metres(v).ok_or_else(|| e(format!("σ {v:?}")))?,
-                })
+                let sigma_m = metres(v).ok_or_else(|| e(format!("σ {v:?}")))?;
+                // σ near f64::MAX overflows the controller to NaN.
+                if sigma_m > limits::MAX_NOISE_M {
+                    return Err(e(format!("σ {v:?}: at most {} m", limits::MAX_NOISE_M)));
+                }
+                Some(SensorFault::Noise { sigma_m })
             }
             "dropout" => {
                 let v = next(&mut i, "a probability like 0.3")?;
@@ -331,9 +371,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             "stuck" => Some(SensorFault::Stuck),
             "delay" => {
                 let v = next(&mut i, "a delay like 0.2s")?;
-                Some(SensorFault::Delay {
-                    delay_s: seconds(v).ok_or_else(|| e(format!("delay {v:?}")))?,
-                })
+                let delay_s = seconds(v).map_err(|m| e(format!("delay: {m}")))?;
+                // The agent keeps every reading of the delay's span.
+                if delay_s > limits::MAX_DELAY_S {
+                    return Err(e(format!("delay {v:?}: at most {} s", limits::MAX_DELAY_S)));
+                }
+                Some(SensorFault::Delay { delay_s })
             }
             other => {
                 return Err(e(format!(
@@ -347,15 +390,15 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             match next(&mut i, "a word")? {
                 "at" => {
                     let v = next(&mut i, "a time")?;
-                    at_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                    at_s = Some(seconds(v).map_err(|m| e(format!("at: {m}")))?);
                 }
                 "for" => {
                     let v = next(&mut i, "a duration")?;
-                    for_s = Some(
-                        seconds(v)
-                            .filter(|d| *d > 0.0)
-                            .ok_or_else(|| e(format!("duration {v:?}")))?,
-                    );
+                    let d = seconds(v).map_err(|m| e(format!("for: {m}")))?;
+                    if d <= 0.0 {
+                        return Err(e(format!("for: duration {v:?} must be positive")));
+                    }
+                    for_s = Some(d);
                 }
                 other => return Err(e(format!("unexpected {other:?}: use at Ts, for Ts"))),
             }
@@ -444,6 +487,20 @@ mod tests {
             ("noise plant 0.1m at 1s for 1s", "agent N"),
             ("kill agent 1 at soon", "time"),
             ("dropout agent 1 1.5 at 1s for 1s", "[0, 1]"),
+            // Times become Durations: a huge one panicked the orchestrator.
+            ("stop agent 1 at 0.5s for 1e300s", "one day"),
+            ("kill agent 1 at 1e300s", "one day"),
+            ("noise agent 1 1e308m at 1s for 1s", "at most 100 m"),
+            ("delay agent 1 100s at 1s for 1s", "at most 60 s"),
+            ("random 1e300/s seed 1 agents", "at most 1000/s"),
+            (
+                "random 1/s seed 1 agents count 99999999999",
+                "at most 100000",
+            ),
+            (
+                "random 1/s seed 1 agents from 10s until 5s",
+                "not before until",
+            ),
         ] {
             let err = parse(spec, 3).unwrap_err();
             assert!(err.to_string().contains(expect), "{spec}: {err}");

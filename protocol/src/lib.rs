@@ -16,6 +16,7 @@ pub mod chaos;
 pub mod clock;
 pub mod keys;
 pub mod latency;
+pub mod limits;
 pub mod log;
 pub mod obstacles;
 pub mod rng;

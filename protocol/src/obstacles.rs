@@ -204,6 +204,14 @@ fn err(field: impl Into<String>, message: impl Into<String>) -> SpecError {
 fn positive(v: Option<f64>, field: &str, default: f64) -> Result<f64, SpecError> {
     match v {
         None => Ok(default),
+        // Every such key is a length or smaller (an angle, a probability).
+        Some(x) if x.is_finite() && x > crate::limits::MAX_COORD_M => Err(err(
+            field,
+            format!(
+                "{}: at most 1e6 (limits::MAX_COORD_M)",
+                crate::limits::show(x)
+            ),
+        )),
         Some(x) if x.is_finite() && x > 0.0 => Ok(x),
         Some(x) => Err(err(field, format!("must be a positive number, got {x}"))),
     }
@@ -212,6 +220,13 @@ fn positive(v: Option<f64>, field: &str, default: f64) -> Result<f64, SpecError>
 fn non_negative(v: Option<f64>, field: &str, default: f64) -> Result<f64, SpecError> {
     match v {
         None => Ok(default),
+        Some(x) if x.is_finite() && x > crate::limits::MAX_COORD_M => Err(err(
+            field,
+            format!(
+                "{}: at most 1e6 (limits::MAX_COORD_M)",
+                crate::limits::show(x)
+            ),
+        )),
         Some(x) if x.is_finite() && x >= 0.0 => Ok(x),
         Some(x) => Err(err(field, format!("must be ≥ 0, got {x}"))),
     }
@@ -301,11 +316,17 @@ pub fn resolve_sensing(
     })
 }
 
+/// Coordinates and lengths: finite and within ±`limits::MAX_COORD_M` (a
+/// vertex at 1e308 overflows every distance to it, and the obstacle
+/// vanishes from the detector without an error).
 fn finite(p: &[f64], field: &str) -> Result<(), SpecError> {
-    if p.iter().all(|v| v.is_finite()) {
+    if crate::limits::coordinates_ok(p) {
         Ok(())
     } else {
-        Err(err(field, "must be finite"))
+        Err(err(
+            field,
+            "must be finite and within ±1e6 m (limits::MAX_COORD_M)",
+        ))
     }
 }
 
@@ -328,6 +349,7 @@ pub fn resolve_obstacle(
         if !b.size_m.iter().all(|v| v.is_finite() && *v > 0.0) {
             return Err(err(f("box.size_m"), "both sides must be positive"));
         }
+        finite(&b.size_m, &f("box.size_m"))?;
         let rotation_rad = b.rotation_rad.unwrap_or(0.0);
         finite(&[rotation_rad], &f("box.rotation_rad"))?;
         Shape::Box {
@@ -343,6 +365,7 @@ pub fn resolve_obstacle(
                 format!("must be positive, got {}", c.radius_m),
             ));
         }
+        finite(&[c.radius_m], &f("circle.radius_m"))?;
         Shape::Circle {
             center_m: c.center_m,
             radius_m: c.radius_m,
@@ -351,6 +374,16 @@ pub fn resolve_obstacle(
         let v = o.polygon_m.clone().expect("checked above");
         if v.len() < 3 {
             return Err(err(f("polygon_m"), "needs at least 3 vertices"));
+        }
+        if v.len() > crate::limits::MAX_POLYGON_VERTICES {
+            return Err(err(
+                f("polygon_m"),
+                format!(
+                    "{} vertices: at most {} (limits::MAX_POLYGON_VERTICES)",
+                    v.len(),
+                    crate::limits::MAX_POLYGON_VERTICES
+                ),
+            ));
         }
         for (k, p) in v.iter().enumerate() {
             finite(p, &f(&format!("polygon_m[{k}]")))?;

@@ -15,6 +15,7 @@ use std::path::Path;
 use serde::Deserialize;
 use toml::Spanned;
 
+use crate::limits;
 use crate::obstacles::{ObstacleSpec, SensingSpec};
 
 /// Default prediction horizon marker: `horizon_s = "auto"` means 1/|K_c| per axis.
@@ -462,6 +463,122 @@ impl Ctx<'_> {
     }
 }
 
+/// A file's text, refusing one larger than `max` bytes (`/dev/zero` never
+/// ends; a file's size on disk may lie, so the read itself is bounded).
+fn read_bounded(path: &Path, max: u64) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(max + 1)
+        .read_to_string(&mut text)?;
+    if text.len() as u64 > max {
+        return Err(std::io::Error::other(format!(
+            "larger than {} MiB (limits::MAX_SCENARIO_BYTES)",
+            max >> 20
+        )));
+    }
+    Ok(text)
+}
+
+/// Fixed-size arrays (`[number, number]` in the key reference) hold exactly
+/// their size: serde reads the first two elements of `[0, 1, 2]` and drops
+/// the rest, so an edge or a position with a typo would fly silently wrong.
+/// The shapes come from [`crate::keys::KEYS`], which the key tests hold to
+/// the raw schema.
+fn exact_tuples(cx: &Ctx) -> Result<(), ScenarioError> {
+    use toml::de::{DeTable, DeValue};
+    // The document parsed once already; a second parse cannot fail.
+    let Ok(doc) = DeTable::parse(cx.text) else {
+        return Ok(());
+    };
+    /// `ty`'s fixed array size and the type of its elements, for
+    /// `[T, T]`; the element type of `array of T` / `table of T`.
+    fn fixed(ty: &str) -> Option<(usize, &str)> {
+        let inner = ty.strip_prefix('[')?.strip_suffix(']')?;
+        // `[[a, b], [a, b]]` splits at the top-level comma only.
+        let mut depth = 0;
+        let mut parts = vec![0];
+        for (i, c) in inner.char_indices() {
+            match c {
+                '[' => depth += 1,
+                ']' => depth -= 1,
+                ',' if depth == 0 => parts.push(i + 1),
+                _ => {}
+            }
+        }
+        let first_end = parts.get(1).map_or(inner.len(), |e| e - 1);
+        Some((parts.len(), inner[..first_end].trim()))
+    }
+    fn check(cx: &Ctx, v: &Spanned<DeValue>, ty: &str, field: &str) -> Result<(), ScenarioError> {
+        let ty = ty.trim();
+        if let Some(elem) = ty.strip_prefix("array of ") {
+            if let DeValue::Array(a) = v.get_ref() {
+                for (k, e) in a.iter().enumerate() {
+                    check(cx, e, elem, &format!("{field}[{k}]"))?;
+                }
+            }
+        } else if let Some(elem) = ty.strip_prefix("table of ") {
+            if let DeValue::Table(t) = v.get_ref() {
+                for (k, e) in t.iter() {
+                    check(cx, e, elem, &format!("{field}.{}", k.get_ref()))?;
+                }
+            }
+        } else if let Some((n, elem)) = fixed(ty)
+            && let DeValue::Array(a) = v.get_ref()
+        {
+            if a.len() != n {
+                return Err(cx.at(
+                    Some(v.span()),
+                    field,
+                    format!("has {} elements: write exactly {n} ({ty})", a.len()),
+                ));
+            }
+            for (k, e) in a.iter().enumerate() {
+                check(cx, e, elem, &format!("{field}[{k}]"))?;
+            }
+        }
+        Ok(())
+    }
+    fn walk(cx: &Ctx, t: &DeTable, path: &str, field: &str) -> Result<(), ScenarioError> {
+        for (k, v) in t.iter() {
+            let key = k.get_ref();
+            let path = if path.is_empty() {
+                key.to_string()
+            } else {
+                format!("{path}.{key}")
+            };
+            let field = if field.is_empty() {
+                key.to_string()
+            } else {
+                format!("{field}.{key}")
+            };
+            let doc = crate::keys::KEYS.iter().find(|d| d.path == path);
+            match v.get_ref() {
+                DeValue::Table(sub) if doc.is_none_or(|d| !d.ty.starts_with("table of ")) => {
+                    walk(cx, sub, &path, &field)?
+                }
+                DeValue::Array(a)
+                    if a.iter().all(|e| matches!(e.get_ref(), DeValue::Table(_)))
+                        && !a.is_empty() =>
+                {
+                    for (i, e) in a.iter().enumerate() {
+                        if let DeValue::Table(sub) = e.get_ref() {
+                            walk(cx, sub, &format!("{path}[]"), &format!("{field}[{i}]"))?;
+                        }
+                    }
+                }
+                _ => {
+                    if let Some(doc) = doc {
+                        check(cx, v, doc.ty, &field)?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+    walk(cx, doc.get_ref(), "", "")
+}
+
 /// 1-based line and column of a byte offset.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());
@@ -475,13 +592,15 @@ impl Scenario {
     /// Load and validate a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        let fail = |message: String| ScenarioError {
             file: file.clone(),
             line: 0,
             column: 0,
             field: String::new(),
-            message: format!("cannot read the scenario: {e}"),
-        })?;
+            message,
+        };
+        let text = read_bounded(path, limits::MAX_SCENARIO_BYTES)
+            .map_err(|e| fail(format!("cannot read the scenario: {e}")))?;
         Self::parse(&file, &text)
     }
 
@@ -492,6 +611,7 @@ impl Scenario {
             let msg = e.message().trim().replace('\n', " ");
             cx.at(e.span(), "", msg)
         })?;
+        exact_tuples(&cx)?;
         resolve(&cx, raw)
     }
 
@@ -603,6 +723,28 @@ fn finite_positive(
     }
 }
 
+/// What a coordinate out of range is told.
+const COORDINATES: &str = "coordinates must be finite and within ±1e6 m (limits::MAX_COORD_M)";
+
+/// [`finite_positive`] that is also at most `max`.
+fn at_most(
+    cx: &Ctx,
+    v: &Option<Spanned<f64>>,
+    field: &str,
+    default: f64,
+    max: f64,
+) -> Result<f64, ScenarioError> {
+    let x = finite_positive(cx, v, field, default)?;
+    match v {
+        Some(s) if x > max => Err(cx.at(
+            Some(s.span()),
+            field,
+            format!("{}: at most {max}", limits::show(x)),
+        )),
+        _ => Ok(x),
+    }
+}
+
 fn negative_pair(
     cx: &Ctx,
     v: &Option<Spanned<[f64; 2]>>,
@@ -655,12 +797,13 @@ fn negative(
 fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     let dt_s = finite_positive(cx, &raw.dt_s, "dt_s", defaults::DT_S)?;
     let duration_s = finite_positive(cx, &raw.duration_s, "duration_s", defaults::DURATION_S)?;
-    if duration_s / dt_s > 1e9 {
-        return Err(cx.at(
-            raw.duration_s.as_ref().map(|s| s.span()),
-            "duration_s",
-            "more than 1e9 ticks",
-        ));
+    let realtime = raw.clock == Some(Clock::Realtime);
+    if let Err((field, message)) = limits::run_length(dt_s, duration_s, realtime, "duration_s") {
+        let span = match field {
+            "dt_s" => raw.dt_s.as_ref(),
+            _ => raw.duration_s.as_ref(),
+        };
+        return Err(cx.at(span.map(|s| s.span()), field, message));
     }
     let settle_s = match &raw.settle_s {
         None => defaults::SETTLE_S,
@@ -676,13 +819,20 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
     let (deadline_ms, hold_s) = match &raw.timing {
         None => (defaults::DEADLINE_MS, defaults::HOLD_S),
         Some(t) => (
-            finite_positive(
+            at_most(
                 cx,
                 &t.deadline_ms,
                 "timing.deadline_ms",
                 defaults::DEADLINE_MS,
+                limits::MAX_TIME_MS,
             )?,
-            finite_positive(cx, &t.hold_s, "timing.hold_s", defaults::HOLD_S)?,
+            at_most(
+                cx,
+                &t.hold_s,
+                "timing.hold_s",
+                defaults::HOLD_S,
+                limits::MAX_TIME_S,
+            )?,
         ),
     };
 
@@ -768,12 +918,8 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                             ),
                         ));
                     }
-                    if !a.start_m.iter().all(|v| v.is_finite()) {
-                        return Err(cx.at(
-                            Some(span),
-                            &format!("{field}.start_m"),
-                            "must be finite",
-                        ));
+                    if !limits::coordinates_ok(&a.start_m) {
+                        return Err(cx.at(Some(span), &format!("{field}.start_m"), COORDINATES));
                     }
                     let k_c = negative_pair(cx, &a.k_c, &format!("{field}.k_c"), k_c_default)?;
                     let models = a.model.as_ref();
@@ -798,11 +944,12 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                             &format!("{field}.max_speed_mps"),
                             defaults::MAX_SPEED_MPS,
                         )?,
-                        radius_m: finite_positive(
+                        radius_m: at_most(
                             cx,
                             &a.radius_m,
                             &format!("{field}.radius_m"),
                             defaults::RADIUS_M,
+                            limits::MAX_COORD_M,
                         )?,
                         k_c,
                         horizon_s: horizon_for(k_c, horizon),
@@ -918,11 +1065,12 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         (Some(p), None) => {
             let span = p.span();
             let p = p.get_ref();
-            if p.waypoints_m.is_empty() || !p.waypoints_m.iter().flatten().all(|v| v.is_finite()) {
+            if p.waypoints_m.is_empty() || !p.waypoints_m.iter().all(|w| limits::coordinates_ok(w))
+            {
                 return Err(cx.at(
                     Some(span),
                     "path.waypoints_m",
-                    "needs at least one finite waypoint",
+                    format!("needs at least one waypoint; {COORDINATES}"),
                 ));
             }
             let tolerance_m = p.tolerance_m.unwrap_or(defaults::TOLERANCE_M);
@@ -943,8 +1091,8 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
             let span = g.span();
             let g = g.get_ref();
             let tolerance_m = g.tolerance_m.unwrap_or(defaults::TOLERANCE_M);
-            if !g.position_m.iter().all(|v| v.is_finite()) {
-                return Err(cx.at(Some(span), "goal.position_m", "must be finite"));
+            if !limits::coordinates_ok(&g.position_m) {
+                return Err(cx.at(Some(span), "goal.position_m", COORDINATES));
             }
             if !(tolerance_m.is_finite() && tolerance_m > 0.0) {
                 return Err(cx.at(
@@ -1028,8 +1176,8 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         })
         .collect();
     for (i, o) in initial.iter().enumerate() {
-        if !o.iter().all(|v| v.is_finite()) {
-            return Err(cx.at(None, &format!("agents[{i}].offset_m"), "must be finite"));
+        if !limits::coordinates_ok(o) {
+            return Err(cx.at(None, &format!("agents[{i}].offset_m"), COORDINATES));
         }
     }
     let mut phases = vec![Phase {
@@ -1097,11 +1245,11 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                     "the master has no offset",
                 ));
             }
-            if !off.iter().all(|v| v.is_finite()) {
+            if !limits::coordinates_ok(off) {
                 return Err(cx.at(
                     Some(span.clone()),
                     &format!("{field}.offsets_m.{key}"),
-                    "must be finite",
+                    COORDINATES,
                 ));
             }
             offsets[id] = *off;
@@ -1219,16 +1367,28 @@ fn resolve_supervision(
                 ));
             }
         };
-        let num = |v: Option<f64>, k: &str, d: f64, positive: bool| match v {
-            None => Ok(d),
-            Some(x) if x.is_finite() && (x > 0.0 || (!positive && x == 0.0)) => Ok(x),
-            Some(x) => Err(err(
-                f(k),
-                format!(
-                    "must be {}, got {x}",
-                    if positive { "positive" } else { "≥ 0" }
-                ),
-            )),
+        // Every one of these becomes a Duration: bounded like all times.
+        let num = |v: Option<f64>, k: &str, d: f64, positive: bool| {
+            let max = if k.ends_with("_ms") {
+                limits::MAX_TIME_MS
+            } else {
+                limits::MAX_TIME_S
+            };
+            match v {
+                None => Ok(d),
+                Some(x) if x.is_finite() && x > max => Err(err(
+                    f(k),
+                    format!("{}: at most {max} (one day)", limits::show(x)),
+                )),
+                Some(x) if x.is_finite() && (x > 0.0 || (!positive && x == 0.0)) => Ok(x),
+                Some(x) => Err(err(
+                    f(k),
+                    format!(
+                        "must be {}, got {x}",
+                        if positive { "positive" } else { "≥ 0" }
+                    ),
+                )),
+            }
         };
         Ok(Policy {
             restart,
@@ -1263,6 +1423,16 @@ fn resolve_supervision(
     };
     let hang = match r.and_then(|r| r.hang_timeout_ms) {
         None => defaults::HANG_TIMEOUT_MS,
+        Some(x) if x.is_finite() && x > limits::MAX_TIME_MS => {
+            return Err(err(
+                "supervision.hang_timeout_ms".into(),
+                format!(
+                    "{}: at most {} (one day)",
+                    limits::show(x),
+                    limits::MAX_TIME_MS
+                ),
+            ));
+        }
         Some(x) if x.is_finite() && x > 0.0 => x,
         Some(x) => {
             return Err(err(
@@ -1343,6 +1513,17 @@ fn generate_swarm(
     }
     let kind = s.kind.unwrap_or(Kind::Ugv);
     let start = s.start_m.unwrap_or([0.0, 0.0]);
+    // The whole swarm, not only its master, must lie in range.
+    let reach = spacing * s.count as f64;
+    if !limits::coordinates_ok(&start)
+        || !limits::coordinates_ok(&[start[0].abs() + reach, start[1].abs() + reach])
+    {
+        return Err(cx.at(
+            Some(span),
+            "swarm.start_m",
+            format!("{COORDINATES} (with spacing_m × count = {reach} m of swarm)"),
+        ));
+    }
     let radius = s.radius_m.unwrap_or(defaults::RADIUS_M);
     let speed = s.max_speed_mps.unwrap_or(defaults::MAX_SPEED_MPS);
     if !(radius > 0.0 && radius.is_finite() && speed > 0.0 && speed.is_finite()) {
@@ -1542,5 +1723,110 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
     fn line_col_counts_from_one() {
         assert_eq!(line_col("ab\ncd", 0), (1, 1));
         assert_eq!(line_col("ab\ncd", 4), (2, 2));
+    }
+
+    /// Every number that becomes a Duration is bounded: 1e300 panicked the
+    /// orchestrator (exit 134) in `Duration::from_secs_f64`.
+    #[test]
+    fn times_that_become_durations_are_bounded() {
+        for (edit, field) in [
+            ("[timing]\ndeadline_ms = 1e300", "timing.deadline_ms"),
+            ("[timing]\nhold_s = 1e300", "timing.hold_s"),
+            (
+                "[supervision]\nhang_timeout_ms = 1e300",
+                "supervision.hang_timeout_ms",
+            ),
+            (
+                "[supervision.agents]\nwindow_s = 1e300",
+                "supervision.agents.window_s",
+            ),
+            (
+                "[supervision.plant]\nbackoff_ms = 1e300",
+                "supervision.plant.backoff_ms",
+            ),
+            (
+                "[supervision.sense]\nmin_uptime_s = 1e300",
+                "supervision.sense.min_uptime_s",
+            ),
+        ] {
+            let e = err(&format!("{GOOD}\n{edit}\n"));
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.message.contains("at most"), "{e}");
+        }
+        // A day is still allowed.
+        Scenario::parse(
+            "s.toml",
+            &format!("{GOOD}\n[timing]\ndeadline_ms = 86400000\n"),
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn run_length_is_bounded() {
+        let e = err(&GOOD.replace("duration_s = 10", "duration_s = 1e7"));
+        assert_eq!(e.field, "duration_s", "{e}");
+        let e = err(&GOOD.replace("duration_s = 10", "duration_s = 0.005"));
+        assert!(e.message.contains("shorter than one tick"), "{e}");
+        let e = err(&GOOD.replace("dt_s = 0.01", "dt_s = 1e-6\nclock = \"realtime\""));
+        assert_eq!(e.field, "dt_s", "{e}");
+        // Lockstep may tick that fine as long as the ticks stay bounded.
+        let e = err(&GOOD.replace("dt_s = 0.01", "dt_s = 1e-7"));
+        assert!(e.message.contains("ticks"), "{e}");
+    }
+
+    #[test]
+    fn coordinates_are_bounded() {
+        let e = err(&GOOD.replace("start_m = [0.0, 0.0]", "start_m = [1e308, 0.0]"));
+        assert_eq!(e.field, "agents[0].start_m", "{e}");
+        let e = err(&GOOD.replace("[[1.0, 0.0], [1.0, 1.0]]", "[[1.0, 0.0], [1e308, 1.0]]"));
+        assert_eq!(e.field, "path.waypoints_m", "{e}");
+        let e = err(&format!(
+            "{GOOD}\n[[obstacles]]\ncircle = {{ center_m = [1e308, 1e308], radius_m = 0.2 }}\n"
+        ));
+        assert_eq!(e.field, "obstacles[0].circle.center_m", "{e}");
+        let e = err(&format!(
+            "{GOOD}\n[[obstacles]]\ncircle = {{ center_m = [3.0, 3.0], radius_m = 1e300 }}\n"
+        ));
+        assert_eq!(e.field, "obstacles[0].circle.radius_m", "{e}");
+    }
+
+    #[test]
+    fn polygons_have_a_bounded_vertex_count() {
+        let n = crate::limits::MAX_POLYGON_VERTICES + 1;
+        let ring: Vec<String> = (0..n)
+            .map(|k| {
+                let a = k as f64 / n as f64 * std::f64::consts::TAU;
+                format!("[{}, {}]", 5.0 + a.cos(), 5.0 + a.sin())
+            })
+            .collect();
+        let e = err(&format!(
+            "{GOOD}\n[[obstacles]]\npolygon_m = [{}]\n",
+            ring.join(", ")
+        ));
+        assert_eq!(e.field, "obstacles[0].polygon_m", "{e}");
+        assert!(e.message.contains("at most 1024"), "{e}");
+    }
+
+    /// serde reads two elements of `[0, 1, 2]` and dropped the third.
+    #[test]
+    fn fixed_size_arrays_hold_exactly_their_size() {
+        let e = err(&GOOD.replace("[[0, 1], [0, 2]]", "[[0, 1], [0, 2, 1]]"));
+        assert_eq!(e.field, "edges[1]", "{e}");
+        assert!(e.message.contains("exactly 2"), "{e}");
+        assert_eq!(e.line, 5, "{e}");
+        let e = err(&GOOD.replace("start_m = [-1.0, 1.0]", "start_m = [-1.0, 1.0, 4.0]"));
+        assert_eq!(e.field, "agents[1].start_m", "{e}");
+        let e = err(&GOOD.replace("[[1.0, 0.0], [1.0, 1.0]]", "[[1.0, 0.0], [1.0, 1.0, 2.0]]"));
+        assert_eq!(e.field, "path.waypoints_m[1]", "{e}");
+        let e = err(&format!(
+            "{GOOD}\n[[formation.phases]]\nat_s = 1.0\noffsets_m = {{ 1 = [-1.0, 1.0, 0.0] }}\n"
+        ));
+        assert_eq!(e.field, "formation.phases[0].offsets_m.1", "{e}");
+    }
+
+    #[test]
+    fn an_endless_file_is_not_read_whole() {
+        let e = Scenario::load(Path::new("/dev/zero")).unwrap_err();
+        assert!(e.message.contains("larger than"), "{e}");
     }
 }

@@ -417,6 +417,12 @@ fn positive(x: f64, path: &str) -> Result<(), ProbeError> {
 
 fn check_case(case: &Case) -> Result<DetectorConfig, ProbeError> {
     positive(case.robot.radius_m, "robot.radius_m")?;
+    if !protocol::limits::coordinates_ok(&case.robot.position) {
+        return Err(field_error(
+            "robot.position",
+            "coordinates must be finite and within ±1e6 m (limits::MAX_COORD_M)",
+        ));
+    }
     if !case.robot.heading_rad.is_finite() {
         return Err(field_error("robot.heading_rad", "expected a finite number"));
     }
@@ -458,7 +464,47 @@ fn check_case(case: &Case) -> Result<DetectorConfig, ProbeError> {
     })
 }
 
+/// Bounds a scenario's obstacles have too: coordinates within
+/// ±`MAX_COORD_M` (1e308 overflowed every distance and the obstacle went
+/// unseen) and at most `MAX_POLYGON_VERTICES` vertices (the simplicity
+/// check is quadratic: 200k vertices took minutes).
+fn bounded(index: usize, obstacle: &ObstacleIn) -> Result<(), ProbeError> {
+    use protocol::limits::{MAX_POLYGON_VERTICES, coordinates_ok};
+    const RANGE: &str = "coordinates must be finite and within ±1e6 m (limits::MAX_COORD_M)";
+    let base = format!("obstacles[{index}]");
+    match obstacle {
+        ObstacleIn::Box(b) => {
+            for (k, v) in [("center", b.center), ("size", b.size)] {
+                if !coordinates_ok(&v) {
+                    return Err(field_error(format!("{base}.box.{k}"), RANGE));
+                }
+            }
+        }
+        ObstacleIn::Circle(c) => {
+            if !coordinates_ok(&c.center) {
+                return Err(field_error(format!("{base}.circle.center"), RANGE));
+            }
+            if !coordinates_ok(&[c.radius_m]) {
+                return Err(field_error(format!("{base}.circle.radius_m"), RANGE));
+            }
+        }
+        ObstacleIn::Polygon(vs) => {
+            if vs.len() > MAX_POLYGON_VERTICES {
+                return Err(field_error(
+                    format!("{base}.polygon"),
+                    format!("{} vertices: at most {MAX_POLYGON_VERTICES}", vs.len()),
+                ));
+            }
+            if let Some(k) = vs.iter().position(|p| !coordinates_ok(p)) {
+                return Err(field_error(format!("{base}.polygon[{k}]"), RANGE));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn prepare(index: usize, obstacle: &ObstacleIn) -> Result<PreparedFootprint, ProbeError> {
+    bounded(index, obstacle)?;
     let (kind, footprint) = match obstacle {
         ObstacleIn::Box(b) => (
             "box",
@@ -658,5 +704,32 @@ mod tests {
         let v: Value = serde_json::from_str(&out).unwrap();
         assert_eq!(v["visible"][0]["pieces"].as_array().unwrap().len(), 2);
         assert_eq!(v["circles"].as_array().unwrap().len(), 1);
+    }
+
+    #[test]
+    fn huge_inputs_are_refused_before_any_work() {
+        let disc = r#"{"shape": "disc", "range_m": 2.0}"#;
+        let ring: Vec<String> = (0..protocol::limits::MAX_POLYGON_VERTICES + 1)
+            .map(|k| {
+                let a = k as f64 * 1e-3;
+                format!("[{}, {}]", 2.0 + a.cos(), a.sin())
+            })
+            .collect();
+        let e = err(&case(
+            disc,
+            &format!(r#"{{"polygon": [{}]}}"#, ring.join(", ")),
+        ));
+        assert!(
+            e.contains("obstacles[0].polygon") && e.contains("at most 1024"),
+            "{e}"
+        );
+        let e = err(&case(
+            disc,
+            r#"{"circle": {"center": [1e308, 0], "radius_m": 1}}"#,
+        ));
+        assert!(
+            e.contains("obstacles[0].circle.center") && e.contains("1e6"),
+            "{e}"
+        );
     }
 }
