@@ -5,6 +5,7 @@
 
 mod util;
 
+mod bounds;
 mod cli_check;
 mod obstacles;
 mod readme;

@@ -28,6 +28,10 @@ pub struct PlantArgs {
     /// A restart: resume from the state the orchestrator republishes.
     #[arg(long)]
     pub resume: bool,
+    /// Faults on purpose (`formica run --chaos`): in lockstep the plant
+    /// holds the ticks process faults are due on until they are carried out.
+    #[arg(long)]
+    pub chaos: Option<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -58,6 +62,14 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
     let mut scenario = load(&a.scenario)?;
     scenario.duration_s = a.duration;
     let ticks = scenario.ticks();
+    let mut plan = scenario.chaos.clone();
+    if let Some(spec) = &a.chaos {
+        plan.extend(
+            protocol::chaos::parse(spec, scenario.n_agents())
+                .map_err(|e| exit::bad_input(format!("--chaos: {e}")))?,
+        );
+    }
+    let hold_ticks = plan.hold_ticks(scenario.n_agents(), scenario.duration_s, scenario.dt_s);
     plant_sim::process::run(plant_sim::process::PlantConfig {
         run_id: a.run.clone(),
         scenario,
@@ -67,6 +79,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
         startup_timeout: Duration::try_from_secs_f64(a.startup_timeout)
             .map_err(|e| exit::bad_input(format!("--startup-timeout: {e}")))?,
         resume: a.resume,
+        hold_ticks,
     })?;
     Ok(ExitCode::SUCCESS)
 }

@@ -250,6 +250,10 @@ fn run_processes(
             "--startup-timeout".into(),
             format!("{}", args.startup_timeout),
         ]);
+        if let Some(c) = &args.chaos {
+            // The plant holds the ticks these faults are due on (lockstep).
+            plant_args.extend(["--chaos".into(), c.clone()]);
+        }
         let mut agent_common = common("agent");
         agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();

@@ -124,9 +124,18 @@ pub struct Swarm<'a> {
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
     chaos_in: iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::ChaosRequest, ()>,
     resume: iceoryx2::port::publisher::Publisher<Ipc, WorldState, ()>,
+    /// Lockstep: tells the plant the faults due through a tick are carried out.
+    applied: iceoryx2::port::publisher::Publisher<Ipc, protocol::wire::ChaosApplied, ()>,
     last_world: Box<WorldState>,
     last_status: Box<PlantStatus>,
     tick: u64,
+    /// Newest tick the plant reported stepped (`None` before the first).
+    stepped: Option<u64>,
+    /// When the plant last came back from a silence on purpose or a restart
+    /// (SIGCONT, a new process): agents waiting for it were not hung. (A
+    /// plant waiting out a deadline for one agent reports the others'
+    /// answers when it ticks, which refreshes them.)
+    plant_back: Instant,
     sense_tick: Option<u64>,
     outcome: Outcome,
     /// SIGCONTs due: child index and when.
@@ -269,6 +278,11 @@ impl<'a> Swarm<'a> {
             .publisher_builder()
             .create()
             .with_context(|| sub("plant/resume publisher"))?;
+        let applied = spec
+            .chaos_applied(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("chaos/applied publisher"))?;
         let live_in = spec
             .plant_live(node)?
             .subscriber_builder()
@@ -314,9 +328,12 @@ impl<'a> Swarm<'a> {
             sense_done,
             chaos_in,
             resume,
+            applied,
             last_world: Box::default(),
             last_status: Box::default(),
             tick: 0,
+            stepped: None,
+            plant_back: now,
             sense_tick: None,
             outcome: Outcome::default(),
             resumes: Vec::new(),
@@ -373,6 +390,9 @@ impl<'a> Swarm<'a> {
             },
         };
         let p = spawn::spawn(role, &exe, &args, placing)?;
+        if role == Role::Plant {
+            self.plant_back = Instant::now();
+        }
         let c = &mut self.children[idx];
         c.proc = Some(p);
         c.started = Instant::now();
@@ -438,6 +458,7 @@ impl<'a> Swarm<'a> {
         while let Ok(Some(sample)) = self.status.receive() {
             let st = sample.payload();
             self.tick = st.header.tick;
+            self.stepped = Some(st.header.tick);
             let plant = &mut self.children[0];
             plant.last_progress = now;
             plant.alive_seen = true;
@@ -467,7 +488,10 @@ impl<'a> Swarm<'a> {
                 .iter_mut()
                 .filter(|f| f.open && f.target == "plant")
             {
-                if f.restarted_s.is_some() && self.children[0].alive_seen {
+                // A restarted plant, or a stopped one that ticks again.
+                let stopped_back =
+                    f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| st.header.tick >= k);
+                if (f.restarted_s.is_some() && self.children[0].alive_seen) || stopped_back {
                     f.rejoined_s = Some(st.header.tick as f64 * self.s.dt_s);
                     f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
                     f.open = false;
@@ -508,8 +532,11 @@ impl<'a> Swarm<'a> {
                     .iter_mut()
                     .filter(|f| f.open && f.target == "sense")
                 {
-                    if f.restarted_s.is_some() {
-                        f.rejoined_s = Some(sample.payload().header.tick as f64 * self.s.dt_s);
+                    let tick = sample.payload().header.tick;
+                    let stopped_back =
+                        f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| tick >= k);
+                    if f.restarted_s.is_some() || stopped_back {
+                        f.rejoined_s = Some(tick as f64 * self.s.dt_s);
                         f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
                         f.open = false;
                     }
@@ -581,15 +608,33 @@ impl<'a> Swarm<'a> {
                 let c = &mut self.children[idx];
                 c.stopped_until = None;
                 c.last_progress = now;
+                if idx == 0 {
+                    self.plant_back = now;
+                }
             } else {
                 self.resumes.push((idx, at));
             }
         }
-        while self
-            .schedule
-            .front()
-            .is_some_and(|(f, _)| f.at_s.is_none_or(|t| t <= now_s))
-        {
+        // Lockstep: a fault lands on the first tick at its time, carried out
+        // while the plant holds that tick (it has reported the one before),
+        // so every run hits the same tick. Realtime: when simulated time
+        // (the plant's newest tick) has reached it.
+        let lockstep = self.s.clock == protocol::scenario::Clock::Lockstep;
+        let next = self.stepped.map_or(0, |t| t + 1);
+        let now_s = if lockstep {
+            next as f64 * self.s.dt_s
+        } else {
+            now_s
+        };
+        let dt_s = self.s.dt_s;
+        let due = |f: &Fault| match (f.at_s, lockstep) {
+            (None, _) => true,
+            (Some(t), true) => chaos::fault_tick(t, dt_s) <= next,
+            (Some(t), false) => t <= now_s,
+        };
+        let mut carried = false;
+        while self.schedule.front().is_some_and(|(f, _)| due(f)) {
+            carried = true;
             let (f, origin) = self.schedule.pop_front().expect("checked");
             let Some(idx) = index_of(self.s, f.target) else {
                 continue;
@@ -642,13 +687,27 @@ impl<'a> Swarm<'a> {
             }
             self.outcome.faults.push(rec);
         }
+        if carried && lockstep {
+            let header = protocol::wire::Header::new(
+                next,
+                next,
+                protocol::wire::PUBLISHER_TOOL,
+                protocol::clock::monotonic_ns(),
+            );
+            if let Ok(sample) = self.applied.loan_uninit() {
+                let _ = sample
+                    .write_payload(protocol::wire::ChaosApplied { header })
+                    .send();
+            }
+        }
+        let _ = self.applied.update_connections();
     }
 
     /// Alive but silent past the hang timeout: kill it, the death path
     /// restarts it.
     fn check_hangs(&mut self) {
         let now = Instant::now();
-        let hang = Duration::from_secs_f64(self.s.supervision.hang_timeout_ms / 1e3);
+        let hang = hang_timeout(self.s);
         // Grace for a process still starting: its first answer waits on the
         // start-up barrier of everyone else, which for a big swarm takes as
         // long as the plant is told to wait for it.
@@ -663,16 +722,19 @@ impl<'a> Swarm<'a> {
                 continue;
             }
             let silent = now - c.last_progress;
+            // Waiting for a plant that was silent (stopped, restarting) is
+            // not a hang: silence counts from when the plant came back.
+            let waiting = now - c.last_progress.max(self.plant_back);
             let hung = match c.role {
                 // Only blame an agent while the plant is ticking.
                 Role::Agent(_) => {
-                    plant_progressing && silent > if c.alive_seen { hang } else { grace }
+                    plant_progressing && waiting > if c.alive_seen { hang } else { grace }
                 }
                 // In lockstep the plant waits for the detector: it is hung
                 // when the plant is ahead of it and it stays silent.
                 Role::Sense => {
                     self.sense_tick.is_some_and(|t| t < self.tick)
-                        && silent > if c.alive_seen { hang } else { grace }
+                        && waiting > if c.alive_seen { hang } else { grace }
                 }
                 Role::Plant => {
                     silent
@@ -790,7 +852,9 @@ impl<'a> Swarm<'a> {
         let now = Instant::now();
         for idx in 0..self.children.len() {
             if self.children[idx].restart_at.is_some_and(|t| now >= t) {
-                let plant = self.children[idx].role == Role::Plant;
+                // A plant killed before it published any state (`kill plant
+                // at 0s`) starts afresh from the scenario's start poses.
+                let plant = self.children[idx].role == Role::Plant && self.last_world.len > 0;
                 if plant {
                     // The new plant resumes from the dead one's last state.
                     let mut sample = self.resume.loan().context("orchestrator: loan resume")?;
@@ -847,6 +911,11 @@ impl<'a> Swarm<'a> {
         }
         o
     }
+}
+
+/// `supervision.hang_timeout_ms` as a Duration (bounded by the loader).
+fn hang_timeout(s: &Scenario) -> Duration {
+    Duration::try_from_secs_f64(s.supervision.hang_timeout_ms / 1e3).unwrap_or(Duration::MAX)
 }
 
 /// Whether a restart fits the budget: fewer than `max_restarts` within the

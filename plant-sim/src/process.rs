@@ -49,6 +49,10 @@ pub struct PlantConfig {
     /// A restart: resume from the world state the orchestrator republishes
     /// on `plant/resume` (the dead plant's last), appending to the recording.
     pub resume: bool,
+    /// Lockstep: ticks a scheduled process fault is due on (sorted). Each is
+    /// held, before it is published, until the orchestrator says the fault
+    /// was carried out, so the fault lands on the same tick in every run.
+    pub hold_ticks: Vec<u64>,
 }
 
 /// Counters the plant reports in `plant.json`.
@@ -242,10 +246,25 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     }
     tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
+    let applied_faults = match cfg.clock {
+        Clock::Lockstep if !cfg.hold_ticks.is_empty() => Some(
+            spec.chaos_applied(&node)?
+                .subscriber_builder()
+                .create()
+                .context("plant: chaos/applied subscriber")?,
+        ),
+        _ => None,
+    };
+    let mut faults_done: Option<u64> = None;
 
     for k in first_tick..cfg.ticks {
         if signals::terminated() {
             break;
+        }
+        if let Some(sub) = &applied_faults
+            && cfg.hold_ticks.binary_search(&k).is_ok()
+        {
+            hold_for_faults(sub, k, &mut faults_done, deadline);
         }
         let tick_start = match cfg.clock {
             Clock::Realtime => {
@@ -366,6 +385,32 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
     std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
     Ok(stats)
+}
+
+/// Hold tick `k` until the orchestrator reports the faults due on it carried
+/// out (it reads tick k−1's status, applies them, then says so). Polled at a
+/// millisecond: a hold lasts one fault, a few times a run. Never a hang: a
+/// plant without an orchestrator (started by hand) goes on after `limit`.
+fn hold_for_faults(
+    sub: &Subscriber<Ipc, protocol::wire::ChaosApplied, ()>,
+    k: u64,
+    done: &mut Option<u64>,
+    limit: Duration,
+) {
+    let until = monotonic_ns() + limit.as_nanos() as u64;
+    loop {
+        while let Ok(Some(sample)) = sub.receive() {
+            *done = Some(sample.payload().header.tick);
+        }
+        if done.is_some_and(|t| t >= k) || signals::terminated() {
+            return;
+        }
+        if monotonic_ns() >= until {
+            tracing::warn!("plant: tick {k}: no word that its faults were carried out; going on");
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 fn open_ports(

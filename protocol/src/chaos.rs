@@ -168,6 +168,21 @@ impl ChaosPlan {
         all
     }
 
+    /// Lockstep: the ticks a process fault (kill, stop) of the schedule is
+    /// due on, sorted and distinct. The plant holds each until the
+    /// orchestrator has carried the fault out; both ends compute the ticks
+    /// with [`fault_tick`] from the same plan.
+    pub fn hold_ticks(&self, n_agents: usize, duration_s: f64, dt_s: f64) -> Vec<u64> {
+        let mut ticks: Vec<u64> = self
+            .schedule(n_agents, duration_s)
+            .iter()
+            .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
+            .map(|f| fault_tick(f.at_s.unwrap_or(0.0), dt_s))
+            .collect();
+        ticks.dedup();
+        ticks
+    }
+
     pub fn extend(&mut self, other: ChaosPlan) {
         self.faults.extend(other.faults);
         self.random.extend(other.random);
@@ -185,6 +200,13 @@ impl ChaosPlan {
             })
             .collect()
     }
+}
+
+/// The first tick at or after simulated time `at_s` (a fault "at 1s" with
+/// `dt_s = 0.01` lands on tick 100: before the plant publishes it).
+/// Rounding slack of 1e-9 ticks, so `0.3 / 0.1` is tick 3, not 4.
+pub fn fault_tick(at_s: f64, dt_s: f64) -> u64 {
+    (at_s / dt_s - 1e-9).ceil().max(0.0) as u64
 }
 
 /// Why a fault spec cannot be read: the offending word and what was expected.
@@ -505,6 +527,21 @@ mod tests {
             let err = parse(spec, 3).unwrap_err();
             assert!(err.to_string().contains(expect), "{spec}: {err}");
         }
+    }
+
+    #[test]
+    fn faults_land_on_the_first_tick_at_their_time() {
+        assert_eq!(fault_tick(1.0, 0.01), 100);
+        assert_eq!(fault_tick(0.3, 0.1), 3);
+        assert_eq!(fault_tick(0.0, 0.01), 0);
+        assert_eq!(fault_tick(1.005, 0.01), 101);
+        let p = parse(
+            "kill agent 1 at 1s; stop agent 0 at 1s for 1s; noise agent 1 0.1m at 2s for 1s; kill plant at 0.5s",
+            2,
+        )
+        .unwrap();
+        // Sensor faults are the agent's own: no hold.
+        assert_eq!(p.hold_ticks(2, 10.0, 0.01), vec![50, 100]);
     }
 
     #[test]

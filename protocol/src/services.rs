@@ -20,8 +20,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::wire::{
-    AgentState, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus, SenseDone, Setpoint,
-    WorldState,
+    AgentState, ChaosApplied, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus,
+    SenseDone, Setpoint, WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -375,6 +375,21 @@ impl RunSpec {
                 subscribers: 1,
                 history: 0,
                 buffer: 16,
+            },
+        )
+    }
+
+    /// Orchestrator → plant (lockstep): faults due through a tick are
+    /// carried out (history 1: a restarted plant reads the newest at once).
+    pub fn chaos_applied(&self, node: &Node<Ipc>) -> Result<PubSub<ChaosApplied>, ServiceError> {
+        self.pubsub(
+            node,
+            "chaos/applied",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 1,
+                buffer: 4,
             },
         )
     }

@@ -281,6 +281,17 @@ impl Default for PlantStatus {
     }
 }
 
+/// Orchestrator → plant, lockstep: every scheduled process fault due at or
+/// before `header.tick` has been carried out. A plant holds a tick a fault
+/// is due on until it reads this, so the fault lands on that tick in every
+/// run (not wherever the wall clock happened to be).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ChaosApplied {
+    pub header: Header,
+}
+const _: () = assert!(core::mem::size_of::<ChaosApplied>() == 32);
+
 /// A fault request from `formica chaos` to a running orchestrator: the text
 /// of one fault spec (see `protocol::chaos`), NUL-padded.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
