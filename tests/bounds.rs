@@ -195,3 +195,60 @@ fn agents_waiting_on_a_stopped_plant_are_not_hung() {
     assert!(faults[0]["rejoined_s"].is_f64(), "{faults:?}");
     assert_eq!(m["restarts"], 0);
 }
+
+/// `formica run` with its descriptor limit set to `soft` / `hard` first.
+fn run_with_nofile(
+    scenario: &str,
+    out: &std::path::Path,
+    soft: u64,
+    hard: u64,
+) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = std::process::Command::new(util::formica());
+    cmd.args(["run", scenario, "--duration", "1", "-q", "--out"])
+        .arg(out)
+        .current_dir(util::root());
+    // SAFETY: setrlimit is async-signal-safe and touches only the child.
+    unsafe {
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: soft,
+                rlim_max: hard,
+            };
+            if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        });
+    }
+    // A hang here is the defect itself; the watchdog is the suite's.
+    cmd.output().expect("run formica")
+}
+
+/// `ulimit -n 64` with 32 agents: silent agents, hang kills, and a run
+/// SIGTERM could not stop. Now the soft limit is raised when the hard one
+/// allows, and the run is refused (exit 2, with the number) when not.
+#[test]
+fn a_run_gets_the_descriptors_it_needs_or_is_refused() {
+    let dir = TempDir::new("nofile");
+    let s = dir.join("sw16.toml");
+    std::fs::write(
+        &s,
+        "name = \"sw16\"\n[swarm]\ncount = 16\nshape = \"line\"\n[path]\nwaypoints_m = [[5.0, 0.0]]\n",
+    )
+    .unwrap();
+    let s = s.display().to_string();
+    let o = run_with_nofile(&s, &dir.join("raised"), 64, 4096);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    assert_eq!(util::metrics(&dir.join("raised"))["ticks"], 100);
+    let id = std::fs::read_to_string(dir.join("raised").join("run_id")).unwrap();
+    assert!(util::leftovers(id.trim()).is_empty());
+    let o = run_with_nofile(&s, &dir.join("refused"), 64, 64);
+    let err = util::stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("need about 320 file descriptors") && err.contains("limit is 64"),
+        "{err}"
+    );
+}

@@ -10,6 +10,7 @@ mod bench;
 mod certify;
 mod check;
 mod exit;
+mod fds;
 mod hygiene;
 mod inprocess;
 mod metrics;

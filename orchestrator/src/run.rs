@@ -218,6 +218,8 @@ fn run_processes(
     quiet: bool,
 ) -> Result<Counters> {
     let started_at = Instant::now();
+    // Before the first process: a run that cannot open its ports hangs.
+    crate::fds::ensure(s.n_agents())?;
     let spec = RunSpec::new(run_id, s.follower_counts())?;
     // The orchestrator's own node: it registers the run with iceoryx2 and
     // holds descriptors without close-on-exec — the reason children mark

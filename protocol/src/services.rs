@@ -64,9 +64,38 @@ pub enum ServiceError {
 }
 
 fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
+    let raw = format!("{e:?}");
+    // iceoryx2 says `InternalFailure` or `InsufficientResources` when a
+    // shared-memory segment or a lock file cannot be opened; with the
+    // descriptor limit reached that is all it says.
+    let reason = match descriptors_exhausted() {
+        Some(limit) => format!(
+            "{raw}: this process has used all {limit} file descriptors it may open; raise the limit (`ulimit -n`) or fly fewer agents"
+        ),
+        None => raw,
+    };
     ServiceError::Open {
         name: name.to_string(),
-        reason: format!("{e:?}"),
+        reason,
+    }
+}
+
+/// The soft descriptor limit, if this process has reached it (no new
+/// descriptor can be opened).
+pub fn descriptors_exhausted() -> Option<u64> {
+    // SAFETY: dup of stdin only allocates a descriptor, closed at once;
+    // getrlimit writes into the struct it is given.
+    unsafe {
+        let fd = libc::dup(0);
+        if fd >= 0 {
+            libc::close(fd);
+            return None;
+        }
+        if std::io::Error::last_os_error().raw_os_error() != Some(libc::EMFILE) {
+            return None;
+        }
+        let mut lim: libc::rlimit = std::mem::zeroed();
+        (libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0).then_some(lim.rlim_cur)
     }
 }
 
@@ -85,7 +114,12 @@ fn retry_in_creation<T, E: core::fmt::Debug>(
     loop {
         match open() {
             Ok(t) => return Ok(t),
-            Err(e) if transient(&e) && start.elapsed() < CREATION_WAIT => {
+            // Out of descriptors is not transient: waiting only hangs.
+            Err(e)
+                if transient(&e)
+                    && start.elapsed() < CREATION_WAIT
+                    && descriptors_exhausted().is_none() =>
+            {
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
             Err(e) => return Err(open_err(name, e)),
