@@ -22,6 +22,9 @@ const REAL_CLEAN_REL: f64 = 1e-12;
 /// sign pattern (a double root comes out of the eigen-solver split by about
 /// `sqrt(eps)`); candidates are then confirmed by a sign change.
 const NEAR_REAL_REL: f64 = 1e-6;
+/// Relative distance within which root estimates are candidates for one
+/// multiple root (a 5-fold root splits by about `eps^(1/5)` ≈ 7e-4).
+const CLUSTER_REL: f64 = 2e-3;
 
 /// A real polynomial `c[0] x^n + c[1] x^(n-1) + … + c[n]`.
 ///
@@ -228,7 +231,7 @@ impl Poly {
             2 => quadratic_roots(c[0], c[1], c[2]),
             _ => {
                 let eig = companion_eigenvalues(c).unwrap_or_else(|| aberth_start(self));
-                self.polish_all(eig)
+                self.merge_multiple(self.polish_all(eig))
             }
         }
     }
@@ -271,6 +274,82 @@ impl Poly {
             // a real matrix); polish every one of them independently.
             eig.iter().map(|&z| self.polish(z, f64::INFINITY)).collect()
         }
+    }
+
+    /// Repeated roots come out of the eigen-solver as a cluster split by
+    /// about `eps^(1/m)` (a triple pole of `(s+1)^3` at 8e-6 error), and
+    /// Newton cannot tighten it: `p'` vanishes there too. A cluster of `m`
+    /// estimates is replaced by one root of multiplicity `m` — the simple
+    /// root of `p^(m−1)` near their centroid — when `p` and its first
+    /// `m − 1` derivatives all vanish there to rounding; distinct close
+    /// roots fail that test and are kept as they were.
+    fn merge_multiple(&self, roots: Vec<Complex64>) -> Vec<Complex64> {
+        let n = roots.len();
+        let mut taken = vec![false; n];
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            if taken[i] {
+                continue;
+            }
+            let tol = CLUSTER_REL * roots[i].norm();
+            // Single linkage: the estimates of one root need not all lie
+            // within `tol` of the first one found.
+            let mut members = vec![i];
+            let mut k = 0;
+            while k < members.len() {
+                let z = roots[members[k]];
+                for j in i + 1..n {
+                    if !taken[j] && !members.contains(&j) && (roots[j] - z).norm() <= tol {
+                        members.push(j);
+                    }
+                }
+                k += 1;
+            }
+            let m = members.len();
+            let merged = (m >= 2)
+                .then(|| {
+                    let centroid = members.iter().map(|&j| roots[j]).sum::<Complex64>() / m as f64;
+                    let mut q = self.clone();
+                    for _ in 1..m {
+                        q = q.derivative();
+                    }
+                    let r = q.polish(centroid, tol);
+                    let r = if r.im.abs() <= REAL_CLEAN_REL * r.norm() {
+                        Complex64::new(r.re, 0.0)
+                    } else {
+                        r
+                    };
+                    self.vanishes_to_order(r, m).then_some(r)
+                })
+                .flatten();
+            match merged {
+                Some(r) => {
+                    for &j in &members {
+                        taken[j] = true;
+                        out.push(r);
+                    }
+                }
+                None => {
+                    taken[i] = true;
+                    out.push(roots[i]);
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether `p`, `p'`, …, `p^(m−1)` all vanish at `z` within rounding.
+    fn vanishes_to_order(&self, z: Complex64, m: usize) -> bool {
+        let mut q = self.clone();
+        let az = z.norm();
+        for _ in 0..m {
+            let size = q.magnitude_at(az);
+            if q.eval_complex(z).norm() > 1e3 * f64::EPSILON * size {
+                return false;
+            }
+            q = q.derivative();
+        }
+        true
     }
 
     /// Newton's method from `z`, accepting only steps that reduce `|p|` and
@@ -766,5 +845,41 @@ mod tests {
                 prop_assert!(tf.is_stable());
             }
         }
+    }
+
+    #[test]
+    fn repeated_roots_come_out_exact() {
+        // (s + 1)^3 came out with 8e-6 error.
+        let p = Poly::from_roots(&[c(-1.0, 0.0); 3]);
+        for r in p.roots() {
+            assert!((r - c(-1.0, 0.0)).norm() < 1e-9, "{r}");
+        }
+        // (s^2 + 2s + 5)^2: a double complex pair.
+        let pair = Poly::new(vec![1.0, 2.0, 5.0]);
+        let q = &pair * &pair;
+        let r = q.roots();
+        assert_eq!(r.len(), 4);
+        for z in r {
+            let want = c(-1.0, 2.0 * z.im.signum());
+            assert!((z - want).norm() < 1e-9, "{z}");
+        }
+        // (s + 1)^5 · (s + 3).
+        let p = &Poly::from_roots(&[c(-1.0, 0.0); 5]) * &Poly::new(vec![1.0, 3.0]);
+        let r = p.roots();
+        assert_eq!(
+            r.iter()
+                .filter(|z| (**z - c(-1.0, 0.0)).norm() < 1e-9)
+                .count(),
+            5,
+            "{r:?}"
+        );
+        // Close but distinct roots stay distinct.
+        let p = Poly::from_roots(&[c(-1.0, 0.0), c(-1.0001, 0.0), c(-2.0, 0.0)]);
+        let mut r: Vec<f64> = p.roots().iter().map(|z| z.re).collect();
+        r.sort_by(f64::total_cmp);
+        assert!(
+            (r[1] + 1.0001).abs() < 1e-9 && (r[2] + 1.0).abs() < 1e-9,
+            "{r:?}"
+        );
     }
 }
