@@ -38,6 +38,9 @@ pub struct LoopReport {
     pub dc_gain: Option<f64>,
     /// Plant poles as `[re, im]`.
     pub poles: Vec<[f64; 2]>,
+    /// Set when the poles are ill-conditioned: the estimated worst relative
+    /// error, in words (high degree, clustered roots). `None`: accurate.
+    pub pole_warning: Option<String>,
     /// Plant zeros as `[re, im]`.
     pub zeros: Vec<[f64; 2]>,
     /// Every plant pole in the open left half-plane.
@@ -164,6 +167,7 @@ pub fn loop_report(name: &str, tf: &TransferFunction, gain: f64, dt: Option<f64>
         gain,
         dc_gain: tf.dc_gain().and_then(finite),
         poles: pairs(&tf.poles()),
+        pole_warning: pole_warning(tf.den(), &tf.poles()),
         zeros: pairs(&tf.zeros()),
         stable: tf.is_stable(),
         strictly_proper: tf.is_strictly_proper(),
@@ -194,6 +198,33 @@ pub fn loop_report(name: &str, tf: &TransferFunction, gain: f64, dt: Option<f64>
         },
         discrete,
     }
+}
+
+/// Worst relative error of the simple poles, to first order: a root `z` of
+/// `D` moves by `eps · Σ|d_k||z|^k / |z D'(z)|` under rounding of the
+/// coefficients. Repeated poles are refined as such (`Poly::roots`) and
+/// left out. A warning past 1e-6: at degree 60 the poles were noise and
+/// nothing said so.
+pub fn pole_warning(den: &crate::poly::Poly, poles: &[crate::poly::Complex64]) -> Option<String> {
+    let d1 = den.derivative();
+    let worst = poles
+        .iter()
+        .filter(|z| poles.iter().filter(|w| *w == *z).count() == 1 && z.norm() > 0.0)
+        .map(|&z| {
+            let size = den
+                .coeffs()
+                .iter()
+                .fold(0.0, |acc, &c| acc * z.norm() + c.abs());
+            f64::EPSILON * size / (z.norm() * d1.eval_complex(z).norm())
+        })
+        .fold(0.0, f64::max);
+    (worst > 1e-6).then(|| {
+        format!(
+            "poles are ill-conditioned: relative errors up to about {} (degree {}); read them as estimates",
+            sig_n(worst.min(1e300), 2),
+            den.degree()
+        )
+    })
 }
 
 /// A number to 5 significant digits, without trailing zeros.
@@ -319,6 +350,9 @@ pub fn render_text(r: &LoopReport) -> String {
             .map_or("infinite (pole at the origin)".to_string(), sig),
     );
     row(&mut out, "poles", fmt_roots(&r.poles));
+    if let Some(w) = &r.pole_warning {
+        row(&mut out, "warning", w.clone());
+    }
     row(&mut out, "zeros", fmt_roots(&r.zeros));
     row(
         &mut out,
@@ -678,5 +712,17 @@ mod tests {
         );
         assert_eq!(bands_in_words(&[[Some(0.0), None]]), "at every frequency");
         assert_eq!(bands_in_words(&[[Some(0.0), Some(2.0)]]), "below 2 rad/s");
+    }
+
+    #[test]
+    fn ill_conditioned_poles_are_flagged() {
+        use crate::poly::{Complex64, Poly};
+        let tf = crate::models::named("ugv-x").unwrap();
+        assert_eq!(pole_warning(tf.den(), &tf.poles()), None);
+        // Wilkinson: roots -1 … -25 are famously sensitive.
+        let roots: Vec<Complex64> = (1..=25).map(|k| Complex64::new(-(k as f64), 0.0)).collect();
+        let p = Poly::from_roots(&roots);
+        let w = pole_warning(&p, &p.roots()).expect("flagged");
+        assert!(w.contains("degree 25"), "{w}");
     }
 }

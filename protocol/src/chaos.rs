@@ -16,7 +16,12 @@
 //!
 //! Several faults are separated by `;`. Times are simulated seconds (in
 //! realtime, seconds since the start). `at` may be left out by `formica
-//! chaos`, which means now.
+//! chaos`, which means now. In lockstep a process fault lands on
+//! [`fault_tick`] of its time, which the plant holds until it is carried
+//! out ([`ChaosPlan::hold_ticks`]): the same plan gives the same run.
+//! Every number is bounded (`crate::limits`): times at most a day, σ at
+//! most 100 m, delays at most 60 s, rates at most 1000/s, at most 100 000
+//! random kills.
 
 use serde::Deserialize;
 
