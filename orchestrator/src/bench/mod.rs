@@ -239,8 +239,11 @@ pub fn run(b: &BenchArgs) -> Result<()> {
             "--rate: give a rate in (0, 10000] Hz",
         ));
     }
-    if !(b.seconds.is_finite() && b.seconds > 0.0) {
-        return Err(crate::exit::bad_input("--seconds: must be positive"));
+    if !(b.seconds.is_finite() && b.seconds > 0.0 && b.seconds <= protocol::limits::MAX_TIME_S) {
+        return Err(crate::exit::bad_input(format!(
+            "--seconds: must be positive and at most {} (one day)",
+            protocol::limits::MAX_TIME_S
+        )));
     }
     if let Some(a) = &b.agents
         && let Some(bad) = a
