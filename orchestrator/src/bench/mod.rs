@@ -234,10 +234,12 @@ fn lockstep(scenario: &str, b: &BenchArgs, dir: &Path) -> Result<LockstepResult>
 }
 
 pub fn run(b: &BenchArgs) -> Result<()> {
-    if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= 10_000.0) {
-        return Err(crate::exit::bad_input(
-            "--rate: give a rate in (0, 10000] Hz",
-        ));
+    // Its swarms run on the realtime clock, whose tick is at least 1 ms.
+    let max_rate = 1.0 / protocol::limits::MIN_REALTIME_DT_S;
+    if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= max_rate) {
+        return Err(crate::exit::bad_input(format!(
+            "--rate: give a rate in (0, {max_rate}] Hz (the realtime clock ticks at most every millisecond)"
+        )));
     }
     if !(b.seconds.is_finite() && b.seconds > 0.0 && b.seconds <= protocol::limits::MAX_TIME_S) {
         return Err(crate::exit::bad_input(format!(
