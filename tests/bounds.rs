@@ -252,3 +252,52 @@ fn a_run_gets_the_descriptors_it_needs_or_is_refused() {
         "{err}"
     );
 }
+
+/// `check` at a high degree ignored Ctrl-C (the handler only sets a flag,
+/// and nothing in `check` polls it): a pure computation now ends at once.
+#[test]
+fn ctrl_c_ends_a_long_check() {
+    use std::os::unix::process::ExitStatusExt;
+    // (s + 0.5)^30, the highest degree allowed, at twenty gains: seconds of work.
+    let mut den = vec![1.0f64];
+    for _ in 0..30 {
+        let mut next = den.clone();
+        next.push(0.0);
+        for (k, c) in den.iter().enumerate() {
+            next[k + 1] += 0.5 * c;
+        }
+        den = next;
+    }
+    let den: Vec<String> = den.iter().map(|c| format!("{c:?}")).collect();
+    let mut args = vec![
+        "check".to_string(),
+        "--tf".into(),
+        "1".into(),
+        den.join(" "),
+    ];
+    for _ in 0..20 {
+        args.extend(["--gain".into(), "-0.1".into()]);
+    }
+    args.extend(["--dt".into(), "0.01".into()]);
+    let mut child = std::process::Command::new(util::formica())
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start formica check");
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(st) = child.try_wait().expect("wait") {
+            break st;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("formica check kept running after SIGINT");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(status.signal(), Some(libc::SIGINT), "{status:?}");
+}

@@ -86,6 +86,19 @@ fn main() -> ExitCode {
     protocol::services::quiet_iceoryx2();
     protocol::signals::install();
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::Check(_)
+            | Command::Keys
+            | Command::Sense(roles::SenseArgs {
+                command: Some(_),
+                ..
+            })
+    ) {
+        // Pure computations: nothing polls the termination flag, so Ctrl-C
+        // must end them at once.
+        protocol::signals::restore_default();
+    }
     let verbosity = if cli.quiet {
         -1
     } else {

@@ -33,6 +33,16 @@ pub fn install() {
     }
 }
 
+/// Give SIGTERM and SIGINT back their default action (end the process):
+/// for commands that only compute and never poll [`terminated`], where the
+/// flag would make Ctrl-C do nothing (`check` at a high degree ignored it).
+pub fn restore_default() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        // SAFETY: SIG_DFL is always a valid disposition.
+        unsafe { libc::signal(sig, libc::SIG_DFL) };
+    }
+}
+
 /// Whether SIGTERM or SIGINT arrived.
 pub fn terminated() -> bool {
     TERMINATED.load(Ordering::SeqCst)
