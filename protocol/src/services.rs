@@ -68,15 +68,33 @@ fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
     // iceoryx2 says `InternalFailure` or `InsufficientResources` when a
     // shared-memory segment or a lock file cannot be opened; with the
     // descriptor limit reached that is all it says.
-    let reason = match descriptors_exhausted() {
-        Some(limit) => format!(
+    let reason = match (descriptors_exhausted(), shm_free_bytes()) {
+        (Some(limit), _) => format!(
             "{raw}: this process has used all {limit} file descriptors it may open; raise the limit (`ulimit -n`) or fly fewer agents"
         ),
-        None => raw,
+        (None, Some(free)) if free < SHM_LOW_BYTES => format!(
+            "{raw}: /dev/shm is full ({} kB free); remove leftovers (`formica clean`) or enlarge it",
+            free >> 10
+        ),
+        (None, _) => raw,
     };
     ServiceError::Open {
         name: name.to_string(),
         reason,
+    }
+}
+
+/// Below this much free space in /dev/shm no segment can be created.
+const SHM_LOW_BYTES: u64 = 1 << 20;
+
+/// Free bytes in /dev/shm, where iceoryx2 keeps its segments.
+fn shm_free_bytes() -> Option<u64> {
+    // SAFETY: statvfs writes into the zeroed struct it is given; the path
+    // is a NUL-terminated literal.
+    unsafe {
+        let mut st: libc::statvfs = std::mem::zeroed();
+        (libc::statvfs(c"/dev/shm".as_ptr(), &mut st) == 0)
+            .then(|| st.f_bavail as u64 * st.f_frsize as u64)
     }
 }
 
@@ -118,7 +136,8 @@ fn retry_in_creation<T, E: core::fmt::Debug>(
             Err(e)
                 if transient(&e)
                     && start.elapsed() < CREATION_WAIT
-                    && descriptors_exhausted().is_none() =>
+                    && descriptors_exhausted().is_none()
+                    && shm_free_bytes().is_none_or(|b| b >= SHM_LOW_BYTES) =>
             {
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
