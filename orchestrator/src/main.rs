@@ -10,6 +10,7 @@ mod bench;
 mod certify;
 mod check;
 mod exit;
+mod fds;
 mod hygiene;
 mod inprocess;
 mod metrics;
@@ -89,6 +90,19 @@ fn main() -> ExitCode {
     // Stop signals end a run cleanly; SIGPIPE is ignored (see signals).
     protocol::signals::install();
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::Check(_)
+            | Command::Keys
+            | Command::Sense(roles::SenseArgs {
+                command: Some(_),
+                ..
+            })
+    ) {
+        // Pure computations: nothing polls the termination flag, so Ctrl-C
+        // must end them at once.
+        protocol::signals::restore_default();
+    }
     let verbosity = if cli.quiet {
         -1
     } else {

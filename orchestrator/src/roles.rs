@@ -28,6 +28,10 @@ pub struct PlantArgs {
     /// A restart: resume from the state the orchestrator republishes.
     #[arg(long)]
     pub resume: bool,
+    /// Faults on purpose (`formica run --chaos`): in lockstep the plant
+    /// holds the ticks process faults are due on until they are carried out.
+    #[arg(long)]
+    pub chaos: Option<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -58,14 +62,24 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
     let mut scenario = load(&a.scenario)?;
     scenario.duration_s = a.duration;
     let ticks = scenario.ticks();
+    let mut plan = scenario.chaos.clone();
+    if let Some(spec) = &a.chaos {
+        plan.extend(
+            protocol::chaos::parse(spec, scenario.n_agents())
+                .map_err(|e| exit::bad_input(format!("--chaos: {e}")))?,
+        );
+    }
+    let hold_ticks = plan.hold_ticks(scenario.n_agents(), scenario.duration_s, scenario.dt_s);
     plant_sim::process::run(plant_sim::process::PlantConfig {
         run_id: a.run.clone(),
         scenario,
         clock: a.clock,
         ticks,
         out_dir: a.out.clone(),
-        startup_timeout: Duration::from_secs_f64(a.startup_timeout),
+        startup_timeout: Duration::try_from_secs_f64(a.startup_timeout)
+            .map_err(|e| exit::bad_input(format!("--startup-timeout: {e}")))?,
         resume: a.resume,
+        hold_ticks,
     })?;
     Ok(ExitCode::SUCCESS)
 }
@@ -127,9 +141,23 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(SenseCommand::Probe { case }) => {
-            let text = std::fs::read_to_string(case).map_err(|e| {
-                exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
-            })?;
+            // Bounded like a scenario file (`/dev/zero` never ends).
+            let mut text = String::new();
+            let max = protocol::limits::MAX_SCENARIO_BYTES;
+            std::fs::File::open(case)
+                .and_then(|f| {
+                    std::io::Read::read_to_string(&mut std::io::Read::take(f, max + 1), &mut text)
+                })
+                .map_err(|e| {
+                    exit::bad_input(format!("{}: cannot read the case: {e}", case.display()))
+                })?;
+            if text.len() as u64 > max {
+                return Err(exit::bad_input(format!(
+                    "{}: larger than {} MiB",
+                    case.display(),
+                    max >> 20
+                )));
+            }
             let out = sensing::probe::probe(&text)
                 .map_err(|e| exit::bad_input(format!("{}: {e}", case.display())))?;
             println!("{out}");

@@ -90,10 +90,26 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         }
         scenario.duration_s = d;
     }
-    if !(args.startup_timeout.is_finite() && args.startup_timeout > 0.0) {
-        return Err(crate::exit::bad_input(
-            "--startup-timeout: must be positive".to_string(),
-        ));
+    // The flags are bounded like the keys they override (a --duration of
+    // 1e300 ran "for ever"; --clock realtime with a tiny dt_s missed every tick).
+    let realtime = scenario.clock == Clock::Realtime;
+    let duration_field = if args.duration.is_some() {
+        "--duration"
+    } else {
+        "duration_s"
+    };
+    protocol::limits::run_length(scenario.dt_s, scenario.duration_s, realtime, duration_field)
+        .map_err(|(field, m)| {
+            crate::exit::bad_input(format!("{}: {field}: {m}", args.scenario.display()))
+        })?;
+    if !(args.startup_timeout.is_finite()
+        && args.startup_timeout > 0.0
+        && args.startup_timeout <= protocol::limits::MAX_TIME_S)
+    {
+        return Err(crate::exit::bad_input(format!(
+            "--startup-timeout: must be positive and at most {} s",
+            protocol::limits::MAX_TIME_S
+        )));
     }
     if !args.force {
         let verdict = crate::certify::certify(&scenario);
@@ -264,6 +280,8 @@ fn run_processes(
     quiet: bool,
 ) -> Result<(Counters, Option<anyhow::Error>)> {
     let started_at = Instant::now();
+    // Before the first process: a run that cannot open its ports hangs.
+    crate::fds::ensure(s.n_agents())?;
     let spec = RunSpec::new(run_id, s.follower_counts())?;
     // The orchestrator's own node: it registers the run with iceoryx2 and
     // holds descriptors without close-on-exec — the reason children mark
@@ -298,6 +316,10 @@ fn run_processes(
             "--startup-timeout".into(),
             format!("{}", args.startup_timeout),
         ]);
+        if let Some(c) = &args.chaos {
+            // The plant holds the ticks these faults are due on (lockstep).
+            plant_args.extend(["--chaos".into(), c.clone()]);
+        }
         let mut agent_common = common("agent");
         agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();

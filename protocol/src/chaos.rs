@@ -16,10 +16,16 @@
 //!
 //! Several faults are separated by `;`. Times are simulated seconds (in
 //! realtime, seconds since the start). `at` may be left out by `formica
-//! chaos`, which means now.
+//! chaos`, which means now. In lockstep a process fault lands on
+//! [`fault_tick`] of its time, which the plant holds until it is carried
+//! out ([`ChaosPlan::hold_ticks`]): the same plan gives the same run.
+//! Every number is bounded (`crate::limits`): times at most a day, σ at
+//! most 100 m, delays at most 60 s, rates at most 1000/s, at most 100 000
+//! random kills.
 
 use serde::Deserialize;
 
+use crate::limits;
 use crate::rng::Rng;
 
 /// What a fault hits.
@@ -136,7 +142,7 @@ impl Random {
         }
         loop {
             t += rng.exponential(self.rate_per_s);
-            if t >= end {
+            if t >= end || out.len() >= limits::MAX_RANDOM_FAULTS {
                 return out;
             }
             out.push(Fault {
@@ -167,6 +173,21 @@ impl ChaosPlan {
         all
     }
 
+    /// Lockstep: the ticks a process fault (kill, stop) of the schedule is
+    /// due on, sorted and distinct. The plant holds each until the
+    /// orchestrator has carried the fault out; both ends compute the ticks
+    /// with [`fault_tick`] from the same plan.
+    pub fn hold_ticks(&self, n_agents: usize, duration_s: f64, dt_s: f64) -> Vec<u64> {
+        let mut ticks: Vec<u64> = self
+            .schedule(n_agents, duration_s)
+            .iter()
+            .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
+            .map(|f| fault_tick(f.at_s.unwrap_or(0.0), dt_s))
+            .collect();
+        ticks.dedup();
+        ticks
+    }
+
     pub fn extend(&mut self, other: ChaosPlan) {
         self.faults.extend(other.faults);
         self.random.extend(other.random);
@@ -186,6 +207,13 @@ impl ChaosPlan {
     }
 }
 
+/// The first tick at or after simulated time `at_s` (a fault "at 1s" with
+/// `dt_s = 0.01` lands on tick 100: before the plant publishes it).
+/// Rounding slack of 1e-9 ticks, so `0.3 / 0.1` is tick 3, not 4.
+pub fn fault_tick(at_s: f64, dt_s: f64) -> u64 {
+    (at_s / dt_s - 1e-9).ceil().max(0.0) as u64
+}
+
 /// Why a fault spec cannot be read: the offending word and what was expected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("chaos spec {spec:?}: {message}")]
@@ -194,9 +222,25 @@ pub struct ChaosError {
     pub message: String,
 }
 
-fn seconds(word: &str) -> Option<f64> {
-    let v: f64 = word.strip_suffix('s').unwrap_or(word).parse().ok()?;
-    (v.is_finite() && v >= 0.0).then_some(v)
+/// A time: `at` and `for` become wall-clock `Duration`s and `Instant`s in
+/// the orchestrator, so they are bounded like every time
+/// ([`limits::MAX_TIME_S`]).
+fn seconds(word: &str) -> Result<f64, String> {
+    let v: f64 = word
+        .strip_suffix('s')
+        .unwrap_or(word)
+        .parse()
+        .map_err(|_| format!("{word:?} is not a time like 1.5s"))?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(format!("{word:?}: a time must be finite and ≥ 0"));
+    }
+    if v > limits::MAX_TIME_S {
+        return Err(format!(
+            "{word:?}: at most {} s (one day)",
+            limits::MAX_TIME_S
+        ));
+    }
+    Ok(v)
 }
 
 fn metres(word: &str) -> Option<f64> {
@@ -234,6 +278,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                         "rate {rate_word:?}: write a positive rate like 0.5/s"
                     ))
                 })?;
+            if rate_per_s > limits::MAX_FAULT_RATE_PER_S {
+                return Err(e(format!(
+                    "rate {rate_word:?}: at most {}/s",
+                    limits::MAX_FAULT_RATE_PER_S
+                )));
+            }
             let mut r = Random {
                 rate_per_s,
                 seed: 0,
@@ -272,18 +322,24 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                     }
                     "from" => {
                         let v = next(&mut i, "a time")?;
-                        r.from_s = seconds(v).ok_or_else(|| e(format!("time {v:?}")))?;
+                        r.from_s = seconds(v).map_err(|m| e(format!("from: {m}")))?;
                     }
                     "until" => {
                         let v = next(&mut i, "a time")?;
-                        r.until_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                        r.until_s = Some(seconds(v).map_err(|m| e(format!("until: {m}")))?);
                     }
                     "count" => {
                         let v = next(&mut i, "a number of kills")?;
-                        r.count = Some(
-                            v.parse()
-                                .map_err(|_| e(format!("count {v:?}: not a whole number")))?,
-                        );
+                        let count: usize = v
+                            .parse()
+                            .map_err(|_| e(format!("count {v:?}: not a whole number")))?;
+                        if count > limits::MAX_RANDOM_FAULTS {
+                            return Err(e(format!(
+                                "count {count}: at most {}",
+                                limits::MAX_RANDOM_FAULTS
+                            )));
+                        }
+                        r.count = Some(count);
                     }
                     other => {
                         return Err(e(format!(
@@ -294,6 +350,14 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             }
             if !has_targets {
                 return Err(e("name the targets: `agents` or `agents 1,2`".into()));
+            }
+            if let Some(until) = r.until_s
+                && until <= r.from_s
+            {
+                return Err(e(format!(
+                    "from {}s is not before until {until}s: the window is empty",
+                    r.from_s
+                )));
             }
             plan.random.push(r);
             continue;
@@ -316,9 +380,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             "kill" | "stop" => None,
             "noise" => {
                 let v = next(&mut i, "a σ like 0.05m")?;
-                Some(SensorFault::Noise {
-                    sigma_m: metres(v).ok_or_else(|| e(format!("σ {v:?}")))?,
-                })
+                let sigma_m = metres(v).ok_or_else(|| e(format!("σ {v:?}")))?;
+                // σ near f64::MAX overflows the controller to NaN.
+                if sigma_m > limits::MAX_NOISE_M {
+                    return Err(e(format!("σ {v:?}: at most {} m", limits::MAX_NOISE_M)));
+                }
+                Some(SensorFault::Noise { sigma_m })
             }
             "dropout" => {
                 let v = next(&mut i, "a probability like 0.3")?;
@@ -331,9 +398,12 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             "stuck" => Some(SensorFault::Stuck),
             "delay" => {
                 let v = next(&mut i, "a delay like 0.2s")?;
-                Some(SensorFault::Delay {
-                    delay_s: seconds(v).ok_or_else(|| e(format!("delay {v:?}")))?,
-                })
+                let delay_s = seconds(v).map_err(|m| e(format!("delay: {m}")))?;
+                // The agent keeps every reading of the delay's span.
+                if delay_s > limits::MAX_DELAY_S {
+                    return Err(e(format!("delay {v:?}: at most {} s", limits::MAX_DELAY_S)));
+                }
+                Some(SensorFault::Delay { delay_s })
             }
             other => {
                 return Err(e(format!(
@@ -347,15 +417,15 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             match next(&mut i, "a word")? {
                 "at" => {
                     let v = next(&mut i, "a time")?;
-                    at_s = Some(seconds(v).ok_or_else(|| e(format!("time {v:?}")))?);
+                    at_s = Some(seconds(v).map_err(|m| e(format!("at: {m}")))?);
                 }
                 "for" => {
                     let v = next(&mut i, "a duration")?;
-                    for_s = Some(
-                        seconds(v)
-                            .filter(|d| *d > 0.0)
-                            .ok_or_else(|| e(format!("duration {v:?}")))?,
-                    );
+                    let d = seconds(v).map_err(|m| e(format!("for: {m}")))?;
+                    if d <= 0.0 {
+                        return Err(e(format!("for: duration {v:?} must be positive")));
+                    }
+                    for_s = Some(d);
                 }
                 other => return Err(e(format!("unexpected {other:?}: use at Ts, for Ts"))),
             }
@@ -444,10 +514,39 @@ mod tests {
             ("noise plant 0.1m at 1s for 1s", "agent N"),
             ("kill agent 1 at soon", "time"),
             ("dropout agent 1 1.5 at 1s for 1s", "[0, 1]"),
+            // Times become Durations: a huge one panicked the orchestrator.
+            ("stop agent 1 at 0.5s for 1e300s", "one day"),
+            ("kill agent 1 at 1e300s", "one day"),
+            ("noise agent 1 1e308m at 1s for 1s", "at most 100 m"),
+            ("delay agent 1 100s at 1s for 1s", "at most 60 s"),
+            ("random 1e300/s seed 1 agents", "at most 1000/s"),
+            (
+                "random 1/s seed 1 agents count 99999999999",
+                "at most 100000",
+            ),
+            (
+                "random 1/s seed 1 agents from 10s until 5s",
+                "not before until",
+            ),
         ] {
             let err = parse(spec, 3).unwrap_err();
             assert!(err.to_string().contains(expect), "{spec}: {err}");
         }
+    }
+
+    #[test]
+    fn faults_land_on_the_first_tick_at_their_time() {
+        assert_eq!(fault_tick(1.0, 0.01), 100);
+        assert_eq!(fault_tick(0.3, 0.1), 3);
+        assert_eq!(fault_tick(0.0, 0.01), 0);
+        assert_eq!(fault_tick(1.005, 0.01), 101);
+        let p = parse(
+            "kill agent 1 at 1s; stop agent 0 at 1s for 1s; noise agent 1 0.1m at 2s for 1s; kill plant at 0.5s",
+            2,
+        )
+        .unwrap();
+        // Sensor faults are the agent's own: no hold.
+        assert_eq!(p.hold_ticks(2, 10.0, 0.01), vec![50, 100]);
     }
 
     #[test]

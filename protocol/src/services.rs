@@ -20,8 +20,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::wire::{
-    AgentState, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus,
-    SenseDone, Setpoint, WorldState,
+    AgentState, ChaosApplied, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles,
+    PlantStatus, SenseDone, Setpoint, WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -67,12 +67,58 @@ pub enum ServiceError {
 
 fn open_err(name: &str, e: impl core::fmt::Debug) -> ServiceError {
     let raw = format!("{e:?}");
-    ServiceError::Open {
-        name: name.to_string(),
-        reason: match hint(&raw) {
+    // iceoryx2 says `InternalFailure` or `InsufficientResources` when a
+    // shared-memory segment or a lock file cannot be opened; with the
+    // descriptor limit reached that is all it says.
+    let reason = match (descriptors_exhausted(), shm_free_bytes()) {
+        (Some(limit), _) => format!(
+            "{raw}: this process has used all {limit} file descriptors it may open; raise the limit (`ulimit -n`) or fly fewer agents"
+        ),
+        (None, Some(free)) if free < SHM_LOW_BYTES => format!(
+            "{raw}: /dev/shm is full ({} kB free); remove leftovers (`formica clean`) or enlarge it",
+            free >> 10
+        ),
+        (None, _) => match hint(&raw) {
             Some(h) => format!("{h} (iceoryx2: {raw})"),
             None => raw,
         },
+    };
+    ServiceError::Open {
+        name: name.to_string(),
+        reason,
+    }
+}
+
+/// Below this much free space in /dev/shm no segment can be created.
+const SHM_LOW_BYTES: u64 = 1 << 20;
+
+/// Free bytes in /dev/shm, where iceoryx2 keeps its segments.
+fn shm_free_bytes() -> Option<u64> {
+    // SAFETY: statvfs writes into the zeroed struct it is given; the path
+    // is a NUL-terminated literal.
+    unsafe {
+        let mut st: libc::statvfs = std::mem::zeroed();
+        (libc::statvfs(c"/dev/shm".as_ptr(), &mut st) == 0)
+            .then(|| st.f_bavail as u64 * st.f_frsize as u64)
+    }
+}
+
+/// The soft descriptor limit, if this process has reached it (no new
+/// descriptor can be opened).
+pub fn descriptors_exhausted() -> Option<u64> {
+    // SAFETY: dup of stdin only allocates a descriptor, closed at once;
+    // getrlimit writes into the struct it is given.
+    unsafe {
+        let fd = libc::dup(0);
+        if fd >= 0 {
+            libc::close(fd);
+            return None;
+        }
+        if std::io::Error::last_os_error().raw_os_error() != Some(libc::EMFILE) {
+            return None;
+        }
+        let mut lim: libc::rlimit = std::mem::zeroed();
+        (libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0).then_some(lim.rlim_cur)
     }
 }
 
@@ -161,7 +207,13 @@ fn retry_in_creation<T, E: core::fmt::Debug>(
     loop {
         match open() {
             Ok(t) => return Ok(t),
-            Err(e) if transient(&e) && start.elapsed() < CREATION_WAIT => {
+            // Out of descriptors is not transient: waiting only hangs.
+            Err(e)
+                if transient(&e)
+                    && start.elapsed() < CREATION_WAIT
+                    && descriptors_exhausted().is_none()
+                    && shm_free_bytes().is_none_or(|b| b >= SHM_LOW_BYTES) =>
+            {
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
             Err(e) => return Err(open_err(name, e)),
@@ -472,6 +524,21 @@ impl RunSpec {
                 subscribers: 4,
                 history: 0,
                 buffer: 16,
+            },
+        )
+    }
+
+    /// Orchestrator → plant (lockstep): faults due through a tick are
+    /// carried out (history 1: a restarted plant reads the newest at once).
+    pub fn chaos_applied(&self, node: &Node<Ipc>) -> Result<PubSub<ChaosApplied>, ServiceError> {
+        self.pubsub(
+            node,
+            "chaos/applied",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 1,
+                buffer: 4,
             },
         )
     }

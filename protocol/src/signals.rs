@@ -44,6 +44,16 @@ pub fn install() {
     }
 }
 
+/// Give the [`STOP_SIGNALS`] back their default action (end the process):
+/// for commands that only compute and never poll [`terminated`], where the
+/// flag would make Ctrl-C do nothing (`check` at a high degree ignored it).
+pub fn restore_default() {
+    for sig in STOP_SIGNALS {
+        // SAFETY: SIG_DFL is always a valid disposition.
+        unsafe { libc::signal(sig, libc::SIG_DFL) };
+    }
+}
+
 /// Whether one of [`STOP_SIGNALS`] arrived.
 pub fn terminated() -> bool {
     TERMINATED.load(Ordering::SeqCst)
