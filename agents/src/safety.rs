@@ -150,7 +150,8 @@ fn closing_for(p: &SafetyParams, dist: f64, a: f64) -> f64 {
             break;
         }
         let next = x - f / d;
-        if !(next < x) || next <= 1.0 {
+        // Stalled (no decrease, or NaN) or at the floor: done.
+        if next.partial_cmp(&x) != Some(core::cmp::Ordering::Less) || next <= 1.0 {
             x = next.max(1.0);
             break;
         }

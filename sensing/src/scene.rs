@@ -11,8 +11,6 @@ use glam::DVec2;
 use protocol::obstacles::{Fov, ObstacleSpec, SensingSpec, Shape};
 use protocol::rng::Rng;
 use protocol::scenario::Scenario;
-#[cfg(test)]
-use protocol::wire::SENSOR_RING;
 use protocol::wire::{MAX_CIRCLES, ObstacleCircle, Obstacles};
 
 use crate::detector::{Detection, Detector, DetectorConfig, SensorNoise};
@@ -306,6 +304,7 @@ circle = { center_m = [0.0, -1.8], radius_m = 0.1 }
             "{:?}",
             w.circles[0]
         );
+        assert_eq!(w.circles[0].sensor, protocol::wire::SENSOR_RING);
     }
 
     #[test]
