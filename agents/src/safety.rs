@@ -208,13 +208,20 @@ impl SafetyFilter {
         let s = v_n - w_n;
         // An other closing faster than we can flee leaves only the floor.
         let a = (p.gain_min * p.max_speed_mps + w_n).max(1e-3);
+        // The fastest it could close next tick, at full speed towards.
+        let fastest = (1.0 - self.beta) * v_n + self.beta * p.gain_max * p.max_speed_mps - w_n;
+        // Far from breaking (the common case, decided without a logarithm):
+        // the allowed braking distance is at least γ·gap − s·dt (h ≤ gap),
+        // and B(f) ≤ τ·f²/(2a) since x − 1 − ln x ≤ (x − 1)²/2.
+        let f = fastest.max(0.0);
+        if gap > 0.0 && self.gamma * gap - s.max(0.0) * p.dt_s >= p.tau_s * f * f / (2.0 * a) {
+            return None;
+        }
         let h = gap - braking_m(p, s, a);
         let gap_next = gap - s * p.dt_s;
         let allowed = gap_next - (1.0 - self.gamma) * h;
-        // The fastest it could close next tick, at full speed towards: if
-        // even that keeps the barrier, no command breaks it (one logarithm,
-        // the common case, instead of the inverse).
-        let fastest = (1.0 - self.beta) * v_n + self.beta * p.gain_max * p.max_speed_mps - w_n;
+        // If even the fastest closing keeps the barrier, no command breaks
+        // it (one logarithm instead of the inverse).
         if allowed > 0.0 && braking_m(p, fastest, a) <= allowed {
             return None;
         }
