@@ -241,17 +241,10 @@ pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), Strin
 /// `formica check SCENARIO`: print the certificate; exit 0 stable, 3 not, 2 bad file.
 pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitCode {
     use std::process::ExitCode;
-    let s = match Scenario::load(path) {
+    let s = match crate::validate::load(path) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(crate::exit::BAD_INPUT);
-        }
+        Err(e) => return crate::exit::report(&e),
     };
-    if let Err(e) = validate_models(&s, path) {
-        eprintln!("error: {e}");
-        return ExitCode::from(crate::exit::BAD_INPUT);
-    }
     let v = certify(&s);
     let g = s.graph_matrices();
     if json {

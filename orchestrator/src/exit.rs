@@ -35,6 +35,14 @@ pub fn unstable(message: impl Into<String>) -> anyhow::Error {
     .into()
 }
 
+pub fn task_failed(message: impl Into<String>) -> anyhow::Error {
+    Coded {
+        code: TASK_FAILED,
+        message: message.into(),
+    }
+    .into()
+}
+
 /// Print an error as one line and map it to its exit code.
 pub fn report(e: &anyhow::Error) -> ExitCode {
     let code = e.downcast_ref::<Coded>().map_or(FAILED, |c| c.code);

@@ -2,7 +2,13 @@
 //! the same libraries, the same wire conversions and the same one-tick leader
 //! and camera delays as the multi-process lockstep run. It is the reference the
 //! determinism check compares against, and the benchmarks' baseline.
+//!
+//! One tick loop, [`fly`], serves two callers: [`run`] records every tick
+//! (trajectory and camera journals, as the processes do) and [`fly_tally`]
+//! keeps only the safety figures in memory, for the property test and
+//! `formica bench --safety` (thousands of flights, no files).
 
+use std::ops::ControlFlow;
 use std::path::Path;
 
 use agents::controller::{Controller, Observation};
@@ -12,41 +18,52 @@ use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
 use plant_sim::world::World;
 use protocol::clock::monotonic_ns;
 use protocol::scenario::Scenario;
-use protocol::wire::{AgentState, Header, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState};
+use protocol::wire::{
+    AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,
+};
 use sensing::Pose;
+use sensing::footprint::PreparedFootprint;
 
 use crate::metrics::Counters;
+use crate::safety::SafetyTally;
 
-pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
+/// What one tick of a flight shows its caller, before the world steps.
+#[derive(Debug)]
+pub struct Tick<'a> {
+    pub k: u64,
+    /// Every robot's true state at tick k.
+    pub states: &'a [RobotState],
+    /// The set point each agent answered tick k with, as the plant applies it.
+    pub applied: &'a [Applied],
+    /// The true obstacle footprints at tick k (empty without obstacles).
+    pub footprints: &'a [PreparedFootprint],
+    /// What each camera published at tick k (agents read it at k + 1); all
+    /// `None` without obstacles.
+    pub seen: &'a [Option<Obstacles>],
+}
+
+/// Step `s` for `ticks` ticks (or until `observe` breaks or the process is
+/// told to stop), handing every tick to `observe`.
+pub fn fly(
+    s: &Scenario,
+    ticks: u64,
+    mut observe: impl FnMut(&Tick) -> Result<ControlFlow<()>>,
+) -> Result<()> {
     let n = s.n_agents();
     let mut world = World::new(s)?;
     let mut controllers: Vec<Controller> =
         (0..n).map(|i| Controller::from_scenario(s, i)).collect();
-    let path = out_dir.join("trajectory.bin");
-    let mut recorder =
-        Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
     // The camera: obstacles of the previous tick, as the detector process
     // publishes them and agents read them.
     let mut scene = sensing::scene::Scene::new(s)?;
     let mut detectors = sensing::scene::detectors(s)?;
     let mut seen: Vec<Option<Obstacles>> = vec![None; n];
-    let path = out_dir.join("obstacles.bin");
-    let mut obstacle_log = if scene.is_empty() {
-        None
-    } else {
-        let _ = std::fs::remove_file(&path);
-        Some(
-            sensing::record::ObstacleRecorder::open(&path, n)
-                .with_context(|| format!("create {}", path.display()))?,
-        )
-    };
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
     let mut next: Vec<Option<AgentState>> = vec![None; n];
     let mut states = vec![RobotState::default(); n];
     let mut applied = vec![Applied::default(); n];
     let mut commands = vec![[0.0; 3]; n];
-    let started = monotonic_ns();
     for k in 0..ticks {
         if protocol::signals::terminated() {
             break;
@@ -64,35 +81,190 @@ pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
             // No slot echo in one process: the controller keeps its own.
             applied[i] = Applied::of(commands[i], &sp, FLAG_NO_ECHO);
         }
-        if !scene.is_empty() {
+        let footprints: &[PreparedFootprint] = if scene.is_empty() {
+            &[]
+        } else {
             let footprints = scene.at_tick(k);
-            let mut log = obstacle_log.as_mut();
-            if let Some(l) = log.as_mut() {
-                l.begin(k);
-            }
             for (i, det) in detectors.iter_mut().enumerate() {
                 let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
                 let detection = det.detect(pose, footprints);
                 let out = seen[i].get_or_insert_with(Obstacles::default);
                 sensing::scene::to_wire(&detection, pose, out);
                 out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
-                if let Some(l) = log.as_mut() {
-                    l.push(out);
-                }
             }
-            if let Some(l) = log {
-                l.end().context("write obstacles.bin")?;
-            }
+            footprints
+        };
+        let tick = Tick {
+            k,
+            states: &states,
+            applied: &applied,
+            footprints,
+            seen: &seen,
+        };
+        if observe(&tick)?.is_break() {
+            break;
         }
-        recorder
-            .write(k, &states, &applied)
-            .context("write trajectory")?;
         world.step(&commands);
         std::mem::swap(&mut broadcast, &mut next);
     }
+    Ok(())
+}
+
+/// `formica run --in-process`: fly and journal every tick into `out_dir`
+/// (`trajectory.bin`, and `obstacles.bin` with obstacles) as the plant and
+/// the detector process do.
+pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
+    let n = s.n_agents();
+    let path = out_dir.join("trajectory.bin");
+    let mut recorder =
+        Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
+    let path = out_dir.join("obstacles.bin");
+    let mut obstacle_log = if s.obstacles.is_empty() {
+        None
+    } else {
+        let _ = std::fs::remove_file(&path);
+        Some(
+            sensing::record::ObstacleRecorder::open(&path, n)
+                .with_context(|| format!("create {}", path.display()))?,
+        )
+    };
+    let started = monotonic_ns();
+    fly(s, ticks, |t| {
+        if let Some(log) = obstacle_log.as_mut() {
+            log.begin(t.k);
+            for o in t.seen.iter().flatten() {
+                log.push(o);
+            }
+            log.end().context("write obstacles.bin")?;
+        }
+        recorder
+            .write(t.k, t.states, t.applied)
+            .context("write trajectory")?;
+        Ok(ControlFlow::Continue(()))
+    })?;
     recorder.finish().context("flush trajectory")?;
     Ok(Counters {
         wall_s: (monotonic_ns() - started) as f64 * 1e-9,
         ..Default::default()
     })
+}
+
+/// What an in-memory flight did, judged as `metrics.json` judges a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tally {
+    pub ticks: u64,
+    /// Ticks on which some robot's circle overlapped a true obstacle footprint.
+    pub contacts: u64,
+    /// Ticks on which two robots' circles overlapped.
+    pub overlaps: u64,
+    /// Smallest robot-circle-to-footprint gap (`None` without obstacles).
+    pub min_clearance_m: Option<f64>,
+    /// Smallest gap between two robots' circles (`None` for one robot).
+    pub min_separation_m: Option<f64>,
+    /// The master finished its route (goal reached, laps done).
+    pub goal_reached: bool,
+}
+
+impl Tally {
+    /// No contact, no overlap, goal reached.
+    pub fn clean(&self) -> bool {
+        self.contacts == 0 && self.overlaps == 0 && self.goal_reached
+    }
+}
+
+/// Fly `s` for its whole duration in memory and tally its safety.
+pub fn fly_tally(s: &Scenario) -> Result<Tally> {
+    let mut safety = SafetyTally::new(s);
+    let mut goal_reached = false;
+    let mut ticks = 0;
+    fly(s, s.ticks(), |t| {
+        safety.tick(t.states, t.footprints);
+        goal_reached |= t.applied[s.master].slot.mode == Mode::Done as u32;
+        ticks += 1;
+        Ok(ControlFlow::Continue(()))
+    })?;
+    let f = safety.finish();
+    Ok(Tally {
+        ticks,
+        contacts: f.contacts,
+        overlaps: f.overlaps,
+        min_clearance_m: f.min_clearance_m,
+        min_separation_m: f.min_separation_m,
+        goal_reached,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> Scenario {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios")
+            .join(name);
+        crate::validate::load(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"))
+    }
+
+    #[test]
+    fn every_shipped_scenario_passes_validation() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".toml"))
+            .collect();
+        names.sort();
+        assert!(names.len() >= 14, "{names:?}");
+        for n in &names {
+            shipped(n);
+        }
+    }
+
+    /// The scenarios issue 11 added, one per failure class it found: each
+    /// reaches its goal with no contact and no overlap.
+    #[test]
+    fn the_safety_scenarios_reach_their_goals_without_contact() {
+        let mut failed = Vec::new();
+        for name in [
+            "sector-camera.toml",
+            "column.toml",
+            "moving-obstacle.toml",
+            "queue-five.toml",
+            "two-in-a-row.toml",
+        ] {
+            let t = fly_tally(&shipped(name)).unwrap();
+            if !t.clean() {
+                failed.push(format!("{name}: {t:?}"));
+            }
+        }
+        assert!(failed.is_empty(), "{}", failed.join("\n"));
+    }
+
+    /// The in-memory flight and the recorded run are one loop: the same
+    /// scenario gives the same trajectory and the same safety figures.
+    #[test]
+    fn the_tally_judges_as_the_metrics_do() {
+        let s = shipped("paper-test3.toml");
+        let dir = std::env::temp_dir().join(format!("formica-tally-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let result = (|| {
+            let counters = run(&s, s.ticks(), &dir)?;
+            let rec = plant_sim::record::Recording::read(&dir.join("trajectory.bin"))?;
+            Ok::<_, anyhow::Error>(crate::metrics::compute(
+                &s, &rec, "lockstep", true, false, &counters,
+            ))
+        })();
+        let _ = std::fs::remove_dir_all(&dir);
+        let m = result.unwrap();
+        let t = fly_tally(&s).unwrap();
+        assert_eq!(t.ticks, m.ticks);
+        assert_eq!(
+            (t.contacts, t.overlaps),
+            (m.safety.contacts, m.safety.overlaps)
+        );
+        assert_eq!(t.min_clearance_m, m.safety.min_clearance_m);
+        assert_eq!(t.min_separation_m, m.safety.min_separation_m);
+        assert_eq!(t.goal_reached, m.goal_reached);
+    }
 }

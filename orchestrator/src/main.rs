@@ -10,6 +10,7 @@ mod bench;
 mod certify;
 mod check;
 mod exit;
+mod generate;
 mod hygiene;
 mod inprocess;
 mod metrics;
@@ -17,9 +18,11 @@ mod recording;
 mod report;
 mod roles;
 mod run;
+mod safety;
 mod spawn;
 mod supervise;
 mod top;
+mod validate;
 
 use std::process::ExitCode;
 
@@ -68,6 +71,8 @@ enum Command {
     Report { dir: std::path::PathBuf },
     /// The depth-camera detector; `formica sense probe CASE.json` runs it on one robot.
     Sense(roles::SenseArgs),
+    /// Print scenario SEED of the safety property test's generator (TOML), to fly with `formica run`.
+    Generate { seed: u64 },
     /// Print the scenario key reference (Markdown), as the README carries it.
     Keys,
     /// (role) The plant process: every robot's dynamics.
@@ -105,7 +110,18 @@ fn main() -> ExitCode {
         hygiene::clean_dead_runs();
     }
     let result = match &cli.command {
-        Command::Run(args) => run::run(args, cli.quiet).map(|_| ExitCode::SUCCESS),
+        Command::Run(args) => run::run(args, cli.quiet).and_then(|m| {
+            // The run flew to its end; did it do its task?
+            let why = m.task_failures();
+            if why.is_empty() {
+                Ok(ExitCode::SUCCESS)
+            } else {
+                Err(exit::task_failed(format!(
+                    "task failed: {}",
+                    why.join(", ")
+                )))
+            }
+        }),
         Command::Check(args) => return check::run(args),
         Command::Clean => roles::clean(),
         Command::Ps => roles::ps(),
@@ -114,6 +130,12 @@ fn main() -> ExitCode {
         Command::Chaos { run, spec } => roles::chaos(run, spec),
         Command::Report { dir } => report::run(dir),
         Command::Sense(cmd) => roles::sense(cmd),
+        Command::Generate { seed } => generate::generate(*seed)
+            .map(|g| {
+                print!("{}", g.text);
+                ExitCode::SUCCESS
+            })
+            .map_err(anyhow::Error::msg),
         Command::Keys => {
             use std::io::Write;
             std::io::stdout()

@@ -21,10 +21,13 @@ pub struct AgentMetrics {
     pub role: &'static str,
     pub leader: Option<usize>,
     pub restarts: u32,
-    /// Slaves only: |y − y_leader − f| after `settle_s`, f the scenario's
-    /// offset, outside avoidance windows (an avoidance window lasts until
-    /// the formation is restored, see [`AvoidanceWindow`]).
+    /// Slaves only: |y − y_leader − f| over the whole run after
+    /// `settle_s`, f the scenario's offset, avoidance windows included.
     pub formation_error_m: Option<ErrorStats>,
+    /// Slaves only: the same outside avoidance windows (a window lasts
+    /// until the formation is restored, see [`AvoidanceWindow`]; one never
+    /// restored lasts to the end of the run).
+    pub formation_error_outside_avoidance_m: Option<ErrorStats>,
     /// Slaves only: |y − y_leader − f_tracked| after `settle_s`, f_tracked the
     /// offset the agent tracked (avoidance included): the controller's lag.
     pub tracking_error_m: Option<ErrorStats>,
@@ -54,10 +57,21 @@ pub struct Metrics {
     /// Goal routes: time the master reached the goal.
     pub goal_time_s: Option<f64>,
     pub goal_reached: bool,
+    /// `"goal"` or `"path"`: what `goal_reached` means (goal reached, or
+    /// every lap done).
+    pub route: &'static str,
+    /// `--duration` ended the run before the scenario's `duration_s`: the
+    /// route's completion is then not judged (contacts and overlaps are).
+    pub cut_short: bool,
+    /// Why the run failed its task (empty: it did not); see
+    /// [`Metrics::task_failures`].
+    pub task_failures: Vec<String>,
     /// Smallest gap between two robots' circles (negative: they overlapped).
     pub min_separation_m: Option<f64>,
     /// With obstacles: the smallest robot-to-obstacle clearance of the run.
     pub min_clearance_m: Option<f64>,
+    /// Run-wide: contacts, overlaps, smallest clearance and separation.
+    pub safety: crate::safety::Safety,
     /// Stretches of time when some agent avoided an obstacle.
     pub avoidances: Vec<AvoidanceWindow>,
     /// Every fault, on purpose or not, and how the swarm recovered.
@@ -79,6 +93,33 @@ pub struct Metrics {
     pub rejected_samples: u64,
     /// Mode changes per agent: (tick, mode name).
     pub mode_changes: Vec<ModeChange>,
+}
+
+impl Metrics {
+    /// The verdict on the run's task, one phrase per failure (e.g. `3
+    /// contact ticks`, `goal not reached`): any contact with an obstacle,
+    /// any overlap of two robots, the goal not reached or the laps not done
+    /// (unless `--duration` cut the run short). `formica run` exits
+    /// [`crate::exit::TASK_FAILED`] when it is not empty.
+    pub fn task_failures(&self) -> Vec<String> {
+        let mut why = Vec::new();
+        let ticks =
+            |n: u64, what: &str| format!("{n} {what} tick{}", if n == 1 { "" } else { "s" });
+        if self.safety.contacts > 0 {
+            why.push(ticks(self.safety.contacts, "contact"));
+        }
+        if self.safety.overlaps > 0 {
+            why.push(ticks(self.safety.overlaps, "overlap"));
+        }
+        if !self.goal_reached && !self.cut_short {
+            why.push(if self.route == "goal" {
+                "goal not reached".to_string()
+            } else {
+                "laps not done".to_string()
+            });
+        }
+        why
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -144,8 +185,13 @@ pub struct AvoidanceWindow {
     /// Every avoidance mode some agent was in.
     pub modes: Vec<&'static str>,
     /// Time from `end_s` until every slave's formation error was back under
-    /// the scenario's `formation.tolerance_m`; `None`: not within the run.
+    /// the scenario's `formation.tolerance_m` and stayed there (until the
+    /// next window or the end of the run); `None`: it never did.
     pub restored_after_s: Option<f64>,
+    /// Time after `end_s` (until the next window or the end of the run)
+    /// during which some slave was off its slot by `formation.tolerance_m`
+    /// or more.
+    pub off_slot_s: f64,
 }
 
 fn is_avoidance(mode: u32) -> bool {
@@ -199,47 +245,39 @@ pub fn compute(
     rec: &Recording,
     clock: &'static str,
     in_process: bool,
+    cut_short: bool,
     c: &Counters,
 ) -> Metrics {
     let n = s.n_agents();
     let settle_ticks = (s.settle_s / s.dt_s).round() as u64;
-    let mut formation = vec![Stats::default(); n];
     let mut tracking = vec![Stats::default(); n];
     let mut distance = vec![0.0f64; n];
-    let mut min_sep: Option<f64> = None;
-    let mut clearance: Vec<Option<f64>> = vec![None; n];
     let mut done_tick: Option<u64> = None;
     let mut mode_changes = Vec::new();
     let mut last_mode: Vec<Option<u32>> = vec![None; n];
     let mut windows: Vec<AvoidanceWindow> = Vec::new();
-    // Between an avoidance window's start and the formation's restoration.
-    let mut disturbed = false;
+    // Frames each window spans: [first, last].
+    let mut window_frames: Vec<(usize, usize)> = Vec::new();
     let mut scene = sensing::scene::Scene::new(s)
         .ok()
         .filter(|sc| !sc.is_empty());
-    // Per frame, for the fault windows: worst formation error, closest pair.
-    let mut worst_error = Vec::with_capacity(rec.frames.len());
-    let mut closest = Vec::with_capacity(rec.frames.len());
+    let mut safety = crate::safety::SafetyTally::new(s);
+    let frames = rec.frames.len();
+    // Per frame: each slave's formation error, the worst of them, the
+    // closest pair (for the avoidance and fault windows).
+    let mut errors: Vec<Vec<Option<f64>>> = Vec::with_capacity(frames);
+    let mut worst_error = Vec::with_capacity(frames);
+    let mut closest = Vec::with_capacity(frames);
 
     for (fi, f) in rec.frames.iter().enumerate() {
         let t_s = f.tick as f64 * s.dt_s;
-        let avoiding: Vec<u32> = f
+        let mut avoiding = f
             .applied
             .iter()
             .map(|a| a.slot.mode)
             .filter(|&m| is_avoidance(m))
-            .collect();
-        let errors: Vec<Option<(f64, f64)>> = (0..n)
-            .map(|i| {
-                let l = s.leader[i]?;
-                let e = |o| plant_sim::world::formation_error_m(&f.states[i], &f.states[l], o);
-                Some((
-                    e(f.applied[i].offset_m),
-                    e(f.applied[i].slot.tracked_offset_m),
-                ))
-            })
-            .collect();
-        if !avoiding.is_empty() {
+            .peekable();
+        if avoiding.peek().is_some() {
             let open = windows
                 .last()
                 .is_some_and(|w| w.end_s >= t_s - 1.5 * s.dt_s);
@@ -249,37 +287,28 @@ pub fn compute(
                     end_s: t_s,
                     modes: Vec::new(),
                     restored_after_s: None,
+                    off_slot_s: 0.0,
                 });
+                window_frames.push((fi, fi));
             }
             let w = windows.last_mut().expect("just pushed");
             w.end_s = t_s;
+            window_frames.last_mut().expect("just pushed").1 = fi;
             for m in avoiding {
                 let name = Mode::try_from(m).map_or("unknown", Mode::name);
                 if !w.modes.contains(&name) {
                     w.modes.push(name);
                 }
             }
-            disturbed = true;
-        } else if disturbed {
-            let restored = errors
-                .iter()
-                .flatten()
-                .all(|(e, _)| *e < s.formation_tolerance_m);
-            if restored {
-                disturbed = false;
-                if let Some(w) = windows.last_mut() {
-                    w.restored_after_s = Some(t_s - w.end_s);
-                }
-            }
         }
+        let mut row = vec![None; n];
         for i in 0..n {
             let p = f.states[i].position_m;
-            if let Some((e, e_tracked)) = errors[i]
-                && f.tick >= settle_ticks
-            {
-                tracking[i].add(e_tracked);
-                if !disturbed {
-                    formation[i].add(e);
+            if let Some(l) = s.leader[i] {
+                let e = |o| plant_sim::world::formation_error_m(&f.states[i], &f.states[l], o);
+                row[i] = Some(e(f.applied[i].offset_m));
+                if f.tick >= settle_ticks {
+                    tracking[i].add(e(f.applied[i].slot.tracked_offset_m));
                 }
             }
             if fi > 0 {
@@ -299,31 +328,55 @@ pub fn compute(
                 last_mode[i] = Some(m);
             }
         }
-        if let Some(scene) = scene.as_mut() {
-            let footprints = scene.at_tick(f.tick);
-            for ((slot, st), a) in clearance.iter_mut().zip(&f.states).zip(&s.agents) {
-                let c = glam::DVec2::from_array(st.position_m);
-                let d = footprints
-                    .iter()
-                    .map(|fp| fp.distance_to_circle(c, a.radius_m))
-                    .fold(f64::INFINITY, f64::min);
-                *slot = Some(slot.map_or(d, |m| m.min(d)));
-            }
-        }
+        let footprints = scene.as_mut().map_or(&[][..], |sc| sc.at_tick(f.tick));
+        let tick = safety.tick(&f.states, footprints);
         if done_tick.is_none() && f.applied[s.master].slot.mode == Mode::Done as u32 {
             done_tick = Some(f.tick);
         }
-        let sep = min_separation(s, &f.states);
-        min_sep = Some(min_sep.map_or(sep, |m: f64| m.min(sep)));
-        worst_error.push(errors.iter().flatten().map(|e| e.0).fold(0.0, f64::max));
-        closest.push(sep);
+        worst_error.push(row.iter().flatten().copied().fold(0.0, f64::max));
+        errors.push(row);
+        closest.push(tick.separation_m);
+    }
+
+    // After each avoidance window, until the next one (or the end): how long
+    // some slave was off its slot, and from when the formation held.
+    let off = |k: usize| worst_error[k] >= s.formation_tolerance_m;
+    // Frames counted as disturbed: a window and its tail until restored.
+    let mut disturbed = vec![false; frames];
+    for (w, (wi, &(first, last))) in windows.iter_mut().zip(window_frames.iter().enumerate()) {
+        let until = window_frames.get(wi + 1).map_or(frames, |next| next.0);
+        let tail = last + 1..until;
+        w.off_slot_s = tail.clone().filter(|&k| off(k)).count() as f64 * s.dt_s;
+        let last_off = tail.clone().rev().find(|&k| off(k));
+        let restored_at = match last_off {
+            _ if tail.is_empty() => None,
+            None => Some(last + 1),
+            Some(k) if k + 1 < until => Some(k + 1),
+            Some(_) => None,
+        };
+        w.restored_after_s = restored_at.map(|k| rec.frames[k].tick as f64 * s.dt_s - w.end_s);
+        disturbed[first..restored_at.unwrap_or(until)].fill(true);
+    }
+    let mut formation = vec![Stats::default(); n];
+    let mut outside = vec![Stats::default(); n];
+    for (fi, f) in rec.frames.iter().enumerate() {
+        if f.tick < settle_ticks {
+            continue;
+        }
+        for (i, e) in errors[fi].iter().enumerate() {
+            if let Some(e) = *e {
+                formation[i].add(e);
+                if !disturbed[fi] {
+                    outside[i].add(e);
+                }
+            }
+        }
     }
 
     // Each fault: from its time, how bad it got and when the formation was
     // back under tolerance after the process answered again.
     let mut faults = c.faults.clone();
     let mut unrecovered = 0;
-    let frames = rec.frames.len();
     let frame_of = |t_s: f64| ((t_s / s.dt_s).round().max(0.0) as usize).min(frames);
     for f in &mut faults {
         let from = frame_of(f.at_s);
@@ -353,8 +406,9 @@ pub fn compute(
                     .filter(|f| f.restarted_s.is_some() && f.target == format!("agent {i}"))
                     .count() as u32,
                 formation_error_m: formation[i].finish(),
+                formation_error_outside_avoidance_m: outside[i].finish(),
                 tracking_error_m: tracking[i].finish(),
-                min_clearance_m: clearance[i],
+                min_clearance_m: safety.clearance(i),
                 distance_m: distance[i],
             }
         })
@@ -362,7 +416,8 @@ pub fn compute(
     let done_s = done_tick.map(|t| t as f64 * s.dt_s);
     let ticks = rec.frames.len() as u64;
     let sim_s = ticks as f64 * s.dt_s;
-    Metrics {
+    let safety = safety.finish();
+    let mut m = Metrics {
         scenario: s.name.clone(),
         run_id: None,
         clock,
@@ -385,8 +440,15 @@ pub fn compute(
             .then_some(done_s)
             .flatten(),
         goal_reached: done_s.is_some(),
-        min_separation_m: min_sep,
-        min_clearance_m: clearance.iter().flatten().copied().reduce(f64::min),
+        route: match s.route {
+            Route::Goal { .. } => "goal",
+            Route::Path { .. } => "path",
+        },
+        cut_short,
+        task_failures: Vec::new(),
+        min_separation_m: safety.min_separation_m,
+        min_clearance_m: safety.min_clearance_m,
+        safety,
         avoidances: windows,
         faults,
         restarts: c.restarts,
@@ -398,69 +460,7 @@ pub fn compute(
         stale_setpoints: c.stale_setpoints,
         rejected_samples: c.rejected_samples,
         mode_changes,
-    }
-}
-
-/// Smallest circle-to-circle gap among all robots of one tick. A uniform
-/// grid keeps it near-linear for large swarms: only robots in neighbouring
-/// cells can be closest once a first estimate bounds the search.
-fn min_separation(s: &Scenario, states: &[protocol::wire::RobotState]) -> f64 {
-    let n = states.len();
-    if n < 2 {
-        return f64::INFINITY;
-    }
-    let gap = |i: usize, j: usize| {
-        let (p, q) = (states[i].position_m, states[j].position_m);
-        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
-            - s.agents[i].radius_m
-            - s.agents[j].radius_m
     };
-    let brute = || {
-        let mut best = f64::INFINITY;
-        for i in 0..n {
-            for j in i + 1..n {
-                best = best.min(gap(i, j));
-            }
-        }
-        best
-    };
-    if n <= 64 {
-        return brute();
-    }
-    // Grid with cells of the largest diameter plus a margin: any pair closer
-    // than `cell − 2·r_max` is in the same or an adjacent cell.
-    let r_max = s.agents.iter().map(|a| a.radius_m).fold(0.0, f64::max);
-    let cell = (4.0 * r_max).max(0.5);
-    let mut cells: std::collections::HashMap<(i64, i64), Vec<usize>> =
-        std::collections::HashMap::new();
-    for (i, st) in states.iter().enumerate() {
-        let key = (
-            (st.position_m[0] / cell).floor() as i64,
-            (st.position_m[1] / cell).floor() as i64,
-        );
-        cells.entry(key).or_default().push(i);
-    }
-    let mut best = f64::INFINITY;
-    for (&(cx, cy), members) in &cells {
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                if let Some(other) = cells.get(&(cx + dx, cy + dy)) {
-                    for &i in members {
-                        for &j in other {
-                            if i < j {
-                                best = best.min(gap(i, j));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    // Pairs in non-adjacent cells are at least `cell` apart, so a gap found
-    // below `cell − 2·r_max` is the minimum; otherwise take the exact answer.
-    if best < cell - 2.0 * r_max {
-        best
-    } else {
-        brute()
-    }
+    m.task_failures = m.task_failures();
+    m
 }

@@ -73,14 +73,11 @@ pub fn live_dir() -> PathBuf {
 }
 
 pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
-    let mut scenario =
-        Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
-    crate::certify::validate_models(&scenario, &args.scenario).map_err(crate::exit::bad_input)?;
-    sensing::scene::Scene::new(&scenario)
-        .map_err(|e| crate::exit::bad_input(format!("{}: {e}", args.scenario.display())))?;
+    let mut scenario = crate::validate::load(&args.scenario)?;
     if let Some(c) = args.clock {
         scenario.clock = c;
     }
+    let declared_duration_s = scenario.duration_s;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(crate::exit::bad_input(format!(
@@ -162,7 +159,15 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
 
     let rec =
         Recording::read(&out.join("trajectory.bin")).context("read the trajectory recording")?;
-    let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    let cut_short = scenario.duration_s < declared_duration_s;
+    let mut m = metrics::compute(
+        &scenario,
+        &rec,
+        clock.name(),
+        args.in_process,
+        cut_short,
+        &counters,
+    );
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
@@ -404,18 +409,41 @@ fn print_summary(m: &Metrics, out: &Path) {
         );
     }
     if let Some(c) = m.min_clearance_m {
-        println!("  min clearance to obstacles {c:.3} m");
+        println!(
+            "  min clearance to obstacles {c:.3} m, contact ticks {}, overlap ticks {}",
+            m.safety.contacts, m.safety.overlaps
+        );
+    } else if m.safety.overlaps > 0 {
+        println!("  overlap ticks {}", m.safety.overlaps);
     }
     for w in &m.avoidances {
-        let restored = w.restored_after_s.map_or("not restored".to_string(), |r| {
-            format!("restored {r:.2} s later")
-        });
+        let restored = w
+            .restored_after_s
+            .map_or("formation not restored within the run".to_string(), |r| {
+                format!("restored {r:.2} s later")
+            });
         println!(
-            "  avoidance {:.2}–{:.2} s ({}): {restored}",
+            "  avoidance {:.2}–{:.2} s ({}): {restored}, slaves off their slots {:.2} s after it",
             w.start_s,
             w.end_s,
-            w.modes.join(", ")
+            w.modes.join(", "),
+            w.off_slot_s
         );
+    }
+    let why = m.task_failures();
+    if why.is_empty() {
+        println!(
+            "  task done: no contact, no overlap{}",
+            if m.cut_short {
+                ", route not judged (--duration cut the run short)"
+            } else if m.route == "goal" {
+                ", goal reached"
+            } else {
+                ", laps done"
+            }
+        );
+    } else {
+        println!("  task failed: {}", why.join(", "));
     }
     println!("  trajectory sha256 {}", m.trajectory_sha256);
     println!("  run directory {}", out.display());

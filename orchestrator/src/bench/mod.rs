@@ -8,6 +8,7 @@
 //! suite runs `--quick` and checks only that every figure is there.
 
 pub mod floor;
+pub mod safety;
 
 use std::path::{Path, PathBuf};
 
@@ -44,6 +45,14 @@ pub struct BenchArgs {
     /// meaningful).
     #[arg(long, hide = true)]
     pub quick: bool,
+    /// Only this: fly N scenarios of the seeded generator in memory (the
+    /// property test's kind) and print how many were clean and the
+    /// distribution of minimum clearance and separation.
+    #[arg(long, value_name = "N")]
+    pub safety: Option<u64>,
+    /// First seed of `--safety` (seeds run from it upwards).
+    #[arg(long, default_value_t = 0, requires = "safety")]
+    pub seed: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -234,6 +243,9 @@ fn lockstep(scenario: &str, b: &BenchArgs, dir: &Path) -> Result<LockstepResult>
 }
 
 pub fn run(b: &BenchArgs) -> Result<()> {
+    if let Some(n) = b.safety {
+        return safety::run(b.seed, n, b.json);
+    }
     if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= 10_000.0) {
         return Err(crate::exit::bad_input(
             "--rate: give a rate in (0, 10000] Hz",
