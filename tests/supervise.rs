@@ -132,9 +132,11 @@ fn plant_and_detector_restarts_do_not_teleport_robots() {
     assert!(m["min_clearance_m"].as_f64().unwrap() > 0.0);
 }
 
+// Long enough for the master's lap (7.4 s): a run that flies but does not
+// finish its task exits 4.
 const SMALL: &str = r#"name = "small"
 dt_s = 0.01
-duration_s = 3.0
+duration_s = 10.0
 edges = [[0, 1]]
 
 [[agents]]
@@ -211,7 +213,7 @@ fn a_hung_agent_is_killed_and_restarted() {
     assert_eq!(f["kind"], "hang", "{m}");
     assert_eq!(f["target"], "agent 1");
     assert!(f["restarted_s"].is_f64() && f["rejoined_s"].is_f64(), "{f}");
-    assert_eq!(m["ticks"], 300);
+    assert_eq!(m["ticks"], 1000);
 }
 
 #[test]

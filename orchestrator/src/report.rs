@@ -843,7 +843,7 @@ fn faults_table(m: &Value) -> String {
         out.push_str("</table>\n");
     }
     if !avoid.is_empty() {
-        out.push_str("<h3>Avoidances</h3>\n<table><tr><th>start (s)</th><th>end (s)</th><th>modes</th><th>restored after (s)</th></tr>\n");
+        out.push_str("<h3>Avoidances</h3>\n<table><tr><th>start (s)</th><th>end (s)</th><th>modes</th><th>restored after (s)</th><th>off slots after (s)</th></tr>\n");
         for a in avoid {
             let modes: Vec<&str> = a["modes"]
                 .as_array()
@@ -853,11 +853,12 @@ fn faults_table(m: &Value) -> String {
                 .collect();
             let _ = writeln!(
                 out,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 cell(&a["start_s"], 2),
                 cell(&a["end_s"], 2),
                 esc(&modes.join(", ")),
                 cell(&a["restored_after_s"], 2),
+                cell(&a["off_slot_s"], 2),
             );
         }
         out.push_str("</table>\n");
