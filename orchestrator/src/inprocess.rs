@@ -87,9 +87,8 @@ pub fn fly(
             let footprints = scene.at_tick(k);
             for (i, det) in detectors.iter_mut().enumerate() {
                 let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
-                let detection = det.detect(pose, footprints);
                 let out = seen[i].get_or_insert_with(Obstacles::default);
-                sensing::scene::to_wire(&detection, pose, out);
+                det.sense(pose, footprints, out);
                 out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
             }
             footprints
