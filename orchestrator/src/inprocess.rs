@@ -177,7 +177,7 @@ pub fn fly_tally(s: &Scenario) -> Result<Tally> {
     let mut goal_reached = false;
     let mut ticks = 0;
     fly(s, s.ticks(), |t| {
-        safety.tick(t.states, t.footprints);
+        safety.tick(t.states, t.footprints, t.applied);
         goal_reached |= t.applied[s.master].slot.mode == Mode::Done as u32;
         ticks += 1;
         Ok(ControlFlow::Continue(()))

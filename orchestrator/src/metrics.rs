@@ -329,7 +329,7 @@ pub fn compute(
             }
         }
         let footprints = scene.as_mut().map_or(&[][..], |sc| sc.at_tick(f.tick));
-        let tick = safety.tick(&f.states, footprints);
+        let tick = safety.tick(&f.states, footprints, &f.applied);
         if done_tick.is_none() && f.applied[s.master].slot.mode == Mode::Done as u32 {
             done_tick = Some(f.tick);
         }

@@ -1,5 +1,6 @@
 //! Run-wide safety figures, one tick at a time: contacts with obstacles,
-//! overlaps between robots, the smallest clearance and separation.
+//! overlaps between robots, the smallest clearance and separation, and how
+//! much the agents' safety filter changed their commands.
 //!
 //! `metrics.json` (from a recording) and the in-memory flights of the
 //! property test feed the same [`SafetyTally`], so a generated scenario is
@@ -14,6 +15,7 @@
 use std::collections::HashMap;
 
 use glam::DVec2;
+use plant_sim::record::Applied;
 use protocol::scenario::Scenario;
 use protocol::wire::RobotState;
 use sensing::footprint::PreparedFootprint;
@@ -32,7 +34,15 @@ pub struct Safety {
     /// Smallest gap between two robots' circles (negative: an overlap);
     /// `None` for a single robot.
     pub min_separation_m: Option<f64>,
+    /// Fraction of agent-ticks on which the safety filter changed the
+    /// nominal command (correction above 1e-9 m/s).
+    pub filter_active_fraction: f64,
+    /// Largest |u − u_nominal| of the run (m/s).
+    pub max_filter_correction_mps: f64,
 }
+
+/// A correction at or below this is the filter leaving the command alone.
+pub const FILTER_ACTIVE_MPS: f64 = 1e-9;
 
 /// Accumulates [`Safety`] over the ticks of a run.
 #[derive(Debug, Clone)]
@@ -42,6 +52,8 @@ pub struct SafetyTally {
     clearance: Vec<Option<f64>>,
     grid: Grid,
     total: Safety,
+    agent_ticks: u64,
+    filter_active: u64,
 }
 
 /// What one tick showed.
@@ -58,11 +70,29 @@ impl SafetyTally {
             clearance: vec![None; s.n_agents()],
             grid: Grid::default(),
             total: Safety::default(),
+            agent_ticks: 0,
+            filter_active: 0,
         }
     }
 
-    /// Judge one tick: the robots' true states and the true footprints.
-    pub fn tick(&mut self, states: &[RobotState], footprints: &[PreparedFootprint]) -> TickSafety {
+    /// Judge one tick: the robots' true states, the true footprints and the
+    /// set points the plant applied.
+    pub fn tick(
+        &mut self,
+        states: &[RobotState],
+        footprints: &[PreparedFootprint],
+        applied: &[Applied],
+    ) -> TickSafety {
+        for a in applied {
+            self.agent_ticks += 1;
+            if a.filter_correction_mps > FILTER_ACTIVE_MPS {
+                self.filter_active += 1;
+            }
+            self.total.max_filter_correction_mps = self
+                .total
+                .max_filter_correction_mps
+                .max(a.filter_correction_mps);
+        }
         let mut contact = false;
         if !footprints.is_empty() {
             for ((slot, st), r) in self.clearance.iter_mut().zip(states).zip(&self.radii) {
@@ -98,6 +128,11 @@ impl SafetyTally {
     pub fn finish(&self) -> Safety {
         Safety {
             min_clearance_m: self.clearance.iter().flatten().copied().reduce(f64::min),
+            filter_active_fraction: if self.agent_ticks > 0 {
+                self.filter_active as f64 / self.agent_ticks as f64
+            } else {
+                0.0
+            },
             ..self.total.clone()
         }
     }
@@ -250,17 +285,38 @@ mod tests {
         let mut scene = sensing::scene::Scene::new(&s).unwrap();
         let fps = scene.at_tick(0).to_vec();
         let mut t = SafetyTally::new(&s);
+        let corrected = |c: [f64; 2]| {
+            c.map(|c| Applied {
+                filter_correction_mps: c,
+                ..Default::default()
+            })
+        };
         // Clear: 1 m apart, 0.68 m gap; 2.84 m to the circle.
-        t.tick(&states(&[[0.0, 0.0], [-1.0, 0.0]]), &fps);
+        t.tick(
+            &states(&[[0.0, 0.0], [-1.0, 0.0]]),
+            &fps,
+            &corrected([0.0, 0.0]),
+        );
         // Robot 0 touches the circle (centre 0.3 m away: gap −0.06 m).
-        t.tick(&states(&[[2.7, 0.0], [-1.0, 0.0]]), &fps);
+        t.tick(
+            &states(&[[2.7, 0.0], [-1.0, 0.0]]),
+            &fps,
+            &corrected([0.25, 1e-10]),
+        );
         // The robots overlap (0.2 m apart: gap −0.12 m).
-        let tick = t.tick(&states(&[[0.0, 0.0], [0.2, 0.0]]), &fps);
+        let tick = t.tick(
+            &states(&[[0.0, 0.0], [0.2, 0.0]]),
+            &fps,
+            &corrected([0.0, 0.1]),
+        );
         assert!((tick.separation_m + 0.12).abs() < 1e-12);
         let f = t.finish();
         assert_eq!((f.contacts, f.overlaps), (1, 1));
         assert!((f.min_clearance_m.unwrap() + 0.06).abs() < 1e-6, "{f:?}");
         assert!((f.min_separation_m.unwrap() + 0.12).abs() < 1e-12);
         assert!(t.clearance(1).unwrap() > 2.0);
+        // Two of six agent-ticks corrected; 1e-10 m/s is no correction.
+        assert!((f.filter_active_fraction - 2.0 / 6.0).abs() < 1e-12);
+        assert_eq!(f.max_filter_correction_mps, 0.25);
     }
 }
