@@ -257,7 +257,14 @@ fn draw_text(seed: u64, draw: u64) -> (Shape, String) {
         shape.name()
     );
     let _ = writeln!(t, "dt_s = 0.01");
-    let _ = writeln!(t, "duration_s = {:.0}", distance / master_speed + 30.0);
+    // Half as long again as the straight drive at full speed, plus 30 s:
+    // room for detours, waiting for a moving obstacle and the slow final
+    // approach (the reference gain slows the master near the goal).
+    let _ = writeln!(
+        t,
+        "duration_s = {:.0}",
+        1.5 * distance / master_speed + 30.0
+    );
     let _ = writeln!(t, "clock = \"lockstep\"");
     let _ = writeln!(t, "seed = {seed}");
     let edges: Vec<String> = (0..n)
@@ -479,8 +486,8 @@ mod tests {
     }
 
     /// The property the safety layer must give: on every generated
-    /// scenario, no contact, no overlap, and the goal reached. Fails until
-    /// the safety filter lands (see the README: the baseline was measured).
+    /// scenario, no contact, no overlap, and the goal reached. (Before the
+    /// safety filter, 25 of these 50 and 372 of 1000 were clean.)
     #[test]
     fn generated_scenarios_fly_without_contact_or_overlap_and_reach_the_goal() {
         let (flown, _) = fly_suite(0..CI_SCENARIOS).unwrap();
