@@ -5,7 +5,9 @@
 
 mod util;
 
+mod bounds;
 mod cli_check;
+mod hardening;
 mod obstacles;
 mod readme;
 mod recording;

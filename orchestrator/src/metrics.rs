@@ -41,6 +41,9 @@ pub struct AgentMetrics {
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
     pub scenario: String,
+    /// How the run ended: `completed`, `interrupted` (a signal stopped it) or
+    /// `failed: <why>`; the numbers below are of what was flown.
+    pub outcome: String,
     /// The run's id: its services are `formica/<run_id>/…`, its files `fm_<run_id>_…`.
     pub run_id: Option<String>,
     pub clock: &'static str,
@@ -99,8 +102,9 @@ impl Metrics {
     /// The verdict on the run's task, one phrase per failure (e.g. `3
     /// contact ticks`, `goal not reached`): any contact with an obstacle,
     /// any overlap of two robots, the goal not reached or the laps not done
-    /// (unless `--duration` cut the run short). `formica run` exits
-    /// [`crate::exit::TASK_FAILED`] when it is not empty.
+    /// (unless `--duration` cut the run short), a fault the formation never
+    /// recovered from. `formica run` exits [`crate::exit::TASK_FAILED`]
+    /// when it is not empty.
     pub fn task_failures(&self) -> Vec<String> {
         let mut why = Vec::new();
         let ticks =
@@ -117,6 +121,13 @@ impl Metrics {
             } else {
                 "laps not done".to_string()
             });
+        }
+        if self.unrecovered > 0 {
+            why.push(format!(
+                "{} of {} faults never recovered from (the formation error stayed over tolerance)",
+                self.unrecovered,
+                self.faults.len()
+            ));
         }
         why
     }
@@ -419,6 +430,7 @@ pub fn compute(
     let safety = safety.finish();
     let mut m = Metrics {
         scenario: s.name.clone(),
+        outcome: "completed".to_string(),
         run_id: None,
         clock,
         in_process,

@@ -49,7 +49,7 @@ use plant_sim::world::World;
 use protocol::latency::LatencyFile;
 use protocol::scenario::Scenario;
 use protocol::wire::{
-    Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, Slot,
+    Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, SENSOR_RING, Slot,
 };
 use sensing::record::ObstacleFrame;
 use serde::{Deserialize, Serialize};
@@ -160,6 +160,9 @@ struct CircleMsg {
     center_m: [f64; 2],
     radius_m: f64,
     members: u32,
+    /// "camera" or "ring" (the proximity ring).
+    #[serde(default)]
+    sensor: String,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -299,7 +302,8 @@ fn schemas() -> Vec<(&'static str, Value)> {
                 json!({"tick": tick(), "t_s": t(), "agent": int(), "circles": {"type": "array",
                     "items": {"type": "object", "properties": {
                         "center_m": vec2("robot frame: x ahead, y left, m"),
-                        "radius_m": num(), "members": int()}}}}),
+                        "radius_m": num(), "members": int(),
+                        "sensor": {"enum": ["camera", "ring"]}}}}}),
             ),
         ),
         (
@@ -544,8 +548,20 @@ pub fn write(dir: &Path) -> Result<RunData> {
         latency,
     };
     let out = dir.join(FILE);
-    let tmp = dir.join(format!("{FILE}.{}.part", std::process::id()));
-    encode(&data, &tmp).with_context(|| format!("write {}", tmp.display()))?;
+    let tmp = crate::rundir::part_path(&out);
+    let _ = std::fs::remove_file(&tmp);
+    if let Err(e) = encode(&data, &tmp, crate::rundir::Sharing::of_dir(dir)) {
+        // Half a file helps no one, and on a full disk it holds the space.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(match e.downcast::<std::io::Error>() {
+            Ok(io) => crate::rundir::io_error(&tmp, io),
+            Err(e) => match e.downcast::<mcap::McapError>() {
+                Ok(mcap::McapError::Io(io)) => crate::rundir::io_error(&tmp, io),
+                Ok(m) => anyhow::Error::new(m).context(format!("write {}", tmp.display())),
+                Err(e) => e.context(format!("write {}", tmp.display())),
+            },
+        });
+    }
     std::fs::rename(&tmp, &out).with_context(|| format!("rename to {}", out.display()))?;
     Ok(data)
 }
@@ -567,10 +583,10 @@ fn latency_files(dir: &Path) -> Vec<LatencyFile> {
         .collect()
 }
 
-fn encode(d: &RunData, path: &Path) -> Result<()> {
+fn encode(d: &RunData, path: &Path, sharing: crate::rundir::Sharing) -> Result<()> {
     let s = &d.scenario;
     let n = s.n_agents();
-    let file = std::fs::File::create(path)?;
+    let file = crate::rundir::create_new(path, sharing)?;
     let opts = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Lz4))
         .profile("")
@@ -792,6 +808,12 @@ fn put_obstacles(out: &mut Out, channels: &[u16], o: &ObstacleFrame, dt_s: f64) 
                     center_m: c.center_m,
                     radius_m: c.radius_m,
                     members: c.members,
+                    sensor: if c.sensor == SENSOR_RING {
+                        "ring"
+                    } else {
+                        "camera"
+                    }
+                    .to_string(),
                 })
                 .collect(),
         };
@@ -862,7 +884,7 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                             center_m: c.center_m,
                             radius_m: c.radius_m,
                             members: c.members,
-                            _pad: 0,
+                            sensor: u32::from(c.sensor == "ring"),
                         })
                         .collect();
                 }
@@ -956,7 +978,7 @@ mod tests {
     use sensing::record::ObstacleRecorder;
 
     const SCENARIO: &str = r#"
-name = "round trip"
+name = "round-trip"
 dt_s = 0.1
 duration_s = 1.0
 edges = [[0, 1]]
@@ -1036,7 +1058,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
                 center_m: [1.0 / 7.0, -0.3],
                 radius_m: 0.25,
                 members: 2,
-                _pad: 0,
+                sensor: SENSOR_RING,
             };
             obs.push(&o);
             obs.push(&protocol::wire::Obstacles::default());
@@ -1087,7 +1109,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
             center_m: [1.0, 0.0],
             radius_m: 0.2,
             members: 1,
-            _pad: 0,
+            sensor: 0,
         };
         let o = ObstacleFrame {
             tick: 3,

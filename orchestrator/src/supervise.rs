@@ -15,6 +15,7 @@
 //! this loop keeps and republishes on `plant/resume` for it.
 
 use std::collections::VecDeque;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -109,6 +110,8 @@ pub struct Launch {
     /// SCHED_FIFO priority for the plant and detector (agents stay normal:
     /// hundreds of real-time processes on two cores would starve the rest).
     pub rt_priority: Option<i32>,
+    /// The run directory (named when a process finds its disk full).
+    pub out: PathBuf,
 }
 
 /// The supervised swarm.
@@ -123,10 +126,20 @@ pub struct Swarm<'a> {
     world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
     chaos_in: iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::ChaosRequest, ()>,
+    chaos_out: iceoryx2::port::publisher::Publisher<Ipc, protocol::wire::ChaosReply, ()>,
     resume: iceoryx2::port::publisher::Publisher<Ipc, WorldState, ()>,
+    /// Lockstep: tells the plant the faults due through a tick are carried out.
+    applied: iceoryx2::port::publisher::Publisher<Ipc, protocol::wire::ChaosApplied, ()>,
     last_world: Box<WorldState>,
     last_status: Box<PlantStatus>,
     tick: u64,
+    /// Newest tick the plant reported stepped (`None` before the first).
+    stepped: Option<u64>,
+    /// When the plant last came back from a silence on purpose or a restart
+    /// (SIGCONT, a new process): agents waiting for it were not hung. (A
+    /// plant waiting out a deadline for one agent reports the others'
+    /// answers when it ticks, which refreshes them.)
+    plant_back: Instant,
     sense_tick: Option<u64>,
     outcome: Outcome,
     /// SIGCONTs due: child index and when.
@@ -164,7 +177,8 @@ impl Progress {
             // A line that wraps can no longer be redrawn in place.
             let width = terminal_columns().saturating_sub(1);
             let line: String = status_line(l, dt_s).chars().take(width).collect();
-            eprint!("\r{line:<width$}");
+            // A closed stderr must not stop the swarm: the write may fail.
+            let _ = write!(std::io::stderr(), "\r{line:<width$}");
         }
     }
 
@@ -172,7 +186,7 @@ impl Progress {
         if self.on && self.shown {
             // Clear the line for the summary.
             let width = terminal_columns().saturating_sub(1);
-            eprint!("\r{:width$}\r", "");
+            let _ = write!(std::io::stderr(), "\r{:width$}\r", "");
         }
     }
 }
@@ -264,11 +278,21 @@ impl<'a> Swarm<'a> {
             .subscriber_builder()
             .create()
             .with_context(|| sub("chaos subscriber"))?;
+        let chaos_out = spec
+            .chaos_replies(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("chaos/reply publisher"))?;
         let resume = spec
             .plant_resume(node)?
             .publisher_builder()
             .create()
             .with_context(|| sub("plant/resume publisher"))?;
+        let applied = spec
+            .chaos_applied(node)?
+            .publisher_builder()
+            .create()
+            .with_context(|| sub("chaos/applied publisher"))?;
         let live_in = spec
             .plant_live(node)?
             .subscriber_builder()
@@ -313,10 +337,14 @@ impl<'a> Swarm<'a> {
             world,
             sense_done,
             chaos_in,
+            chaos_out,
             resume,
+            applied,
             last_world: Box::default(),
             last_status: Box::default(),
             tick: 0,
+            stepped: None,
+            plant_back: now,
             sense_tick: None,
             outcome: Outcome::default(),
             resumes: Vec::new(),
@@ -373,6 +401,9 @@ impl<'a> Swarm<'a> {
             },
         };
         let p = spawn::spawn(role, &exe, &args, placing)?;
+        if role == Role::Plant {
+            self.plant_back = Instant::now();
+        }
         let c = &mut self.children[idx];
         c.proc = Some(p);
         c.started = Instant::now();
@@ -438,6 +469,7 @@ impl<'a> Swarm<'a> {
         while let Ok(Some(sample)) = self.status.receive() {
             let st = sample.payload();
             self.tick = st.header.tick;
+            self.stepped = Some(st.header.tick);
             let plant = &mut self.children[0];
             plant.last_progress = now;
             plant.alive_seen = true;
@@ -467,7 +499,10 @@ impl<'a> Swarm<'a> {
                 .iter_mut()
                 .filter(|f| f.open && f.target == "plant")
             {
-                if f.restarted_s.is_some() && self.children[0].alive_seen {
+                // A restarted plant, or a stopped one that ticks again.
+                let stopped_back =
+                    f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| st.header.tick >= k);
+                if (f.restarted_s.is_some() && self.children[0].alive_seen) || stopped_back {
                     f.rejoined_s = Some(st.header.tick as f64 * self.s.dt_s);
                     f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
                     f.open = false;
@@ -508,8 +543,11 @@ impl<'a> Swarm<'a> {
                     .iter_mut()
                     .filter(|f| f.open && f.target == "sense")
                 {
-                    if f.restarted_s.is_some() {
-                        f.rejoined_s = Some(sample.payload().header.tick as f64 * self.s.dt_s);
+                    let tick = sample.payload().header.tick;
+                    let stopped_back =
+                        f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| tick >= k);
+                    if f.restarted_s.is_some() || stopped_back {
+                        f.rejoined_s = Some(tick as f64 * self.s.dt_s);
                         f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
                         f.open = false;
                     }
@@ -543,30 +581,68 @@ impl<'a> Swarm<'a> {
         self.progress.show(l, self.s.dt_s);
     }
 
-    /// Faults injected by hand with `formica chaos`.
+    /// Faults injected by hand with `formica chaos`; each request is
+    /// answered (accepted or refused, and why) to the client that sent it.
     fn take_requests(&mut self) {
         while let Ok(Some(sample)) = self.chaos_in.receive() {
-            let Some(text) = sample.payload().text() else {
+            let asked = sample.payload().header.seq;
+            let Some(text) = sample.payload().text().map(str::to_string) else {
+                self.answer(asked, Err("the request is not UTF-8 text".into()));
                 continue;
             };
-            match chaos::parse(text, self.s.n_agents()) {
-                Ok(plan) => {
-                    tracing::info!("chaos request accepted: {text}");
-                    for f in plan.schedule(self.s.n_agents(), self.s.duration_s) {
-                        if matches!(f.kind, FaultKind::Sensor { .. }) {
-                            tracing::warn!(
-                                "chaos request {text:?}: sensor faults are set at start (--chaos)"
-                            );
-                        } else {
-                            self.schedule.push_front((f, "request"));
-                        }
-                    }
-                    let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
-                    v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
-                    self.schedule = v.into();
-                }
+            drop(sample);
+            let answer = self.schedule_request(&text);
+            match &answer {
+                Ok(_) => tracing::info!("chaos request accepted: {text}"),
                 Err(e) => tracing::warn!("chaos request {text:?} refused: {e}"),
             }
+            self.answer(asked, answer);
+        }
+    }
+
+    /// Schedule a request's faults, all or none.
+    fn schedule_request(&mut self, text: &str) -> Result<String, String> {
+        let n = self.s.n_agents();
+        let plan = chaos::parse(text, n).map_err(|e| e.to_string())?;
+        let faults = plan.schedule(n, self.s.duration_s);
+        if faults
+            .iter()
+            .any(|f| matches!(f.kind, FaultKind::Sensor { .. }))
+        {
+            return Err(
+                "sensor faults are set when a run starts (`formica run --chaos`), not on a running swarm"
+                    .into(),
+            );
+        }
+        if faults.is_empty() {
+            return Err("no fault falls within the run".into());
+        }
+        let count = faults.len();
+        for f in faults {
+            self.schedule.push_front((f, "request"));
+        }
+        let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
+        v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
+        self.schedule = v.into();
+        Ok(format!("{count} fault(s) scheduled"))
+    }
+
+    fn answer(&mut self, asked: u64, answer: Result<String, String>) {
+        let header = protocol::wire::Header::new(
+            self.tick,
+            asked,
+            protocol::wire::PUBLISHER_TOOL,
+            protocol::clock::monotonic_ns(),
+        );
+        let (ok, text) = match &answer {
+            Ok(t) => (true, t.as_str()),
+            Err(t) => (false, t.as_str()),
+        };
+        let reply = protocol::wire::ChaosReply::new(header, asked, ok, text);
+        // A client that just subscribed is seen once connections are updated.
+        let _ = self.chaos_out.update_connections();
+        if let Err(e) = self.chaos_out.send_copy(reply) {
+            tracing::warn!("chaos: cannot answer a request: {e:?}");
         }
     }
 
@@ -581,15 +657,33 @@ impl<'a> Swarm<'a> {
                 let c = &mut self.children[idx];
                 c.stopped_until = None;
                 c.last_progress = now;
+                if idx == 0 {
+                    self.plant_back = now;
+                }
             } else {
                 self.resumes.push((idx, at));
             }
         }
-        while self
-            .schedule
-            .front()
-            .is_some_and(|(f, _)| f.at_s.is_none_or(|t| t <= now_s))
-        {
+        // Lockstep: a fault lands on the first tick at its time, carried out
+        // while the plant holds that tick (it has reported the one before),
+        // so every run hits the same tick. Realtime: when simulated time
+        // (the plant's newest tick) has reached it.
+        let lockstep = self.s.clock == protocol::scenario::Clock::Lockstep;
+        let next = self.stepped.map_or(0, |t| t + 1);
+        let now_s = if lockstep {
+            next as f64 * self.s.dt_s
+        } else {
+            now_s
+        };
+        let dt_s = self.s.dt_s;
+        let due = |f: &Fault| match (f.at_s, lockstep) {
+            (None, _) => true,
+            (Some(t), true) => chaos::fault_tick(t, dt_s) <= next,
+            (Some(t), false) => t <= now_s,
+        };
+        let mut carried = false;
+        while self.schedule.front().is_some_and(|(f, _)| due(f)) {
+            carried = true;
             let (f, origin) = self.schedule.pop_front().expect("checked");
             let Some(idx) = index_of(self.s, f.target) else {
                 continue;
@@ -617,8 +711,20 @@ impl<'a> Swarm<'a> {
                     self.children[idx].killed_on_purpose = true;
                 }
                 FaultKind::Stop { for_s } => {
+                    // The parser bounds `for`; a time that still does not fit
+                    // an Instant is refused here rather than panicking the
+                    // orchestrator (and losing the swarm).
+                    let Some(until) = Duration::try_from_secs_f64(for_s)
+                        .ok()
+                        .and_then(|d| now.checked_add(d))
+                    else {
+                        tracing::warn!(
+                            "fault refused: stop {} for {for_s} s is too long",
+                            f.target
+                        );
+                        continue;
+                    };
                     p.signal(libc::SIGSTOP);
-                    let until = now + Duration::from_secs_f64(for_s);
                     self.children[idx].stopped_until = Some(until);
                     self.resumes.push((idx, until));
                     rec.detected_s = Some(now_s);
@@ -630,13 +736,27 @@ impl<'a> Swarm<'a> {
             }
             self.outcome.faults.push(rec);
         }
+        if carried && lockstep {
+            let header = protocol::wire::Header::new(
+                next,
+                next,
+                protocol::wire::PUBLISHER_TOOL,
+                protocol::clock::monotonic_ns(),
+            );
+            if let Ok(sample) = self.applied.loan_uninit() {
+                let _ = sample
+                    .write_payload(protocol::wire::ChaosApplied { header })
+                    .send();
+            }
+        }
+        let _ = self.applied.update_connections();
     }
 
     /// Alive but silent past the hang timeout: kill it, the death path
     /// restarts it.
     fn check_hangs(&mut self) {
         let now = Instant::now();
-        let hang = Duration::from_secs_f64(self.s.supervision.hang_timeout_ms / 1e3);
+        let hang = hang_timeout(self.s);
         // Grace for a process still starting: its first answer waits on the
         // start-up barrier of everyone else, which for a big swarm takes as
         // long as the plant is told to wait for it.
@@ -651,16 +771,19 @@ impl<'a> Swarm<'a> {
                 continue;
             }
             let silent = now - c.last_progress;
+            // Waiting for a plant that was silent (stopped, restarting) is
+            // not a hang: silence counts from when the plant came back.
+            let waiting = now - c.last_progress.max(self.plant_back);
             let hung = match c.role {
                 // Only blame an agent while the plant is ticking.
                 Role::Agent(_) => {
-                    plant_progressing && silent > if c.alive_seen { hang } else { grace }
+                    plant_progressing && waiting > if c.alive_seen { hang } else { grace }
                 }
                 // In lockstep the plant waits for the detector: it is hung
                 // when the plant is ahead of it and it stays silent.
                 Role::Sense => {
                     self.sense_tick.is_some_and(|t| t < self.tick)
-                        && silent > if c.alive_seen { hang } else { grace }
+                        && waiting > if c.alive_seen { hang } else { grace }
                 }
                 Role::Plant => {
                     silent
@@ -728,6 +851,15 @@ impl<'a> Swarm<'a> {
                 self.outcome.dead_plant_counters[2] += st.rejected_samples;
                 self.outcome.dead_plant_counters[3] += st.late_ticks;
             }
+            if st.code() == Some(i32::from(crate::exit::NO_SPACE)) {
+                // A restarted process could not write either; stopping now
+                // keeps what was written and frees the swarm's cores.
+                bail!(
+                    "no space left on {}: {role} could not write its part of the record; free some space, then `formica report {}` rebuilds the report from what was kept",
+                    self.launch.out.display(),
+                    self.launch.out.display()
+                );
+            }
             let c = &mut self.children[idx];
             let restart = match c.policy.restart {
                 Restart::Never => false,
@@ -778,7 +910,9 @@ impl<'a> Swarm<'a> {
         let now = Instant::now();
         for idx in 0..self.children.len() {
             if self.children[idx].restart_at.is_some_and(|t| now >= t) {
-                let plant = self.children[idx].role == Role::Plant;
+                // A plant killed before it published any state (`kill plant
+                // at 0s`) starts afresh from the scenario's start poses.
+                let plant = self.children[idx].role == Role::Plant && self.last_world.len > 0;
                 if plant {
                     // The new plant resumes from the dead one's last state.
                     let mut sample = self.resume.loan().context("orchestrator: loan resume")?;
@@ -835,6 +969,11 @@ impl<'a> Swarm<'a> {
         }
         o
     }
+}
+
+/// `supervision.hang_timeout_ms` as a Duration (bounded by the loader).
+fn hang_timeout(s: &Scenario) -> Duration {
+    Duration::try_from_secs_f64(s.supervision.hang_timeout_ms / 1e3).unwrap_or(Duration::MAX)
 }
 
 /// Whether a restart fits the budget: fewer than `max_restarts` within the

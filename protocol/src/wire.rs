@@ -301,6 +301,17 @@ impl Default for PlantStatus {
     }
 }
 
+/// Orchestrator → plant, lockstep: every scheduled process fault due at or
+/// before `header.tick` has been carried out. A plant holds a tick a fault
+/// is due on until it reads this, so the fault lands on that tick in every
+/// run (not wherever the wall clock happened to be).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct ChaosApplied {
+    pub header: Header,
+}
+const _: () = assert!(core::mem::size_of::<ChaosApplied>() == 32);
+
 /// A fault request from `formica chaos` to a running orchestrator: the text
 /// of one fault spec (see `protocol::chaos`), NUL-padded.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -332,6 +343,44 @@ impl ChaosRequest {
 
     pub fn text(&self) -> Option<&str> {
         std::str::from_utf8(&self.text[..(self.len as usize).min(216)]).ok()
+    }
+}
+
+/// The orchestrator's answer to one [`ChaosRequest`]: `answers` is the
+/// request's `header.seq` (its client's id), `accepted` 1 when the faults
+/// were scheduled and 0 when the request was refused; `text` says which
+/// faults, or why not (NUL-padded UTF-8).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct ChaosReply {
+    pub header: Header,
+    pub answers: u64,
+    pub accepted: u32,
+    pub len: u32,
+    pub text: [u8; 208],
+}
+const _: () = assert!(core::mem::size_of::<ChaosReply>() == 256);
+
+impl ChaosReply {
+    /// `text` is cut at 208 bytes (on a character boundary).
+    pub fn new(header: Header, answers: u64, accepted: bool, text: &str) -> Self {
+        let mut end = text.len().min(208);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut t = [0u8; 208];
+        t[..end].copy_from_slice(&text.as_bytes()[..end]);
+        Self {
+            header,
+            answers,
+            accepted: u32::from(accepted),
+            len: end as u32,
+            text: t,
+        }
+    }
+
+    pub fn text(&self) -> &str {
+        std::str::from_utf8(&self.text[..(self.len as usize).min(208)]).unwrap_or("")
     }
 }
 
@@ -519,8 +568,16 @@ pub struct ObstacleCircle {
     pub radius_m: f64,
     /// How many visible obstacles were grouped into this circle.
     pub members: u32,
-    pub _pad: u32,
+    /// Which sensor saw it: [`SENSOR_CAMERA`] or [`SENSOR_RING`].
+    pub sensor: u32,
 }
+
+/// [`ObstacleCircle::sensor`]: the depth camera (circles grouped by the
+/// paper's rule, for the formation planner).
+pub const SENSOR_CAMERA: u32 = 0;
+/// [`ObstacleCircle::sensor`]: the all-round proximity ring (never grouped:
+/// each circle one obstacle's visible part, for the safety filter).
+pub const SENSOR_RING: u32 = 1;
 const _: () = assert!(core::mem::size_of::<ObstacleCircle>() == 32);
 
 /// What one robot's depth camera sees at one tick.

@@ -155,6 +155,7 @@ fn run_args(scenario: PathBuf, out: PathBuf, b: &BenchArgs) -> RunArgs {
         out: Some(out),
         in_process: false,
         force: false,
+        share: false,
         agent_exe: None,
         chaos: None,
         placement: b.placement,
@@ -246,13 +247,18 @@ pub fn run(b: &BenchArgs) -> Result<()> {
     if let Some(n) = b.safety {
         return safety::run(b.seed, n, b.json);
     }
-    if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= 10_000.0) {
-        return Err(crate::exit::bad_input(
-            "--rate: give a rate in (0, 10000] Hz",
-        ));
+    // Its swarms run on the realtime clock, whose tick is at least 1 ms.
+    let max_rate = 1.0 / protocol::limits::MIN_REALTIME_DT_S;
+    if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= max_rate) {
+        return Err(crate::exit::bad_input(format!(
+            "--rate: give a rate in (0, {max_rate}] Hz (the realtime clock ticks at most every millisecond)"
+        )));
     }
-    if !(b.seconds.is_finite() && b.seconds > 0.0) {
-        return Err(crate::exit::bad_input("--seconds: must be positive"));
+    if !(b.seconds.is_finite() && b.seconds > 0.0 && b.seconds <= protocol::limits::MAX_TIME_S) {
+        return Err(crate::exit::bad_input(format!(
+            "--seconds: must be positive and at most {} (one day)",
+            protocol::limits::MAX_TIME_S
+        )));
     }
     if let Some(a) = &b.agents
         && let Some(bad) = a
@@ -289,7 +295,7 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
     progress("raw iceoryx2 floor and Unix-socket baseline");
     let prefix = protocol::services::new_run_id();
     let floor = {
-        let _live = LiveMarker::register(&prefix);
+        let _live = LiveMarker::register(&prefix)?;
         floor::measure(if b.quick { 200 } else { 20_000 }, &prefix)?
     };
 
