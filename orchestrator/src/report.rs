@@ -117,7 +117,7 @@ fn rebuild_metrics(dir: &Path) -> Result<bool> {
         restarts: 0,
         faults: Vec::new(),
     };
-    let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, &counters);
+    let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, false, &counters);
     m.outcome = "interrupted: the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string();
     m.run_id = std::fs::read_to_string(dir.join("run_id"))
         .ok()
@@ -907,7 +907,7 @@ fn faults_table(m: &Value) -> String {
         out.push_str("</table>\n");
     }
     if !avoid.is_empty() {
-        out.push_str("<h3>Avoidances</h3>\n<table><tr><th>start (s)</th><th>end (s)</th><th>modes</th><th>restored after (s)</th></tr>\n");
+        out.push_str("<h3>Avoidances</h3>\n<table><tr><th>start (s)</th><th>end (s)</th><th>modes</th><th>restored after (s)</th><th>off slots after (s)</th></tr>\n");
         for a in avoid {
             let modes: Vec<&str> = a["modes"]
                 .as_array()
@@ -917,11 +917,12 @@ fn faults_table(m: &Value) -> String {
                 .collect();
             let _ = writeln!(
                 out,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 cell(&a["start_s"], 2),
                 cell(&a["end_s"], 2),
                 esc(&modes.join(", ")),
                 cell(&a["restored_after_s"], 2),
+                cell(&a["off_slot_s"], 2),
             );
         }
         out.push_str("</table>\n");

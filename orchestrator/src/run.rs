@@ -74,14 +74,11 @@ pub struct RunArgs {
 }
 
 pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
-    let mut scenario =
-        Scenario::load(&args.scenario).map_err(|e| crate::exit::bad_input(e.to_string()))?;
-    crate::certify::validate_models(&scenario, &args.scenario).map_err(crate::exit::bad_input)?;
-    sensing::scene::Scene::new(&scenario)
-        .map_err(|e| crate::exit::bad_input(format!("{}: {e}", args.scenario.display())))?;
+    let mut scenario = crate::validate::load(&args.scenario)?;
     if let Some(c) = args.clock {
         scenario.clock = c;
     }
+    let declared_duration_s = scenario.duration_s;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(crate::exit::bad_input(format!(
@@ -196,7 +193,15 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
                 .context("no trajectory was recorded"));
         }
     };
-    let mut m = metrics::compute(&scenario, &rec, clock.name(), args.in_process, &counters);
+    let cut_short = scenario.duration_s < declared_duration_s;
+    let mut m = metrics::compute(
+        &scenario,
+        &rec,
+        clock.name(),
+        args.in_process,
+        cut_short,
+        &counters,
+    );
     m.outcome = outcome.to_string();
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
@@ -220,16 +225,9 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         print_summary(&m, &out);
     }
     match outcome {
-        Outcome::Completed if m.unrecovered > 0 => Err(crate::exit::Coded {
-            code: crate::exit::TASK_FAILED,
-            message: format!(
-                "the run flew to its end but {} of its {} faults were never recovered from (the formation error stayed over tolerance); {} holds the record",
-                m.unrecovered,
-                m.faults.len(),
-                out.display()
-            ),
-        }
-        .into()),
+        // Whether it did its task is judged by the caller
+        // (`Metrics::task_failures`, exit 4): `bench` flies swarms that are
+        // measurements, not tasks.
         Outcome::Completed => Ok(m),
         Outcome::Interrupted => bail!(
             "interrupted: the run was stopped early; {} holds what was recorded",
@@ -506,18 +504,42 @@ fn print_summary(m: &Metrics, out: &Path) {
         );
     }
     if let Some(c) = m.min_clearance_m {
-        say!("  min clearance to obstacles {c:.3} m");
+        say!(
+            "  min clearance to obstacles {c:.3} m, contact ticks {}, overlap ticks {}",
+            m.safety.contacts,
+            m.safety.overlaps
+        );
+    } else if m.safety.overlaps > 0 {
+        say!("  overlap ticks {}", m.safety.overlaps);
     }
     for w in &m.avoidances {
-        let restored = w.restored_after_s.map_or("not restored".to_string(), |r| {
-            format!("restored {r:.2} s later")
-        });
+        let restored = w
+            .restored_after_s
+            .map_or("formation not restored within the run".to_string(), |r| {
+                format!("restored {r:.2} s later")
+            });
         say!(
-            "  avoidance {:.2}–{:.2} s ({}): {restored}",
+            "  avoidance {:.2}–{:.2} s ({}): {restored}, slaves off their slots {:.2} s after it",
             w.start_s,
             w.end_s,
-            w.modes.join(", ")
+            w.modes.join(", "),
+            w.off_slot_s
         );
+    }
+    let why = m.task_failures();
+    if why.is_empty() {
+        say!(
+            "  task done: no contact, no overlap{}",
+            if m.cut_short {
+                ", route not judged (--duration cut the run short)"
+            } else if m.route == "goal" {
+                ", goal reached"
+            } else {
+                ", laps done"
+            }
+        );
+    } else {
+        say!("  task failed: {}", why.join(", "));
     }
     say!("  trajectory sha256 {}", m.trajectory_sha256);
     say!("  run directory {}", out.display());
