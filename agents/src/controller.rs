@@ -27,7 +27,7 @@ use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
 use protocol::wire::{
     AgentState, Header, MAX_NEARBY, Measurement, Mode, Nearby, ObstacleCircle, Obstacles,
-    SENSOR_CAMERA, Setpoint, Slot,
+    SENSOR_CAMERA, SENSOR_RING, Setpoint, Slot,
 };
 
 use crate::avoidance::{
@@ -367,7 +367,7 @@ impl Guard {
         let frame = (obs.obstacles.header.tick != 0 || !seen.is_empty())
             .then_some(obs.obstacles.header.tick);
         let camera = |c: &ObstacleCircle| c.sensor == SENSOR_CAMERA;
-        let ungrouped = |c: &ObstacleCircle| c.members <= 1;
+        let ungrouped = |c: &ObstacleCircle| c.sensor == SENSOR_RING || c.members <= 1;
         for (memory, keep) in [
             (
                 &mut self.memory,

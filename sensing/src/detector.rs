@@ -33,6 +33,10 @@ pub struct DetectorConfig {
     /// `d` of the grouping rule: the diameter of the robot's circumscribed
     /// circle.
     pub robot_diameter_m: f64,
+    /// Group circles by the paper's rule (a camera for the planner); off,
+    /// every visible region is its own circle (the proximity ring, for the
+    /// safety filter).
+    pub group: bool,
 }
 
 /// Optional sensor realism.
@@ -256,8 +260,13 @@ impl Detector {
         let regions = &self.regions[..self.region_count];
         self.raw.clear();
         self.raw.extend(regions.iter().map(VisibleRegion::circle));
-        self.grouper
-            .group_into(&self.raw, self.config.robot_diameter_m, &mut self.grouped);
+        // Ungrouped: no two circles are ever closer than −∞.
+        let d = if self.config.group {
+            self.config.robot_diameter_m
+        } else {
+            f64::NEG_INFINITY
+        };
+        self.grouper.group_into(&self.raw, d, &mut self.grouped);
         let range = self.config.fov.range_m();
         for group in self.grouped.as_slice() {
             let mut circle = group.circle;
@@ -309,6 +318,7 @@ mod tests {
             fov,
             robot_radius_m: 0.16,
             robot_diameter_m: 0.32,
+            group: true,
         }
     }
 

@@ -461,6 +461,7 @@ fn check_case(case: &Case) -> Result<DetectorConfig, ProbeError> {
         fov,
         robot_radius_m: case.robot.radius_m,
         robot_diameter_m: case.robot_diameter_m,
+        group: true,
     })
 }
 

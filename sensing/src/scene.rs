@@ -107,6 +107,7 @@ pub fn detector_config(sensing: &SensingSpec) -> DetectorConfig {
         },
         robot_radius_m: sensing.robot_radius_m,
         robot_diameter_m: sensing.robot_diameter_m,
+        group: true,
     }
 }
 
@@ -171,8 +172,8 @@ pub fn detectors(s: &Scenario) -> Result<Vec<RobotSensors>, crate::detector::Det
                             fov: FieldOfView::Disc {
                                 range_m: s.sensing.proximity_m,
                             },
-                            // Only overlapping parts are one obstacle.
-                            robot_diameter_m: 0.0,
+                            // Every visible region its own circle.
+                            group: false,
                             ..config
                         },
                         3000 + i as u64,

@@ -83,6 +83,7 @@ fn steady_state_ticks_do_not_allocate() {
         fov: FieldOfView::sector(2.2, 2.0).unwrap(),
         robot_radius_m: 0.16,
         robot_diameter_m: 0.32,
+        group: true,
     };
     let noise = SensorNoise {
         range_sigma_m: 0.01,
