@@ -221,7 +221,7 @@ pub const KEYS: &[KeyDoc] = &[
         "probability that a circle is missing from a tick's output (seeded); in [0, 1]"),
     key("sensing.latency_ticks", UINT, "ticks", Value("0"),
         "ticks between a measurement and its publication; at most 64"),
-    key("sensing.proximity_m", NUM, "m", Value("1"),
+    key("sensing.proximity_m", NUM, "m", Value("1.5"),
         "range of each robot's all-round proximity ring (sees beside and behind, where a sector camera cannot), at most `range_m`; 0: none"),
 
     key("obstacles", TABLES, "", Optional,

@@ -83,7 +83,7 @@ pub mod defaults {
     /// The all-round proximity ring's range: a safety sensor (sonar ring,
     /// 2-D safety scanner) that sees what a forward camera cannot, e.g. an
     /// obstacle walking at the robot from the side.
-    pub const PROXIMITY_M: f64 = 1.0;
+    pub const PROXIMITY_M: f64 = 1.5;
 }
 
 /// The field of view of every robot.
