@@ -62,12 +62,15 @@ fn run_ok(args: &[&str], dir: &TempDir) -> serde_json::Value {
     util::metrics(dir.path())
 }
 
-/// Bytes per robot per frame of trajectory.bin (format 4, plant_sim::record).
-const ROBOT_BYTES: usize = 144;
+/// Bytes per robot per frame of trajectory.bin (format 5, plant_sim::record).
+const ROBOT_BYTES: usize = 152;
+const FORMAT: u32 = 5;
 
 /// Positions per frame from trajectory.bin (format in plant_sim::record).
 fn positions(dir: &TempDir) -> Vec<(u64, Vec<[f64; 2]>)> {
     let b = std::fs::read(dir.join("trajectory.bin")).unwrap();
+    let version = u32::from_le_bytes(b[4..8].try_into().unwrap());
+    assert_eq!(version, FORMAT, "trajectory.bin format changed: update ROBOT_BYTES");
     let n = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
     let frame = 8 + n * ROBOT_BYTES;
     b[24..]
