@@ -169,10 +169,10 @@ pub fn spawn_realtime(scenario: &str, out: &Path, args: &[&str]) -> std::process
 }
 
 /// Wait until the run in `out` has recorded `frames` ticks of `robots`
-/// robots (trajectory.bin format 4: 24-byte header, 8 + 144 per robot a
+/// robots (trajectory.bin format 5: 24-byte header, 8 + 152 per robot a
 /// frame); fails the test after a minute.
 pub fn wait_for_frames(out: &Path, robots: u64, frames: u64) {
-    let want = 24 + frames * (8 + 144 * robots);
+    let want = 24 + frames * (8 + 152 * robots);
     let t = Instant::now();
     while std::fs::metadata(out.join("trajectory.bin")).map_or(0, |m| m.len()) < want {
         assert!(
