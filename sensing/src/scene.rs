@@ -242,6 +242,8 @@ position_m = [3.0, 0.0]
 fov = "disc"
 range_m = 2.2
 robot_radius_m = 0.32
+# The camera alone (the ring has its own test).
+proximity_m = 0
 {extra}
 "#
         );
