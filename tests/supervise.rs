@@ -70,7 +70,10 @@ const FORMAT: u32 = 5;
 fn positions(dir: &TempDir) -> Vec<(u64, Vec<[f64; 2]>)> {
     let b = std::fs::read(dir.join("trajectory.bin")).unwrap();
     let version = u32::from_le_bytes(b[4..8].try_into().unwrap());
-    assert_eq!(version, FORMAT, "trajectory.bin format changed: update ROBOT_BYTES");
+    assert_eq!(
+        version, FORMAT,
+        "trajectory.bin format changed: update ROBOT_BYTES"
+    );
     let n = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
     let frame = 8 + n * ROBOT_BYTES;
     b[24..]

@@ -44,6 +44,9 @@ use glam::DVec2;
 /// Most constraints considered in one tick (nearest first beyond that).
 pub const MAX_CONSTRAINTS: usize = 48;
 
+/// How long a command is judged held for (s).
+const LOOK_AHEAD_S: f64 = 0.25;
+
 /// Directions tried when the constraints cannot all be met.
 const FALLBACK_DIRECTIONS: usize = 72;
 
@@ -168,9 +171,13 @@ fn closing_for(p: &SafetyParams, dist: f64, a: f64) -> f64 {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetyFilter {
     p: SafetyParams,
-    /// β = 1 − e^(−dt/τ): the share of (g·u − v) the velocity moves in a tick.
-    beta: f64,
-    gamma: f64,
+    /// The look-ahead over which a command is judged, held (s), and the
+    /// share of (g·u − v) the velocity moves in it, 1 − e^(−T/τ). A tick
+    /// alone is too short: the velocity moves 0.5 % of the way in one, so
+    /// the bound on the command swings with every ripple of the measured
+    /// velocity and the filter chatters between braking and letting go.
+    look_s: f64,
+    beta_look: f64,
     planes: [HalfPlane; MAX_CONSTRAINTS],
     len: usize,
 }
@@ -179,8 +186,8 @@ impl SafetyFilter {
     pub fn new(p: SafetyParams) -> Self {
         Self {
             p,
-            beta: 1.0 - (-p.dt_s / p.tau_s).exp(),
-            gamma: (p.dt_s / p.horizon_s).clamp(1e-6, 1.0),
+            look_s: LOOK_AHEAD_S.max(p.dt_s),
+            beta_look: 1.0 - (-LOOK_AHEAD_S.max(p.dt_s) / p.tau_s).exp(),
             planes: [HalfPlane::default(); MAX_CONSTRAINTS],
             len: 0,
         }
@@ -208,42 +215,48 @@ impl SafetyFilter {
         let s = v_n - w_n;
         // An other closing faster than we can flee leaves only the floor.
         let a = (p.gain_min * p.max_speed_mps + w_n).max(1e-3);
-        // The fastest it could close next tick, at full speed towards.
-        let fastest = (1.0 - self.beta) * v_n + self.beta * p.gain_max * p.max_speed_mps - w_n;
+        let u_max = p.max_speed_mps;
+        let (tp, bp) = (self.look_s, self.beta_look);
+        let gamma = (tp / p.horizon_s).min(1.0);
+        // Held at `u` (along n) over the look-ahead, the lag model gives the
+        // closing speed then and how far the gap has closed meanwhile.
+        let reach = |u: f64| {
+            let g = if u >= 0.0 { p.gain_max } else { p.gain_min };
+            let s_then = v_n * (1.0 - bp) + bp * g * u - w_n;
+            let closed = v_n * p.tau_s * bp + g * u * (tp - p.tau_s * bp) - w_n * tp;
+            (s_then, closed)
+        };
         // Far from breaking (the common case, decided without a logarithm):
-        // the allowed braking distance is at least γ·gap − s·dt (h ≤ gap),
-        // and B(f) ≤ τ·f²/(2a) since x − 1 − ln x ≤ (x − 1)²/2.
+        // h ≤ gap, and B(f) ≤ τ·f²/(2a) since x − 1 − ln x ≤ (x − 1)²/2.
+        let (fastest, closed) = reach(u_max);
         let f = fastest.max(0.0);
-        if gap > 0.0 && self.gamma * gap - s.max(0.0) * p.dt_s >= p.tau_s * f * f / (2.0 * a) {
+        if gap > 0.0 && gamma * gap - closed >= p.tau_s * f * f / (2.0 * a) {
             return None;
         }
         let h = gap - braking_m(p, s, a);
-        let gap_next = gap - s * p.dt_s;
-        let allowed = gap_next - (1.0 - self.gamma) * h;
-        // If even the fastest closing keeps the barrier, no command breaks
-        // it (one logarithm instead of the inverse).
-        if allowed > 0.0 && braking_m(p, fastest, a) <= allowed {
-            return None;
-        }
-        // The closing speed next tick may be at most `limit`.
-        let limit = if allowed > 0.0 {
-            closing_for(p, allowed, a)
-        } else {
-            // Already inside the barrier: open at a rate that restores it
-            // over the horizon.
-            allowed / p.horizon_s
+        // What is left of the barrier at the look-ahead, held at `u`, over
+        // what it may have shrunk to: decreasing in `u`.
+        let slack = |u: f64| {
+            let (s_then, closed) = reach(u);
+            gap - closed - braking_m(p, s_then, a) - (1.0 - gamma) * h
         };
-        // s(k+1) = (1 − β)·v_n + β·g·(n·u) − w_n  ≤ limit
-        let num = limit + w_n - (1.0 - self.beta) * v_n;
-        let worst = self.beta * p.gain_max * p.max_speed_mps;
-        if num >= worst {
+        if slack(u_max) >= 0.0 {
             return None;
         }
-        let g = if num > 0.0 { p.gain_max } else { p.gain_min };
-        Some(HalfPlane {
-            n,
-            b: num / (self.beta * g),
-        })
+        if slack(-u_max) < 0.0 {
+            // Not even full braking keeps it: brake as hard as there is.
+            return Some(HalfPlane { n, b: -u_max });
+        }
+        let (mut lo, mut hi) = (-u_max, u_max);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if slack(mid) >= 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Some(HalfPlane { n, b: lo })
     }
 
     /// Filter `nominal` given own velocity `v` (world axes) and what to keep
@@ -539,15 +552,17 @@ mod tests {
     fn boxed_in_the_least_bad_command_is_taken() {
         let p = params();
         let mut f = SafetyFilter::new(p);
+        // Already inside both barriers, at rest: no command opens both gaps.
         let out = f.filter(
             DVec2::new(0.6, 0.0),
-            DVec2::new(0.5, 0.0),
-            &[obstacle(0.5, 0.0, 0.1), obstacle(-0.5, 0.0, 0.1)],
+            DVec2::ZERO,
+            &[obstacle(0.25, 0.0, 0.1), obstacle(-0.25, 0.0, 0.1)],
         );
         assert!(!out.feasible);
+        assert!(out.velocity_mps.length() <= p.max_speed_mps + 1e-12);
         assert!(
-            out.velocity_mps.x < 0.0,
-            "brakes away from the nearer threat"
+            out.velocity_mps.x.abs() < 1e-9,
+            "neither side is given away: {out:?}"
         );
     }
 
