@@ -14,11 +14,14 @@
 //! `B(s) = τ·a·φ(1 + s/a)`, `φ(x) = x − 1 − ln x`, `a = g·U + w_n`
 //!
 //! (`w_n` the other's speed away from us) before it stops closing. The
-//! barrier is `h = gap − B(s)`; the discrete condition
-//! `h(k+1) ≥ (1 − γ)·h(k)` holds `h ≥ 0`, hence no contact, as long as it is
-//! feasible, and braking (`u = −U·n`) is always feasible while `h ≥ 0`. One
-//! tick ahead, `s(k+1)` is linear in `u`, and `B` is monotone, so each
-//! constraint is exactly one half-plane `n·u ≤ b`.
+//! barrier is `h = gap − B(s)`. A command is judged held over a look-ahead
+//! `T` (0.25 s): under the lag model `h(T) ≥ (1 − γ)·h(now)`, `γ = T/1 s`,
+//! which keeps `h ≥ 0`, hence no contact, as long as it is feasible, and
+//! braking is feasible while `h ≥ 0`. (One tick is too short a look-ahead:
+//! the velocity moves 0.5 % of the way in one, so the bound swings with every
+//! ripple of the measured velocity and the filter chatters.) `h(T)` falls
+//! as the command's component towards the other grows, so each constraint
+//! is one half-plane `n·u ≤ b`, `b` found by bisection.
 //!
 //! **The solve** is the exact minimum of `|u − u_nominal|²` over those
 //! half-planes and the speed disc `|u| ≤ U`: an incremental 2-D solve (each
@@ -133,38 +136,6 @@ fn braking_m(p: &SafetyParams, s: f64, a: f64) -> f64 {
     } else {
         p.tau_s * a * phi(1.0 + s / a)
     }
-}
-
-/// The largest closing speed whose braking distance is `dist`: `B⁻¹`.
-/// Newton from above on the convex increasing φ converges monotonically.
-fn closing_for(p: &SafetyParams, dist: f64, a: f64) -> f64 {
-    if dist <= 0.0 {
-        return 0.0;
-    }
-    let y = dist / (p.tau_s * a);
-    if !y.is_finite() {
-        return f64::MAX;
-    }
-    let mut x = 1.0 + y + (2.0 * y).sqrt();
-    for _ in 0..50 {
-        let f = phi(x) - y;
-        let d = 1.0 - 1.0 / x;
-        if d <= 0.0 {
-            break;
-        }
-        let next = x - f / d;
-        // Stalled (no decrease, or NaN) or at the floor: done.
-        if next.partial_cmp(&x) != Some(core::cmp::Ordering::Less) || next <= 1.0 {
-            x = next.max(1.0);
-            break;
-        }
-        if x - next <= 1e-12 * x {
-            x = next;
-            break;
-        }
-        x = next;
-    }
-    a * (x - 1.0)
 }
 
 /// The velocity filter of one agent.
@@ -406,18 +377,6 @@ mod tests {
             velocity_mps: DVec2::ZERO,
             robot: false,
         }
-    }
-
-    #[test]
-    fn braking_distance_inverts() {
-        let p = params();
-        for s in [1e-6, 0.01, 0.1, 0.5, 0.6, 2.0] {
-            let a = 0.6;
-            let b = braking_m(&p, s, a);
-            let back = closing_for(&p, b, a);
-            assert!((back - s).abs() < 1e-9 * (1.0 + s), "s {s}: {back}");
-        }
-        assert_eq!(closing_for(&p, 0.0, 0.6), 0.0);
     }
 
     #[test]
