@@ -384,10 +384,25 @@ pub(crate) fn point_in_polygon(polygon: &[DVec2], p: DVec2) -> bool {
 
 /// Closed segments `[p1, p2]` and `[p3, p4]` share at least one point.
 fn segments_meet(p1: DVec2, p2: DVec2, p3: DVec2, p4: DVec2) -> bool {
-    let d1 = orient(p3, p4, p1);
-    let d2 = orient(p3, p4, p2);
-    let d3 = orient(p1, p2, p3);
-    let d4 = orient(p1, p2, p4);
+    // A point within rounding of a line is on it: two collinear edges of a
+    // rotated U (disjoint, on one line) otherwise "cross" on the signs of
+    // ±1e-17 and a valid polygon is refused.
+    let scale = [p1, p2, p3, p4]
+        .iter()
+        .map(|p| p.abs().max_element())
+        .fold(1.0, f64::max);
+    let snap = |d: f64, len: f64| {
+        if d.abs() <= 1e-12 * scale * len {
+            0.0
+        } else {
+            d
+        }
+    };
+    let (l12, l34) = ((p2 - p1).length(), (p4 - p3).length());
+    let d1 = snap(orient(p3, p4, p1), l34);
+    let d2 = snap(orient(p3, p4, p2), l34);
+    let d3 = snap(orient(p1, p2, p3), l12);
+    let d4 = snap(orient(p1, p2, p4), l12);
     let straddles = |a: f64, b: f64| (a > 0.0 && b < 0.0) || (a < 0.0 && b > 0.0);
     if straddles(d1, d2) && straddles(d3, d4) {
         return true;
