@@ -278,6 +278,30 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
                     );
                 }
             }
+            // A follower that has not heard its leader yet (just started or
+            // restarted) waits, bounded, for the leader's broadcast before it
+            // answers: the leader published it before the plant sent this
+            // tick, and it lies in the service's history. Answering without
+            // it would hold the formation for a tick and make the run depend
+            // on how fast this process came up (a lockstep run's hash did).
+            if let Some(ls) = &leader_sub
+                && !leader_heard
+                && k > 0
+                && leader.before(k).is_none()
+            {
+                let until = monotonic_ns() + 100_000_000;
+                while leader.before(k).is_none() && monotonic_ns() < until && !signals::terminated()
+                {
+                    std::thread::sleep(Duration::from_millis(1));
+                    while let Some(sample) =
+                        ls.receive().with_context(|| ctx("receive leader state"))?
+                    {
+                        if sample.payload().is_finite() {
+                            leader.push(*sample.payload());
+                        }
+                    }
+                }
+            }
             let leader_state = leader.before(k);
             let leader_lost = s.leader[id].is_some()
                 && k > stale_ticks

@@ -217,7 +217,13 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         // nothing. Drawn from what was just written, not read back: the
         // round trip is exact (tested), and the file can be large.
         if let Err(e) = crate::report::write_from(&out, &recorded) {
-            tracing::warn!("no report.html: {e:#}");
+            // A run that never ticked has nothing to draw: its error line
+            // already says why; a warning would only repeat it.
+            if m.ticks == 0 {
+                tracing::info!("no report.html: {e:#}");
+            } else {
+                tracing::warn!("no report.html: {e:#}");
+            }
         }
     }
     drop(dir);
