@@ -217,12 +217,19 @@ fn network_radius(s: &Scenario, blocks: &[Block]) -> (Option<f64>, usize) {
         }
         let _ = agent;
     }
-    let rho = m
-        .complex_eigenvalues()
-        .iter()
-        .map(|z| z.norm())
-        .fold(0.0, f64::max);
-    (Some(rho), total)
+    // Bounded Schur sweeps (nalgebra's unbounded solve spun for minutes on
+    // a generated scenario of four identical UAVs following one master). A
+    // follower couples only to its leader, so the matrix is block
+    // triangular in tree order and its eigenvalues are its diagonal
+    // blocks': when the whole solve does not converge, they give the
+    // spectral radius exactly.
+    let rho = plant_sim::poly::spectral_radius(&m).or_else(|| {
+        blocks
+            .iter()
+            .map(|b| plant_sim::poly::spectral_radius(&b.2))
+            .try_fold(0.0, |acc: f64, r| r.map(|r| acc.max(r)))
+    });
+    (rho, total)
 }
 
 /// Every model a scenario names must exist (the schema cannot know the
@@ -333,4 +340,23 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
         );
     }
     ExitCode::from(if v.stable { 0 } else { crate::exit::UNSTABLE })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Generated seed 11 (four identical UAVs following one master) made
+    /// nalgebra's unbounded Schur iteration spin for minutes inside
+    /// `formica check` and every `formica run` of it.
+    #[test]
+    fn a_network_of_identical_followers_certifies() {
+        let g = crate::generate::generate(11).expect("seed 11 draws");
+        let v = certify(&g.scenario);
+        let r = v
+            .network_spectral_radius
+            .expect("the network's spectral radius");
+        assert!(r.is_finite() && r < 1.0, "{r}");
+        assert!(v.stable, "{}", v.summary);
+    }
 }
