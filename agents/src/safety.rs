@@ -73,28 +73,6 @@ pub struct SafetyParams {
     pub horizon_s: f64,
 }
 
-impl SafetyParams {
-    /// Whether the parameters make a usable filter (finite, positive).
-    pub fn is_usable(&self) -> bool {
-        [
-            self.radius_m,
-            self.margin_m,
-            self.max_speed_mps,
-            self.tau_s,
-            self.gain_max,
-            self.gain_min,
-            self.dt_s,
-            self.horizon_s,
-        ]
-        .iter()
-        .all(|v| v.is_finite() && *v >= 0.0)
-            && self.tau_s > 0.0
-            && self.gain_min > 0.0
-            && self.dt_s > 0.0
-            && self.horizon_s > 0.0
-    }
-}
-
 /// Something to keep clear of, relative to the robot (world axes).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Disc {
@@ -162,10 +140,6 @@ impl SafetyFilter {
             planes: [HalfPlane::default(); MAX_CONSTRAINTS],
             len: 0,
         }
-    }
-
-    pub fn params(&self) -> &SafetyParams {
-        &self.p
     }
 
     /// The half-plane that keeps `d` clear one tick ahead, or `None` when no

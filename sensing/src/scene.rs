@@ -228,7 +228,15 @@ pub fn to_wire(detections: &[&Detection<'_>], pose: Pose, out: &mut Obstacles) {
 mod tests {
     use super::*;
 
+    /// A disc camera alone (the ring has its own test).
     fn scenario(extra: &str) -> Scenario {
+        scenario_sensing(
+            "fov = \"disc\"\nrange_m = 2.2\nrobot_radius_m = 0.32\nproximity_m = 0",
+            extra,
+        )
+    }
+
+    fn scenario_sensing(sensing: &str, extra: &str) -> Scenario {
         let text = format!(
             r#"
 dt_s = 0.1
@@ -239,11 +247,7 @@ start_m = [0.0, 0.0]
 [goal]
 position_m = [3.0, 0.0]
 [sensing]
-fov = "disc"
-range_m = 2.2
-robot_radius_m = 0.32
-# The camera alone (the ring has its own test).
-proximity_m = 0
+{sensing}
 {extra}
 "#
         );
@@ -275,26 +279,15 @@ box = { center_m = [1.0, 0.0], size_m = [0.36, 0.36] }
 
     #[test]
     fn a_sector_camera_robot_also_senses_all_round_within_its_ring() {
-        let s = Scenario::parse(
-            "test.toml",
+        let s = scenario_sensing(
+            "fov = \"sector\"\nproximity_m = 1.0",
             r#"
-dt_s = 0.1
-[[agents]]
-id = 0
-kind = "ugv"
-start_m = [0.0, 0.0]
-[goal]
-position_m = [3.0, 0.0]
-[sensing]
-fov = "sector"
-proximity_m = 1.0
 [[obstacles]]
 circle = { center_m = [0.0, 0.7], radius_m = 0.1 }
 [[obstacles]]
 circle = { center_m = [0.0, -1.8], radius_m = 0.1 }
 "#,
-        )
-        .unwrap();
+        );
         let mut scene = Scene::new(&s).unwrap();
         let mut det = detectors(&s).unwrap();
         let mut w = Obstacles::default();
