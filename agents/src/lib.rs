@@ -7,13 +7,13 @@
 //! - [`avoidance`]: obstacle avoidance by reshaping the formation (paper
 //!   section VIII, generalised to N slaves) — pure geometry;
 //! - [`faults`]: sensor faults on what the agent receives (chaos);
-//! - [`process`]: the `formica agent` process — opens the services, waits on
-//!   the WaitSet, converts wire ⇄ domain and calls the controller.
+//!
+//! No IPC here: the `formica agent` process that carries samples to and from
+//! the controller is `formica_node::agent`.
 pub mod avoidance;
 pub mod controller;
 pub mod faults;
 pub mod formation;
 pub mod memory;
-pub mod process;
 pub mod route;
 pub mod safety;

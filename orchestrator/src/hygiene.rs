@@ -1,5 +1,5 @@
 //! Leaving nothing behind: a run's iceoryx2 resources are found by their file
-//! prefix (`fm_<run>_`, see `protocol::services::FILE_PREFIX`) in `/dev/shm`
+//! prefix (`fm_<run>_`, see `formica_node::services::FILE_PREFIX`) in `/dev/shm`
 //! and under this user's iceoryx2 root (`/tmp/formica-<uid>/iceoryx2`).
 //!
 //! A run is alive while its orchestrator holds the `flock` on its live
@@ -16,20 +16,20 @@ use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use iceoryx2::prelude::*;
-use protocol::services::{FILE_PREFIX, Ipc, RunSpec};
+use formica_node::services::{FILE_PREFIX, Ipc, RunSpec};
 
 pub const SHM_ROOT: &str = "/dev/shm";
 
 /// This user's iceoryx2 root (node and service files); None if the user's
 /// directory is not safe to use (every command that needs it says why).
 pub fn iox_root() -> Option<PathBuf> {
-    protocol::services::iceoryx2_root().ok()
+    formica_node::services::iceoryx2_root().ok()
 }
 
 /// Where live runs register, so the next formica command can tell a dead
 /// run's leftovers from a live run's files.
 pub fn live_dir() -> anyhow::Result<PathBuf> {
-    let dir = protocol::services::user_dir()?.join("live");
+    let dir = formica_node::services::user_dir()?.join("live");
     match std::fs::DirBuilder::new().create(&dir) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}

@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 use glam::DVec2;
 use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
 use plant_sim::world::World;
-use protocol::clock::monotonic_ns;
+use formica_node::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::wire::{
     AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,
@@ -65,7 +65,7 @@ pub fn fly(
     let mut applied = vec![Applied::default(); n];
     let mut commands = vec![[0.0; 3]; n];
     for k in 0..ticks {
-        if protocol::signals::terminated() {
+        if formica_node::signals::terminated() {
             break;
         }
         let t_s = k as f64 * s.dt_s;

@@ -3,7 +3,7 @@
 //! `formica run` spawns `formica plant`, `formica sense` (when the scenario
 //! has obstacles) and one `formica agent --id I` per robot from this same
 //! executable; each role's logic lives in its own crate's library
-//! (`plant_sim::process`, `sensing::process`, `agents::process`), this
+//! (`formica_node::plant`, `formica_node::sense`, `formica_node::agent`), this
 //! binary only parses arguments and dispatches.
 
 mod bench;
@@ -91,9 +91,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    protocol::services::quiet_iceoryx2();
+    formica_node::services::quiet_iceoryx2();
     // Stop signals end a run cleanly; SIGPIPE is ignored (see signals).
-    protocol::signals::install();
+    formica_node::signals::install();
     let cli = Cli::parse();
     if matches!(
         cli.command,
@@ -106,14 +106,14 @@ fn main() -> ExitCode {
     ) {
         // Pure computations: nothing polls the termination flag, so Ctrl-C
         // must end them at once.
-        protocol::signals::restore_default();
+        formica_node::signals::restore_default();
     }
     let verbosity = if cli.quiet {
         -1
     } else {
         cli.verbose.min(3) as i8
     };
-    let filter = protocol::log::init(verbosity);
+    let filter = formica_node::log::init(verbosity);
     // SAFETY: still single-threaded here; the processes this one spawns
     // inherit the filter, so `-v` reaches the whole swarm.
     unsafe { std::env::set_var("RUST_LOG", filter) };

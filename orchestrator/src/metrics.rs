@@ -88,7 +88,7 @@ pub struct Metrics {
     /// Per link (`measurement`, `obstacles`, `leader`, `setpoint`) and the
     /// plant's `loop`: hop latency percentiles in µs, over every process
     /// that exited cleanly (a killed process takes its histograms along).
-    pub latency_us: std::collections::BTreeMap<&'static str, protocol::latency::LinkSummary>,
+    pub latency_us: std::collections::BTreeMap<&'static str, formica_node::latency::LinkSummary>,
     /// CPU time by process kind (s), and per agent as % of the run's wall time.
     pub cpu: CpuStats,
     pub deadline_misses: u64,
@@ -156,17 +156,17 @@ pub fn latency_from_dir(
     agents: usize,
     wall_s: f64,
 ) -> (
-    std::collections::BTreeMap<&'static str, protocol::latency::LinkSummary>,
+    std::collections::BTreeMap<&'static str, formica_node::latency::LinkSummary>,
     CpuStats,
 ) {
-    use protocol::latency::{LatencyBook, LatencyFile};
+    use formica_node::latency::{LatencyBook, LatencyFile};
     let mut book = LatencyBook::new();
     let mut cpu = CpuStats::default();
     let entries = std::fs::read_dir(dir.join("latency"))
         .into_iter()
         .flatten()
         .flatten();
-    for e in entries.filter(|e| protocol::latency::is_latency_file(&e.path())) {
+    for e in entries.filter(|e| formica_node::latency::is_latency_file(&e.path())) {
         let Ok(text) = std::fs::read_to_string(e.path()) else {
             continue;
         };

@@ -46,7 +46,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Frame, Recording};
 use plant_sim::world::World;
-use protocol::latency::LatencyFile;
+use formica_node::latency::LatencyFile;
 use protocol::scenario::Scenario;
 use protocol::wire::{
     Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, SENSOR_RING, Slot,
@@ -573,7 +573,7 @@ fn latency_files(dir: &Path) -> Vec<LatencyFile> {
         .flatten()
         .flatten()
         .map(|e| e.path())
-        .filter(|p| protocol::latency::is_latency_file(p))
+        .filter(|p| formica_node::latency::is_latency_file(p))
         .collect();
     paths.sort();
     paths

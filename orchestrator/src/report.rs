@@ -983,7 +983,7 @@ fn slowest_loop_us(rec: &Recording) -> Vec<(f64, f64)> {
 
 /// The cumulative distribution of every link's latency, merged over the
 /// run's processes from the histograms in the recording.
-fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
+fn latency_cdf(files: &[formica_node::latency::LatencyFile]) -> String {
     let series = latency_cdf_series(files);
     if series.is_empty() {
         return String::new();
@@ -992,7 +992,7 @@ fn latency_cdf(files: &[protocol::latency::LatencyFile]) -> String {
 }
 
 /// Per link with samples: (µs, fraction of samples ≤ it) at every bucket.
-fn latency_cdf_series(files: &[protocol::latency::LatencyFile]) -> Vec<Series> {
+fn latency_cdf_series(files: &[formica_node::latency::LatencyFile]) -> Vec<Series> {
     let mut merged: std::collections::BTreeMap<&str, std::collections::BTreeMap<u64, u64>> =
         Default::default();
     for f in files {
@@ -1003,7 +1003,7 @@ fn latency_cdf_series(files: &[protocol::latency::LatencyFile]) -> Vec<Series> {
             }
         }
     }
-    protocol::latency::Link::ALL
+    formica_node::latency::Link::ALL
         .iter()
         .enumerate()
         .filter_map(|(k, l)| {
@@ -1184,7 +1184,7 @@ mod tests {
 
     #[test]
     fn the_latency_cdf_merges_processes_and_rises_to_one() {
-        use protocol::latency::LatencyFile;
+        use formica_node::latency::LatencyFile;
         let file = |process: &str, loops: Vec<(u64, u64)>| LatencyFile {
             process: process.into(),
             cpu_s: 0.0,

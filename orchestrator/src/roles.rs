@@ -48,7 +48,7 @@ pub struct AgentArgs {
     pub chaos: Option<String>,
     /// A misbehaviour on purpose (supervision tests).
     #[arg(long, hide = true)]
-    pub fixture: Option<agents::process::Fixture>,
+    pub fixture: Option<formica_node::agent::Fixture>,
     /// The run directory (latency histograms are written there).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -70,7 +70,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
         );
     }
     let hold_ticks = plan.hold_ticks(scenario.n_agents(), scenario.duration_s, scenario.dt_s);
-    plant_sim::process::run(plant_sim::process::PlantConfig {
+    formica_node::plant::run(formica_node::plant::PlantConfig {
         run_id: a.run.clone(),
         scenario,
         clock: a.clock,
@@ -86,7 +86,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
 
 pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
-    agents::process::run(agents::process::AgentConfig {
+    formica_node::agent::run(formica_node::agent::AgentConfig {
         run_id: a.run.clone(),
         scenario,
         id: a.id,
@@ -133,7 +133,7 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
                 ));
             };
             let scenario = load(path)?;
-            sensing::process::run(sensing::process::SenseConfig {
+            formica_node::sense::run(formica_node::sense::SenseConfig {
                 run_id: run.clone(),
                 scenario,
                 out_dir: out.clone(),
@@ -209,12 +209,12 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     protocol::chaos::parse(spec, protocol::wire::MAX_AGENTS)
         .map_err(|e| exit::bad_input(e.to_string()))?;
     live_pid(run)?;
-    let rs = protocol::services::RunSpec::new(run, vec![])
+    let rs = formica_node::services::RunSpec::new(run, vec![])
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
     let busy = |e: &dyn std::fmt::Debug| {
         let raw = format!("{e:?}");
-        let what = protocol::services::hint(&raw)
+        let what = formica_node::services::hint(&raw)
             .unwrap_or("cannot reach the orchestrator; retry in a moment");
         anyhow::anyhow!("chaos: {run}: {what} (iceoryx2: {raw})")
     };
@@ -237,7 +237,7 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
         0,
         id,
         protocol::wire::PUBLISHER_TOOL,
-        protocol::clock::monotonic_ns(),
+        formica_node::clock::monotonic_ns(),
     );
     let req = protocol::wire::ChaosRequest::new(header, spec)
         .ok_or_else(|| exit::bad_input("SPEC: longer than 216 bytes; send it in parts"))?;

@@ -11,8 +11,8 @@ use anyhow::{Context, Result, bail};
 use plant_sim::record::Recording;
 use protocol::chaos::ChaosPlan;
 use protocol::scenario::{Clock, Scenario};
-use protocol::services::{RunSpec, new_run_id};
-use protocol::signals;
+use formica_node::services::{RunSpec, new_run_id};
+use formica_node::signals;
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
@@ -410,7 +410,7 @@ fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>>
         .ok()
         .filter(|i| *i < n)
         .ok_or_else(|| crate::exit::bad_input(format!("--agent-fixture: no agent {id:?}")))?;
-    f.parse::<agents::process::Fixture>()
+    f.parse::<formica_node::agent::Fixture>()
         .map_err(|e| crate::exit::bad_input(format!("--agent-fixture: {e}")))?;
     Ok(Some((id, f.to_string())))
 }

@@ -24,8 +24,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use protocol::chaos::{self, Fault, FaultKind, Target};
 use protocol::scenario::{Policy, Restart, Scenario};
-use protocol::services::{Ipc, RunSpec};
-use protocol::signals;
+use formica_node::services::{Ipc, RunSpec};
+use formica_node::signals;
 use protocol::wire::{LiveStatus, NEVER, PlantStatus, WorldState};
 use serde::Serialize;
 
@@ -632,7 +632,7 @@ impl<'a> Swarm<'a> {
             self.tick,
             asked,
             protocol::wire::PUBLISHER_TOOL,
-            protocol::clock::monotonic_ns(),
+            formica_node::clock::monotonic_ns(),
         );
         let (ok, text) = match &answer {
             Ok(t) => (true, t.as_str()),
@@ -741,7 +741,7 @@ impl<'a> Swarm<'a> {
                 next,
                 next,
                 protocol::wire::PUBLISHER_TOOL,
-                protocol::clock::monotonic_ns(),
+                formica_node::clock::monotonic_ns(),
             );
             if let Ok(sample) = self.applied.loan_uninit() {
                 let _ = sample

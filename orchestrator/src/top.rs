@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use protocol::services::RunSpec;
-use protocol::signals;
+use formica_node::services::RunSpec;
+use formica_node::signals;
 use protocol::wire::{LiveStatus, Mode};
 
 use crate::exit;
@@ -44,7 +44,7 @@ pub fn run(a: &TopArgs) -> Result<ExitCode> {
             anyhow::anyhow!(
                 "run {}: cannot watch it ({e:?}): at most {} viewers at once",
                 a.run,
-                protocol::services::SWARM_STATUS_VIEWERS
+                formica_node::services::SWARM_STATUS_VIEWERS
             )
         })?;
     let tty = std::io::stdout().is_terminal();

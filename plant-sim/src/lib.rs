@@ -9,12 +9,12 @@
 //! ([`poly`]) instead of frequency grids; [`report`] gathers one loop's
 //! answers for people and for JSON.
 //!
-//! Everything here is pure: no I/O, no clock. Time enters only as `dt`.
+//! Everything here is pure: no IPC, no clock. Time enters only as `dt`. The
+//! `formica plant` process around the [`world`] is `formica_node::plant`.
 
 pub mod models;
 pub mod ni;
 pub mod poly;
-pub mod process;
 pub mod proximity;
 pub mod record;
 pub mod report;

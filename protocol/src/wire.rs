@@ -11,6 +11,7 @@
 //! - the size of each type is asserted at compile time: it is part of the
 //!   contract between two binaries.
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Largest swarm a world-state sample can carry.
@@ -26,7 +27,8 @@ pub const MAX_NEARBY: usize = 8;
 ///
 /// `publish_ns` is CLOCK_MONOTONIC of the publishing host. Two stamps are only
 /// comparable when `host` matches; across hosts measure by round trip.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Header {
     /// Plant tick the sample belongs to.
@@ -92,7 +94,8 @@ impl Freshness {
 }
 
 /// True state of one robot.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct RobotState {
     pub position_m: [f64; 2],
@@ -114,7 +117,8 @@ impl RobotState {
 /// Every robot's true pose at one tick: published by the plant, read by the
 /// detector and the recorder. The plant also reads its own last sample back
 /// (history) to resume after a restart without teleporting robots.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct WorldState {
     pub header: Header,
@@ -144,7 +148,8 @@ impl WorldState {
 }
 
 /// What one robot's sensors tell it about one graph neighbour.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Neighbour {
     pub agent: u32,
@@ -160,7 +165,8 @@ const _: () = assert!(core::mem::size_of::<Neighbour>() == 32);
 /// the graph: what the safety filter keeps clear of. The plant's
 /// relative-positioning sensor reports it (omnidirectional, the camera's
 /// range; see README *Safety*).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Nearby {
     pub agent: u32,
@@ -182,7 +188,8 @@ pub const MEAS_HAS_LEADER: u32 = 1 << 1;
 /// The plant's report after each tick, for the orchestrator's supervision
 /// (who answered when) and live status. Counters are this plant process's
 /// own, since it started.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct PlantStatus {
     pub header: Header,
@@ -200,7 +207,8 @@ pub struct PlantStatus {
 const _: () = assert!(core::mem::size_of::<PlantStatus>() == 40 + 40 + 8 * MAX_AGENTS);
 
 /// One agent as people watch it live (`formica top`, the status line).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct AgentLive {
     /// |p − p_leader − formation offset| now, m; NaN for a master.
@@ -222,7 +230,8 @@ const _: () = assert!(core::mem::size_of::<AgentLive>() == 12);
 /// part on `plant/live` (errors, modes, loop times of the last window), the
 /// orchestrator adds who is alive and restarts and republishes the whole on
 /// `swarm/status` for `formica top`.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct LiveStatus {
     pub header: Header,
@@ -305,7 +314,8 @@ impl Default for PlantStatus {
 /// before `header.tick` has been carried out. A plant holds a tick a fault
 /// is due on until it reads this, so the fault lands on that tick in every
 /// run (not wherever the wall clock happened to be).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct ChaosApplied {
     pub header: Header,
@@ -314,7 +324,8 @@ const _: () = assert!(core::mem::size_of::<ChaosApplied>() == 32);
 
 /// A fault request from `formica chaos` to a running orchestrator: the text
 /// of one fault spec (see `protocol::chaos`), NUL-padded.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct ChaosRequest {
     pub header: Header,
@@ -350,7 +361,8 @@ impl ChaosRequest {
 /// request's `header.seq` (its client's id), `accepted` 1 when the faults
 /// were scheduled and 0 when the request was refused; `text` says which
 /// faults, or why not (NUL-padded UTF-8).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct ChaosReply {
     pub header: Header,
@@ -387,7 +399,8 @@ impl ChaosReply {
 /// What agent `agent` measures at one tick. Slaves get only relative
 /// positions; the absolute position is filled only for agents on the
 /// reference matrix, as in the paper.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Measurement {
     pub header: Header,
@@ -453,7 +466,8 @@ impl Measurement {
 /// the route and the formation. Every set point carries it, and the plant
 /// echoes the last one it received in the agent's next measurement, so the
 /// slot outlives the agent process on the bus (the plant holds it).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Slot {
     /// The offset the agent tracks: the formation's, or the one an obstacle
@@ -480,7 +494,8 @@ const _: () = assert!(core::mem::size_of::<Slot>() == 48);
 /// Velocity set point of one robot, answering one measurement, plus what the
 /// agent was trying to do (for the recording, the formation-error metric and
 /// slot recovery).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Setpoint {
     pub header: Header,
@@ -510,7 +525,8 @@ impl Setpoint {
 
 /// What an agent broadcasts to its followers every tick (and what a restarted
 /// agent reads back from its own service's history to recover its slot).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct AgentState {
     pub header: Header,
@@ -560,7 +576,8 @@ impl AgentState {
 }
 
 /// One virtual obstacle circle, in the receiving robot's own frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct ObstacleCircle {
     /// Circle centre relative to the robot, robot frame (x ahead, y left).
@@ -581,7 +598,8 @@ pub const SENSOR_RING: u32 = 1;
 const _: () = assert!(core::mem::size_of::<ObstacleCircle>() == 32);
 
 /// What one robot's depth camera sees at one tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct Obstacles {
     pub header: Header,
@@ -609,7 +627,8 @@ impl Obstacles {
 
 /// The detector's answer to a world tick: every robot's obstacles of `tick`
 /// are published. In lockstep the plant waits for it before the next tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[repr(C)]
 pub struct SenseDone {
     pub header: Header,

@@ -16,20 +16,19 @@
 //!    optional seeded sensor noise, dropout and latency.
 //!
 //! [`scene`] turns a scenario's obstacles and cameras into the above, at any
-//! tick; [`process`] is the `formica sense` process built on it; [`probe`]
+//! tick; `formica_node::sense` is the `formica sense` process built on it; [`probe`]
 //! runs the same step on a JSON case for `formica sense probe`.
 //!
 //! Key decision: polygons are clipped in `f64` by Sutherland–Hodgman against
 //! convex parts (not with parry2d's `f32` polygon intersection); parry2d
 //! provides the shapes and distance queries. Everything here is pure: no
-//! IPC, no clock; a tick is one call (only [`process`] talks to iceoryx2).
+//! IPC, no clock; a tick is one call.
 
 pub mod circles;
 pub mod detector;
 pub mod footprint;
 pub mod fov;
 pub mod probe;
-pub mod process;
 pub mod record;
 pub mod region;
 pub mod scene;

@@ -122,8 +122,8 @@ const SPINS_PER_CHECK: u32 = 1024;
 pub fn measure(iterations: usize, run_prefix: &str) -> Result<Floor> {
     ensure!(iterations > 0, "floor: iterations must be > 0, got 0");
     let mut config = Config::default();
-    // The user's own iceoryx2 root, as every run's (see protocol::services).
-    let root = format!("{}/", protocol::services::iceoryx2_root()?.display());
+    // The user's own iceoryx2 root, as every run's (see formica_node::services).
+    let root = format!("{}/", formica_node::services::iceoryx2_root()?.display());
     config.global.set_root_path(
         &iceoryx2::prelude::Path::new(root.as_bytes())
             .map_err(|e| anyhow!("floor: iceoryx2 root {root}: {e:?}"))?,
@@ -705,7 +705,7 @@ mod tests {
         }
 
         let marker = format!("fm_{prefix}_");
-        let root = protocol::services::iceoryx2_root().unwrap();
+        let root = formica_node::services::iceoryx2_root().unwrap();
         for dir in [
             std::path::PathBuf::from("/dev/shm"),
             root.join("nodes"),

@@ -293,7 +293,7 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
         }
     };
     progress("raw iceoryx2 floor and Unix-socket baseline");
-    let prefix = protocol::services::new_run_id();
+    let prefix = formica_node::services::new_run_id();
     let floor = {
         let _live = LiveMarker::register(&prefix)?;
         floor::measure(if b.quick { 200 } else { 20_000 }, &prefix)?

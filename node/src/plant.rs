@@ -22,19 +22,19 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
-use protocol::clock::{monotonic_ns, sleep_until_ns};
-use protocol::latency::{Checkpoints, LatencyBook, Link};
+use crate::clock::{monotonic_ns, sleep_until_ns};
+use crate::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::{Clock, Scenario};
-use protocol::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
-use protocol::signals;
+use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
+use crate::signals;
 use protocol::wire::{
     Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone,
     Setpoint, WorldState,
 };
 use serde::Serialize;
 
-use crate::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Recorder};
-use crate::world::{World, formation_error_m};
+use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Recorder};
+use plant_sim::world::{World, formation_error_m};
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]

@@ -18,15 +18,15 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use glam::DVec2;
 use iceoryx2::prelude::*;
-use protocol::clock::monotonic_ns;
+use crate::clock::monotonic_ns;
 use protocol::scenario::Scenario;
-use protocol::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
-use protocol::signals;
+use crate::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
+use crate::signals;
 use protocol::wire::{Freshness, Header, Obstacles, PUBLISHER_SENSE, SenseDone};
 
-use crate::fov::Pose;
-use crate::record::ObstacleRecorder;
-use crate::scene::{self, Scene};
+use sensing::fov::Pose;
+use sensing::record::ObstacleRecorder;
+use sensing::scene::{self, Scene};
 
 /// What the detector process is asked to do.
 #[derive(Debug, Clone)]

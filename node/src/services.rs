@@ -19,7 +19,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::wire::{
+use protocol::wire::{
     AgentState, ChaosApplied, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles,
     PlantStatus, SenseDone, Setpoint, WorldState,
 };
@@ -607,7 +607,7 @@ pub fn waitset() -> Result<WaitSet<Ipc>, ServiceError> {
 pub fn new_run_id() -> String {
     let ns = crate::clock::monotonic_ns();
     let pid = std::process::id() as u64;
-    let mut rng = crate::rng::Rng::new(ns ^ (pid << 32));
+    let mut rng = protocol::rng::Rng::new(ns ^ (pid << 32));
     format!("r{:08x}", rng.next_u64() as u32)
 }
 
@@ -674,7 +674,7 @@ mod tests {
             let sub = service.subscriber_builder().create().unwrap();
             let publisher = service.publisher_builder().create().unwrap();
             let sent = Setpoint {
-                header: crate::wire::Header::new(42, 7, 3, crate::clock::monotonic_ns()),
+                header: protocol::wire::Header::new(42, 7, 3, crate::clock::monotonic_ns()),
                 answers_ns: 123,
                 ..Default::default()
             };

@@ -17,15 +17,15 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use protocol::clock::monotonic_ns;
-use protocol::latency::{Checkpoints, LatencyBook, Link};
+use crate::clock::monotonic_ns;
+use crate::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::Scenario;
-use protocol::services::{self, Ipc, RunSpec};
-use protocol::signals;
+use crate::services::{self, Ipc, RunSpec};
+use crate::signals;
 use protocol::wire::{AgentState, Freshness, Header, Measurement, Mode, Obstacles};
 
-use crate::controller::{Controller, Observation};
-use crate::faults::SensorFaults;
+use agents::controller::{Controller, Observation};
+use agents::faults::SensorFaults;
 
 /// What one agent process is asked to do.
 #[derive(Debug, Clone)]
