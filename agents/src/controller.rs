@@ -282,7 +282,7 @@ fn approach(from: DVec2, to: DVec2, step: f64) -> DVec2 {
 
 /// One agent's controller.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Controller {
+pub struct NiController {
     id: usize,
     role: Role,
     max_speed_mps: f64,
@@ -466,7 +466,7 @@ pub fn saturate(v: DVec2, max: f64) -> DVec2 {
     if n > max && n > 0.0 { v * (max / n) } else { v }
 }
 
-impl Controller {
+impl NiController {
     /// The controller of agent `id` in a validated scenario.
     pub fn from_scenario(s: &Scenario, id: usize) -> Self {
         let a = &s.agents[id];
@@ -914,7 +914,7 @@ enabled = false
     #[test]
     fn master_drives_toward_its_waypoint_with_negative_gain() {
         let s = scenario();
-        let mut c = Controller::from_scenario(&s, 0);
+        let mut c = NiController::from_scenario(&s, 0);
         let cmd = c.step(&Observation {
             t_s: 0.0,
             yaw_rad: 0.0,
@@ -931,7 +931,7 @@ enabled = false
     #[test]
     fn slave_in_place_with_still_leader_commands_nothing() {
         let s = scenario();
-        let mut c = Controller::from_scenario(&s, 1);
+        let mut c = NiController::from_scenario(&s, 1);
         // Slave at offset (−1, 1) from the leader: leader − self = (1, −1).
         let cmd = c.step(&slave_obs(DVec2::new(1.0, -1.0), DVec2::ZERO));
         assert!(cmd.velocity_mps.length() < 1e-12, "{cmd:?}");
@@ -940,7 +940,7 @@ enabled = false
     #[test]
     fn default_horizon_makes_prediction_exact_feedforward() {
         let s = scenario();
-        let mut c = Controller::from_scenario(&s, 1);
+        let mut c = NiController::from_scenario(&s, 1);
         let v = DVec2::new(0.2, -0.1);
         let cmd = c.step(&slave_obs(DVec2::new(1.0, -1.0), v));
         assert!((cmd.velocity_mps - v).length() < 1e-12, "{cmd:?}");
@@ -949,7 +949,7 @@ enabled = false
     #[test]
     fn slave_behind_its_slot_moves_toward_it() {
         let s = scenario();
-        let mut c = Controller::from_scenario(&s, 1);
+        let mut c = NiController::from_scenario(&s, 1);
         // 0.5 m too far behind in x: leader − self = (1.5, −1).
         let cmd = c.step(&slave_obs(DVec2::new(1.5, -1.0), DVec2::ZERO));
         assert!(
@@ -961,7 +961,7 @@ enabled = false
     #[test]
     fn lost_leader_means_hold() {
         let s = scenario();
-        let mut c = Controller::from_scenario(&s, 1);
+        let mut c = NiController::from_scenario(&s, 1);
         let mut o = slave_obs(DVec2::ZERO, DVec2::ONE);
         o.leader_rel = None;
         let cmd = c.step(&o);
@@ -996,7 +996,7 @@ enabled = false
         #[test]
         fn zero_error_gives_zero_command(ox in -3.0..3.0f64, oy in -3.0..3.0f64) {
             let s = scenario();
-            let mut c = Controller::from_scenario(&s, 2);
+            let mut c = NiController::from_scenario(&s, 2);
             // Place the slave exactly at its slot, leader still.
             let f = DVec2::new(-1.0, -1.0);
             let _ = (ox, oy);
@@ -1007,7 +1007,7 @@ enabled = false
         #[test]
         fn command_respects_saturation(rx in -50.0..50.0f64, ry in -50.0..50.0f64, vx in -5.0..5.0f64, vy in -5.0..5.0f64) {
             let s = scenario();
-            let mut c = Controller::from_scenario(&s, 2);
+            let mut c = NiController::from_scenario(&s, 2);
             let cmd = c.step(&slave_obs(DVec2::new(rx, ry), DVec2::new(vx, vy)));
             prop_assert!(cmd.velocity_mps.length() <= 0.3 + 1e-12);
         }
@@ -1018,18 +1018,18 @@ enabled = false
             // formation cannot change its command; the master's command moves
             // with its waypoint, which translates too.
             let s = scenario();
-            let mut a = Controller::from_scenario(&s, 1);
-            let mut b = Controller::from_scenario(&s, 1);
+            let mut a = NiController::from_scenario(&s, 1);
+            let mut b = NiController::from_scenario(&s, 1);
             let ca = a.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
             let cb = b.step(&slave_obs(DVec2::new(rx, ry), DVec2::ZERO));
             prop_assert_eq!(ca.velocity_mps, cb.velocity_mps);
-            let mut m1 = Controller::from_scenario(&s, 0);
+            let mut m1 = NiController::from_scenario(&s, 0);
             let c1 = m1.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx, ry)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default(), ..Default::default() });
             let mut shifted = s.clone();
             if let protocol::scenario::Route::Path { waypoints_m, .. } = &mut shifted.route {
                 for w in waypoints_m.iter_mut() { w[0] += tx; w[1] += ty; }
             }
-            let mut m2 = Controller::from_scenario(&shifted, 0);
+            let mut m2 = NiController::from_scenario(&shifted, 0);
             let c2 = m2.step(&Observation { t_s: 0.0, yaw_rad: 0.0, absolute_position_m: Some(DVec2::new(rx + tx, ry + ty)), leader_rel: None, leader: LeaderView::default(), obstacles: Obstacles::default(), ..Default::default() });
             prop_assert!((c1.velocity_mps - c2.velocity_mps).length() < 1e-9);
         }

@@ -7,6 +7,9 @@
 //! - [`avoidance`]: obstacle avoidance by reshaping the formation (paper
 //!   section VIII, generalised to N slaves) — pure geometry;
 //! - [`faults`]: sensor faults on what the agent receives (chaos);
+//! - [`node`]: the [`Controller`] trait every control law implements (the NI
+//!   law and a user's alike) and the [`AgentNode`] that steps one: which
+//!   samples count, one-tick-late peers, resume, leader loss, faults;
 //!
 //! No IPC here: the `formica agent` process that carries samples to and from
 //! the controller is `formica_node::agent`.
@@ -15,5 +18,11 @@ pub mod controller;
 pub mod faults;
 pub mod formation;
 pub mod memory;
+pub mod node;
 pub mod route;
 pub mod safety;
+
+pub use controller::{Command, NiController, Observation};
+/// The vector type of [`Observation`] and [`Command`], for a user's law.
+pub use glam;
+pub use node::{AgentContext, AgentNode, Controller};

@@ -1,31 +1,31 @@
-//! The `formica agent --id I` process: one robot's controller.
+//! The `formica agent --id I` process, and a user's own agent binary
+//! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
-//! Loop: wait on the WaitSet for the plant's wake-up; take the newest
-//! measurement; read the leader's broadcast and the camera's obstacles of an
-//! *earlier* tick (in lockstep both of tick k−1 are always there when tick k
-//! starts — the plant waits for them — so this is deterministic, and it is
-//! the one-tick delay a real radio link and camera have); step the
-//! controller; broadcast own state, then the set point, and wake the plant.
-//!
-//! On its first measurement it resumes from the slot the plant echoes in it
-//! (waypoint, lap, phase, tracked offset of its last set point before a
-//! crash): a restarted agent gets its slot back from the bus, not from a
-//! file, and the plant — which outlives it — is the holder.
+//! Transport only. Wait on the WaitSet for the plant's wake-up; drain the
+//! measurement, the leader's broadcast and the camera's obstacles into the
+//! [`AgentNode`], which decides what counts and steps the control law (see
+//! `agents::node`: one-tick-late peers, resume from the plant's slot echo,
+//! leader loss, sensor faults); stamp and send the broadcast, then the set
+//! point, and wake the plant.
 
 use std::time::Duration;
 
+use agents::faults::SensorFaults;
+use agents::node::News;
+use agents::{AgentNode, Controller};
 use anyhow::{Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use protocol::scenario::Scenario;
+use protocol::wire::{AgentState, Measurement, Mode, Obstacles, Setpoint};
+
 use crate::clock::monotonic_ns;
 use crate::latency::{Checkpoints, LatencyBook, Link};
-use protocol::scenario::Scenario;
 use crate::services::{self, Ipc, RunSpec};
 use crate::signals;
-use protocol::wire::{AgentState, Freshness, Header, Measurement, Mode, Obstacles};
-
-use agents::controller::{Controller, Observation};
-use agents::faults::SensorFaults;
 
 /// What one agent process is asked to do.
 #[derive(Debug, Clone)]
@@ -70,281 +70,186 @@ impl std::str::FromStr for Fixture {
     }
 }
 
-/// A sample with the tick it belongs to.
-trait Ticked: Copy {
-    fn tick(&self) -> u64;
+/// An agent's ports, opened in the order the plant's start-up barrier
+/// relies on: the wake-up listener last.
+struct Ports {
+    measurements: Subscriber<Ipc, Measurement, ()>,
+    setpoints: Publisher<Ipc, Setpoint, ()>,
+    state: Publisher<Ipc, AgentState, ()>,
+    leader: Option<Subscriber<Ipc, AgentState, ()>>,
+    obstacles: Option<Subscriber<Ipc, Obstacles, ()>>,
+    wake_plant: Notifier<Ipc>,
+    wake_me: Listener<Ipc>,
 }
 
-impl Ticked for AgentState {
-    fn tick(&self) -> u64 {
-        self.header.tick
+impl Ports {
+    fn open(spec: &RunSpec, node: &Node<Ipc>, s: &Scenario, id: usize) -> Result<Self> {
+        let ctx = |what: &str| format!("agent {id}: {what}");
+        let leader = match s.leader[id] {
+            Some(l) => Some(
+                spec.agent_state(node, l)?
+                    .subscriber_builder()
+                    .create()
+                    .with_context(|| ctx("leader state subscriber"))?,
+            ),
+            None => None,
+        };
+        let obstacles = match s.obstacles.is_empty() {
+            true => None,
+            false => Some(
+                spec.obstacles(node, id)?
+                    .subscriber_builder()
+                    .create()
+                    .with_context(|| ctx("obstacles subscriber"))?,
+            ),
+        };
+        Ok(Self {
+            measurements: spec
+                .measurement(node, id)?
+                .subscriber_builder()
+                .create()
+                .with_context(|| ctx("measurement subscriber"))?,
+            setpoints: spec
+                .setpoint(node, id)?
+                .publisher_builder()
+                .create()
+                .with_context(|| ctx("setpoint publisher"))?,
+            state: spec
+                .agent_state(node, id)?
+                .publisher_builder()
+                .create()
+                .with_context(|| ctx("state publisher"))?,
+            leader,
+            obstacles,
+            wake_plant: spec
+                .plant_wake(node)?
+                .notifier_builder()
+                .create()
+                .with_context(|| ctx("plant/wake notifier"))?,
+            wake_me: spec
+                .agent_wake(node, id)?
+                .listener_builder()
+                .create()
+                .with_context(|| ctx("wake listener"))?,
+        })
+    }
+
+    /// Everything that arrived since the last pass into `node` (leader and
+    /// camera samples are kept for later ticks); the newest measurement
+    /// worth answering.
+    fn drain<C: Controller>(
+        &self,
+        node: &mut AgentNode<C>,
+        book: &mut LatencyBook,
+    ) -> Result<Option<Measurement>> {
+        let mut newest = None;
+        while let Some(sample) = self.measurements.receive().context("receive measurement")? {
+            book.record(Link::Measurement, sample.header.publish_ns, monotonic_ns());
+            // Newest only: an older one is already answered too late.
+            if node.accepts(sample.payload()) {
+                newest = Some(*sample.payload());
+            }
+        }
+        if let Some(ls) = &self.leader {
+            while let Some(sample) = ls.receive().context("receive leader state")? {
+                if node.offer_leader(sample.payload()) {
+                    book.record(Link::Leader, sample.header.publish_ns, monotonic_ns());
+                }
+            }
+        }
+        if let Some(os) = &self.obstacles {
+            while let Some(sample) = os.receive().context("receive obstacles")? {
+                if node.offer_obstacles(sample.payload()) {
+                    book.record(Link::Obstacles, sample.header.publish_ns, monotonic_ns());
+                }
+            }
+        }
+        Ok(newest)
+    }
+
+    /// A follower just (re)started waits, at most 100 ms, for its leader's
+    /// broadcast of an earlier tick: it lies in the service's history (see
+    /// `AgentNode::wants_leader`).
+    fn await_leader<C: Controller>(&self, node: &mut AgentNode<C>, k: u64) -> Result<()> {
+        let (Some(ls), until) = (&self.leader, monotonic_ns() + 100_000_000) else {
+            return Ok(());
+        };
+        while node.wants_leader(k) && monotonic_ns() < until && !signals::terminated() {
+            std::thread::sleep(Duration::from_millis(1));
+            while let Some(sample) = ls.receive().context("receive leader state")? {
+                node.offer_leader(sample.payload());
+            }
+        }
+        Ok(())
     }
 }
 
-impl Ticked for Obstacles {
-    fn tick(&self) -> u64 {
-        self.header.tick
-    }
-}
-
-/// The last few samples of a peer (the leader's broadcast, the camera), so
-/// that a tick-k sample arriving before our own tick k is neither lost nor
-/// used too early: tick k uses the newest sample of a tick before k.
-#[derive(Debug)]
-struct EarlierBuffer<T> {
-    slots: [Option<T>; 4],
-}
-
-impl<T: Copy> Default for EarlierBuffer<T> {
-    fn default() -> Self {
-        Self { slots: [None; 4] }
-    }
-}
-
-impl<T: Ticked> EarlierBuffer<T> {
-    fn push(&mut self, s: T) {
-        // Replace the oldest (or an empty) slot.
-        let idx = (0..self.slots.len())
-            .min_by_key(|&i| self.slots[i].map_or(0, |x| x.tick() + 1))
-            .expect("slots");
-        self.slots[idx] = Some(s);
-    }
-
-    /// The newest sample of a tick before `k`.
-    fn before(&self, k: u64) -> Option<T> {
-        self.slots
-            .iter()
-            .flatten()
-            .filter(|s| s.tick() < k)
-            .max_by_key(|s| s.tick())
-            .copied()
-    }
-}
-
-/// Run the agent until a termination request.
-pub fn run(cfg: AgentConfig) -> Result<()> {
-    let s = &cfg.scenario;
-    let id = cfg.id;
+/// Run agent `cfg.id` flying `controller` until a termination request.
+pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
+    let (s, id) = (&cfg.scenario, cfg.id);
     anyhow::ensure!(
         id < s.n_agents(),
         "agent {id}: no such agent (the scenario has {})",
         s.n_agents()
     );
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
-    let node = spec.node(&format!("agent-{id}"))?;
-    let ctx = |what: &str| format!("agent {id}: {what}");
-
-    let measurements = spec
-        .measurement(&node, id)?
-        .subscriber_builder()
-        .create()
-        .with_context(|| ctx("measurement subscriber"))?;
-    let setpoints = spec
-        .setpoint(&node, id)?
-        .publisher_builder()
-        .create()
-        .with_context(|| ctx("setpoint publisher"))?;
-    let state_pub = spec
-        .agent_state(&node, id)?
-        .publisher_builder()
-        .create()
-        .with_context(|| ctx("state publisher"))?;
-    let leader_sub: Option<Subscriber<Ipc, AgentState, ()>> = match s.leader[id] {
-        Some(l) => Some(
-            spec.agent_state(&node, l)?
-                .subscriber_builder()
-                .create()
-                .with_context(|| ctx("leader state subscriber"))?,
-        ),
-        None => None,
-    };
-    let obstacle_sub: Option<Subscriber<Ipc, Obstacles, ()>> = if s.obstacles.is_empty() {
-        None
-    } else {
-        Some(
-            spec.obstacles(&node, id)?
-                .subscriber_builder()
-                .create()
-                .with_context(|| ctx("obstacles subscriber"))?,
-        )
-    };
-    let wake_plant = spec
-        .plant_wake(&node)?
-        .notifier_builder()
-        .create()
-        .with_context(|| ctx("plant/wake notifier"))?;
-    let wake_me = spec
-        .agent_wake(&node, id)?
-        .listener_builder()
-        .create()
-        .with_context(|| ctx("wake listener"))?;
+    let bus = spec.node(&format!("agent-{id}"))?;
+    let ports = Ports::open(&spec, &bus, s, id)?;
     let waitset = services::waitset()?;
     let _guard = waitset
-        .attach_notification(&wake_me)
-        .with_context(|| ctx("attach wake listener"))?;
-    // Every port exists now: tell the plant, whose start-up barrier waits for
-    // each agent's wake-up listener before it publishes tick 0.
-    let _ = wake_plant.notify_with_custom_event_id(EventId::new(services::WAKE_HELLO));
-
-    let mut plan = s.chaos.clone();
-    if let Some(spec) = &cfg.chaos {
-        plan.extend(protocol::chaos::parse(spec, s.n_agents())?);
-    }
-    let mut faults = SensorFaults::new(&plan.sensor_faults(id), s.seed, id);
-    // A leader broadcast older than the plant's hold time means the leader
-    // is down: hold the formation around where it stopped.
-    let stale_ticks = (s.hold_s / s.dt_s).ceil() as u64 + 1;
-    let mut controller = Controller::from_scenario(s, id);
+        .attach_notification(&ports.wake_me)
+        .with_context(|| format!("agent {id}: attach wake listener"))?;
+    // Every port exists now: tell the plant, whose start-up barrier waits
+    // for each agent's wake-up listener before it publishes tick 0.
+    let _ = ports
+        .wake_plant
+        .notify_with_custom_event_id(EventId::new(services::WAKE_HELLO));
+    let mut node = AgentNode::new(s, id, controller, sensor_faults(&cfg)?);
     if cfg.fixture == Some(Fixture::IgnoreSigterm) {
         signals::ignore_termination();
     }
-    let mut leader = EarlierBuffer::<AgentState>::default();
-    let mut seen = EarlierBuffer::<Obstacles>::default();
-    let mut fresh = Freshness::default();
-    let mut seq = 0u64;
     let mut book = LatencyBook::new();
     let mut checkpoints = cfg.out_dir.as_ref().map(|dir| {
+        let share = id as f64 / s.n_agents() as f64;
+        let every = Checkpoints::interval_s(s.n_agents());
         Checkpoints::new(
             &dir.join("latency"),
             &format!("agent-{id}"),
-            Checkpoints::interval_s(s.n_agents()),
-            id as f64 / s.n_agents() as f64,
+            every,
+            share,
             monotonic_ns(),
         )
     });
-    let mut was_leader_lost = false;
-    let mut leader_heard = false;
-
     while !signals::terminated() {
-        // Newest measurement only: an older one is already answered too late.
-        let mut newest: Option<Measurement> = None;
-        while let Some(sample) = measurements
-            .receive()
-            .with_context(|| ctx("receive measurement"))?
-        {
-            let m = *sample.payload();
-            book.record(Link::Measurement, m.header.publish_ns, monotonic_ns());
-            // A restarted plant resumes at a tick maybe already answered.
-            if fresh.is_new(&m.header) && m.is_finite() {
-                newest = Some(m);
-            }
-        }
-        if let Some(ls) = &leader_sub {
-            while let Some(sample) = ls.receive().with_context(|| ctx("receive leader state"))? {
-                if sample.payload().is_finite() {
-                    book.record(
-                        Link::Leader,
-                        sample.payload().header.publish_ns,
-                        monotonic_ns(),
-                    );
-                    leader.push(*sample.payload());
-                }
-            }
-        }
-        if let Some(os) = &obstacle_sub {
-            while let Some(sample) = os.receive().with_context(|| ctx("receive obstacles"))? {
-                // The detector never publishes an invalid circle; a sample
-                // that has one anyway is dropped whole.
-                if sample.payload().is_valid() {
-                    book.record(
-                        Link::Obstacles,
-                        sample.payload().header.publish_ns,
-                        monotonic_ns(),
-                    );
-                    seen.push(*sample.payload());
-                }
-            }
-        }
+        let newest = ports
+            .drain(&mut node, &mut book)
+            .with_context(|| format!("agent {id}"))?;
         if let Some(m) = newest {
             let k = m.header.tick;
-            match cfg.fixture {
-                Some(Fixture::CrashOnFirstSample) => std::process::exit(101),
-                Some(Fixture::HangAtTick(h)) if h == k => loop {
-                    std::thread::sleep(Duration::from_secs(3600));
-                },
-                _ => {}
+            misbehave(cfg.fixture, k);
+            ports
+                .await_leader(&mut node, k)
+                .with_context(|| format!("agent {id}"))?;
+            let mut answer = node.tick(&m);
+            if let Some(news) = answer.news {
+                tell(id, news);
             }
-            let t_s = k as f64 * s.dt_s;
-            if fresh.last_tick().is_none() {
-                // A restarted agent: the plant still holds the slot of its
-                // last set point and echoes it.
-                controller.resume(&m.slot, t_s);
-                if m.slot.valid != 0 {
-                    tracing::info!(
-                        "agent {id}: resumed at tick {k} from the echoed slot (waypoint {}, lap {}, mode {})",
-                        m.slot.waypoint,
-                        m.slot.lap,
-                        protocol::wire::Mode::try_from(m.slot.mode).map_or("?", |md| md.name())
-                    );
-                }
-            }
-            // A follower that has not heard its leader yet (just started or
-            // restarted) waits, bounded, for the leader's broadcast before it
-            // answers: the leader published it before the plant sent this
-            // tick, and it lies in the service's history. Answering without
-            // it would hold the formation for a tick and make the run depend
-            // on how fast this process came up (a lockstep run's hash did).
-            if let Some(ls) = &leader_sub
-                && !leader_heard
-                && k > 0
-                && leader.before(k).is_none()
-            {
-                let until = monotonic_ns() + 100_000_000;
-                while leader.before(k).is_none() && monotonic_ns() < until && !signals::terminated()
-                {
-                    std::thread::sleep(Duration::from_millis(1));
-                    while let Some(sample) =
-                        ls.receive().with_context(|| ctx("receive leader state"))?
-                    {
-                        if sample.payload().is_finite() {
-                            leader.push(*sample.payload());
-                        }
-                    }
-                }
-            }
-            let leader_state = leader.before(k);
-            let leader_lost = s.leader[id].is_some()
-                && k > stale_ticks
-                && leader_state.is_none_or(|l| k - l.header.tick > stale_ticks);
-            // A process that just started has not heard its leader yet:
-            // that is no news.
-            if leader_lost != was_leader_lost && leader_heard {
-                if leader_lost {
-                    tracing::warn!("agent {id}: leader silent at tick {k}: holding the formation");
-                } else {
-                    tracing::info!("agent {id}: leader back at tick {k}");
-                }
-            }
-            was_leader_lost = leader_lost;
-            leader_heard |= leader_state.is_some();
-            let mut obs = Observation::from_wire(
-                &m,
-                t_s,
-                leader_state.filter(|_| !leader_lost).as_ref(),
-                seen.before(k).as_ref(),
-            );
-            faults.apply(&mut obs);
-            let mut cmd = controller.step(&obs);
-            if leader_lost {
-                cmd.mode = Mode::HoldNoLeader;
-            }
-            seq += 1;
             let now = monotonic_ns();
-            state_pub
-                .send_copy(cmd.state(Header::new(k, seq, id as u32, now)))
-                .with_context(|| ctx("publish state"))?;
-            setpoints
-                .send_copy(cmd.setpoint(
-                    Header::new(k, seq, id as u32, monotonic_ns()),
-                    m.header.publish_ns,
-                ))
-                .with_context(|| ctx("publish setpoint"))?;
-            let _ = wake_plant
-                .notify_with_custom_event_id(EventId::new(services::WAKE_AGENT_BASE + id));
-            fresh.take(k);
+            answer.state.header.publish_ns = now;
+            ports
+                .state
+                .send_copy(answer.state)
+                .with_context(|| format!("agent {id}: publish state"))?;
+            answer.setpoint.header.publish_ns = monotonic_ns();
+            ports
+                .setpoints
+                .send_copy(answer.setpoint)
+                .with_context(|| format!("agent {id}: publish setpoint"))?;
+            let wake = EventId::new(services::WAKE_AGENT_BASE + id);
+            let _ = ports.wake_plant.notify_with_custom_event_id(wake);
             if let Some(c) = checkpoints.as_mut() {
                 c.maybe_write(&book, now)
-                    .with_context(|| ctx("checkpoint latency histograms"))?;
+                    .with_context(|| format!("agent {id}: checkpoint latency histograms"))?;
             }
         }
         // Wait for the next wake-up; the timeout only bounds how long a
@@ -354,11 +259,51 @@ pub fn run(cfg: AgentConfig) -> Result<()> {
             Duration::from_millis(200),
         );
         // Consume the notifications, or the WaitSet would wake at once again.
-        let _ = wake_me.try_wait(|_| {});
+        let _ = ports.wake_me.try_wait(|_| {});
     }
     if let Some(dir) = &cfg.out_dir {
         book.write(&dir.join("latency"), &format!("agent-{id}"))
-            .with_context(|| ctx("write latency histograms"))?;
+            .with_context(|| format!("agent {id}: write latency histograms"))?;
     }
     Ok(())
+}
+
+/// The sensor faults the run's chaos plan puts on this agent.
+fn sensor_faults(cfg: &AgentConfig) -> Result<SensorFaults> {
+    let s = &cfg.scenario;
+    let mut plan = s.chaos.clone();
+    if let Some(spec) = &cfg.chaos {
+        plan.extend(protocol::chaos::parse(spec, s.n_agents())?);
+    }
+    Ok(SensorFaults::new(
+        &plan.sensor_faults(cfg.id),
+        s.seed,
+        cfg.id,
+    ))
+}
+
+/// A test fixture's misbehaviour on tick `k`, if it has one.
+fn misbehave(fixture: Option<Fixture>, k: u64) {
+    match fixture {
+        Some(Fixture::CrashOnFirstSample) => std::process::exit(101),
+        Some(Fixture::HangAtTick(h)) if h == k => loop {
+            std::thread::sleep(Duration::from_secs(3600));
+        },
+        _ => {}
+    }
+}
+
+fn tell(id: usize, news: News) {
+    match news {
+        News::Resumed { tick, slot } => tracing::info!(
+            "agent {id}: resumed at tick {tick} from the echoed slot (waypoint {}, lap {}, mode {})",
+            slot.waypoint,
+            slot.lap,
+            Mode::try_from(slot.mode).map_or("?", |m| m.name())
+        ),
+        News::LeaderLost { tick } => {
+            tracing::warn!("agent {id}: leader silent at tick {tick}: holding the formation")
+        }
+        News::LeaderBack { tick } => tracing::info!("agent {id}: leader back at tick {tick}"),
+    }
 }

@@ -250,7 +250,7 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
     use std::process::ExitCode;
     let s = match crate::validate::load(path) {
         Ok(s) => s,
-        Err(e) => return crate::exit::report(&e),
+        Err(e) => return formica_node::exit::report(&e),
     };
     let v = certify(&s);
     let g = s.graph_matrices();
@@ -339,7 +339,11 @@ pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitC
             }
         );
     }
-    ExitCode::from(if v.stable { 0 } else { crate::exit::UNSTABLE })
+    ExitCode::from(if v.stable {
+        0
+    } else {
+        formica_node::exit::UNSTABLE
+    })
 }
 
 #[cfg(test)]

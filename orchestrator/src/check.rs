@@ -19,12 +19,7 @@ use plant_sim::report::{self, LoopReport};
 use plant_sim::ss;
 use plant_sim::tf::{Part, TfError, TransferFunction};
 
-/// Every loop is stable.
-pub const EXIT_STABLE: u8 = 0;
-/// Bad input.
-pub const EXIT_BAD_INPUT: u8 = 2;
-/// At least one loop is not stable.
-pub const EXIT_UNSTABLE: u8 = 3;
+use formica_node::exit::{BAD_INPUT as EXIT_BAD_INPUT, UNSTABLE as EXIT_UNSTABLE};
 
 const AFTER_HELP: &str = "\
 Plants (--plant):
@@ -247,7 +242,7 @@ pub fn run(args: &CheckArgs) -> ExitCode {
         print!("{}", texts.join("\n"));
     }
     if reports.iter().all(LoopReport::loop_stable) {
-        ExitCode::from(EXIT_STABLE)
+        ExitCode::SUCCESS
     } else {
         ExitCode::from(EXIT_UNSTABLE)
     }

@@ -67,7 +67,7 @@ pub fn ensure(n_agents: usize) -> Result<()> {
 }
 
 fn refusal(n_agents: usize, need: u64, limit: u64) -> anyhow::Error {
-    crate::exit::bad_input(format!(
+    formica_node::exit::bad_input(format!(
         "{n_agents} agents need about {need} file descriptors per process (the plant holds ports for every agent) and the limit is {limit}: raise it (`ulimit -n {need}`, or the hard limit in /etc/security/limits.conf) or fly fewer agents"
     ))
 }

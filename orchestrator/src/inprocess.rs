@@ -11,12 +11,13 @@
 use std::ops::ControlFlow;
 use std::path::Path;
 
-use agents::controller::{Controller, Observation};
+use agents::faults::SensorFaults;
+use agents::{AgentNode, NiController};
 use anyhow::{Context, Result};
+use formica_node::clock::monotonic_ns;
 use glam::DVec2;
 use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
 use plant_sim::world::World;
-use formica_node::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::wire::{
     AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,
@@ -51,8 +52,13 @@ pub fn fly(
 ) -> Result<()> {
     let n = s.n_agents();
     let mut world = World::new(s)?;
-    let mut controllers: Vec<Controller> =
-        (0..n).map(|i| Controller::from_scenario(s, i)).collect();
+    // The same agent nodes the processes step, fed by hand.
+    let mut agents: Vec<AgentNode<NiController>> = (0..n)
+        .map(|i| {
+            let faults = SensorFaults::new(&s.chaos.sensor_faults(i), s.seed, i);
+            AgentNode::new(s, i, NiController::from_scenario(s, i), faults)
+        })
+        .collect();
     // The camera: obstacles of the previous tick, as the detector process
     // publishes them and agents read them.
     let mut scene = sensing::scene::Scene::new(s)?;
@@ -68,15 +74,23 @@ pub fn fly(
         if formica_node::signals::terminated() {
             break;
         }
-        let t_s = k as f64 * s.dt_s;
         for i in 0..n {
             states[i] = world.state(i);
+            let agent = &mut agents[i];
+            if let Some(b) = s.leader[i].and_then(|l| broadcast[l].as_ref()) {
+                agent.offer_leader(b);
+            }
+            if let Some(o) = &seen[i] {
+                agent.offer_obstacles(o);
+            }
             let m = world.measurement(i, Header::new(k, k, PUBLISHER_PLANT, 0));
-            let leader = s.leader[i].and_then(|l| broadcast[l].as_ref());
-            let cmd =
-                controllers[i].step(&Observation::from_wire(&m, t_s, leader, seen[i].as_ref()));
-            next[i] = Some(cmd.state(Header::new(k, k, i as u32, 0)));
-            let sp = cmd.setpoint(Header::new(k, k, i as u32, 0), 0);
+            anyhow::ensure!(
+                agent.accepts(&m),
+                "agent {i}: tick {k}'s measurement is not finite"
+            );
+            let answer = agent.tick(&m);
+            next[i] = Some(answer.state);
+            let sp = answer.setpoint;
             commands[i] = [sp.velocity_mps[0], sp.velocity_mps[1], sp.yaw_rate_radps];
             // No slot echo in one process: the controller keeps its own.
             applied[i] = Applied::of(commands[i], &sp, FLAG_NO_ECHO);

@@ -9,7 +9,7 @@
 mod bench;
 mod certify;
 mod check;
-mod exit;
+use formica_node::exit;
 mod fds;
 mod generate;
 mod hygiene;

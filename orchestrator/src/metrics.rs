@@ -103,7 +103,7 @@ impl Metrics {
     /// contact ticks`, `goal not reached`): any contact with an obstacle,
     /// any overlap of two robots, the goal not reached or the laps not done
     /// (unless `--duration` cut the run short), a fault the formation never
-    /// recovered from. `formica run` exits [`crate::exit::TASK_FAILED`]
+    /// recovered from. `formica run` exits [`formica_node::exit::TASK_FAILED`]
     /// when it is not empty.
     pub fn task_failures(&self) -> Vec<String> {
         let mut why = Vec::new();

@@ -22,8 +22,8 @@ use plant_sim::record::Recording;
 use protocol::scenario::{Route, Scenario};
 use serde_json::Value;
 
-use crate::exit;
 use crate::recording::{self, RunData};
+use formica_node::exit;
 use svg::{LineChart, Mark, PALETTE, Series, esc};
 
 /// Points per plotted series, at most.

@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::Result;
 use protocol::scenario::{Clock, Scenario};
 
-use crate::exit;
+use formica_node::exit;
 
 #[derive(Debug, clap::Args)]
 pub struct PlantArgs {
@@ -86,14 +86,23 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
 
 pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
-    formica_node::agent::run(formica_node::agent::AgentConfig {
+    if a.id >= scenario.n_agents() {
+        return Err(exit::bad_input(format!(
+            "--id {}: no such agent (the scenario has {})",
+            a.id,
+            scenario.n_agents()
+        )));
+    }
+    let law = agents::NiController::from_scenario(&scenario, a.id);
+    let cfg = formica_node::agent::AgentConfig {
         run_id: a.run.clone(),
         scenario,
         id: a.id,
         chaos: a.chaos.clone(),
         fixture: a.fixture,
         out_dir: a.out.clone(),
-    })?;
+    };
+    formica_node::agent::run(cfg, law)?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -8,11 +8,11 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use formica_node::services::{RunSpec, new_run_id};
+use formica_node::signals;
 use plant_sim::record::Recording;
 use protocol::chaos::ChaosPlan;
 use protocol::scenario::{Clock, Scenario};
-use formica_node::services::{RunSpec, new_run_id};
-use formica_node::signals;
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
@@ -81,7 +81,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let declared_duration_s = scenario.duration_s;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(crate::exit::bad_input(format!(
+            return Err(formica_node::exit::bad_input(format!(
                 "--duration: must be a positive number of seconds, got {d}"
             )));
         }
@@ -97,13 +97,13 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     protocol::limits::run_length(scenario.dt_s, scenario.duration_s, realtime, duration_field)
         .map_err(|(field, m)| {
-            crate::exit::bad_input(format!("{}: {field}: {m}", args.scenario.display()))
+            formica_node::exit::bad_input(format!("{}: {field}: {m}", args.scenario.display()))
         })?;
     if !(args.startup_timeout.is_finite()
         && args.startup_timeout > 0.0
         && args.startup_timeout <= protocol::limits::MAX_TIME_S)
     {
-        return Err(crate::exit::bad_input(format!(
+        return Err(formica_node::exit::bad_input(format!(
             "--startup-timeout: must be positive and at most {} s",
             protocol::limits::MAX_TIME_S
         )));
@@ -111,7 +111,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     if !args.force {
         let verdict = crate::certify::certify(&scenario);
         if !verdict.stable {
-            return Err(crate::exit::unstable(format!(
+            return Err(formica_node::exit::unstable(format!(
                 "{}: `formica check` finds this scenario unstable ({}); run with --force to fly it anyway",
                 args.scenario.display(),
                 verdict.summary
@@ -121,11 +121,11 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let mut plan = scenario.chaos.clone();
     if let Some(spec) = &args.chaos {
         let extra = protocol::chaos::parse(spec, scenario.n_agents())
-            .map_err(|e| crate::exit::bad_input(format!("--chaos: {e}")))?;
+            .map_err(|e| formica_node::exit::bad_input(format!("--chaos: {e}")))?;
         plan.extend(extra);
     }
     if args.in_process && !(plan.faults.is_empty() && plan.random.is_empty()) {
-        return Err(crate::exit::bad_input(
+        return Err(formica_node::exit::bad_input(
             "--in-process: faults need processes to kill; drop --in-process or the chaos"
                 .to_string(),
         ));
@@ -404,14 +404,12 @@ fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>>
     let Some(arg) = arg else { return Ok(None) };
     let (id, f) = arg
         .split_once(':')
-        .ok_or_else(|| crate::exit::bad_input("--agent-fixture: give ID:FIXTURE"))?;
-    let id: usize = id
-        .parse()
-        .ok()
-        .filter(|i| *i < n)
-        .ok_or_else(|| crate::exit::bad_input(format!("--agent-fixture: no agent {id:?}")))?;
+        .ok_or_else(|| formica_node::exit::bad_input("--agent-fixture: give ID:FIXTURE"))?;
+    let id: usize = id.parse().ok().filter(|i| *i < n).ok_or_else(|| {
+        formica_node::exit::bad_input(format!("--agent-fixture: no agent {id:?}"))
+    })?;
     f.parse::<formica_node::agent::Fixture>()
-        .map_err(|e| crate::exit::bad_input(format!("--agent-fixture: {e}")))?;
+        .map_err(|e| formica_node::exit::bad_input(format!("--agent-fixture: {e}")))?;
     Ok(Some((id, f.to_string())))
 }
 

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::exit::bad_input;
+use formica_node::exit::bad_input;
 
 /// The lock file: held (`flock`) by the run using the directory, and
 /// naming it (`pid <pid> run <id>`) for the run that is refused.
@@ -335,7 +335,8 @@ mod tests {
     }
 
     fn code(e: &anyhow::Error) -> u8 {
-        e.downcast_ref::<crate::exit::Coded>().map_or(1, |c| c.code)
+        e.downcast_ref::<formica_node::exit::Coded>()
+            .map_or(1, |c| c.code)
     }
 
     #[test]
@@ -343,7 +344,7 @@ mod tests {
         let d = temp("lock");
         let a = RunDir::claim(&d, true, false, Sharing::Private, "rA").unwrap();
         let e = RunDir::claim(&d, true, true, Sharing::Private, "rB").unwrap_err();
-        assert_eq!(code(&e), crate::exit::BAD_INPUT, "{e:#}");
+        assert_eq!(code(&e), formica_node::exit::BAD_INPUT, "{e:#}");
         let msg = format!("{e:#}");
         assert!(msg.contains("--out") && msg.contains("run rA"), "{msg}");
         assert!(
@@ -366,7 +367,7 @@ mod tests {
         std::fs::write(d.join("run_id"), "rA\n").unwrap();
         std::fs::create_dir(d.join("latency")).unwrap();
         let e = RunDir::claim(&d, true, false, Sharing::Private, "rB").unwrap_err();
-        assert_eq!(code(&e), crate::exit::BAD_INPUT);
+        assert_eq!(code(&e), formica_node::exit::BAD_INPUT);
         assert!(format!("{e:#}").contains("holds run rA"), "{e:#}");
         assert!(d.join("run_id").exists(), "a refusal removes nothing");
         drop(RunDir::claim(&d, true, true, Sharing::Private, "rB").unwrap());

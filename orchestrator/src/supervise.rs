@@ -20,12 +20,12 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use formica_node::services::{Ipc, RunSpec};
+use formica_node::signals;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use protocol::chaos::{self, Fault, FaultKind, Target};
 use protocol::scenario::{Policy, Restart, Scenario};
-use formica_node::services::{Ipc, RunSpec};
-use formica_node::signals;
 use protocol::wire::{LiveStatus, NEVER, PlantStatus, WorldState};
 use serde::Serialize;
 
@@ -851,7 +851,7 @@ impl<'a> Swarm<'a> {
                 self.outcome.dead_plant_counters[2] += st.rejected_samples;
                 self.outcome.dead_plant_counters[3] += st.late_ticks;
             }
-            if st.code() == Some(i32::from(crate::exit::NO_SPACE)) {
+            if st.code() == Some(i32::from(formica_node::exit::NO_SPACE)) {
                 // A restarted process could not write either; stopping now
                 // keeps what was written and frees the swarm's cores.
                 bail!(

@@ -12,7 +12,7 @@ use formica_node::services::RunSpec;
 use formica_node::signals;
 use protocol::wire::{LiveStatus, Mode};
 
-use crate::exit;
+use formica_node::exit;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct TopArgs {

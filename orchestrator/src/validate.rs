@@ -30,8 +30,8 @@ use sensing::footprint::PreparedFootprint;
 /// Load, validate and certify-check the models of a scenario file; any
 /// problem is a one-line bad-input error (exit 2) naming the field.
 pub fn load(path: &Path) -> Result<Scenario> {
-    let s = Scenario::load(path).map_err(|e| crate::exit::bad_input(e.to_string()))?;
-    check(&s, &path.display().to_string()).map_err(crate::exit::bad_input)?;
+    let s = Scenario::load(path).map_err(|e| formica_node::exit::bad_input(e.to_string()))?;
+    check(&s, &path.display().to_string()).map_err(formica_node::exit::bad_input)?;
     Ok(s)
 }
 

@@ -250,12 +250,12 @@ pub fn run(b: &BenchArgs) -> Result<()> {
     // Its swarms run on the realtime clock, whose tick is at least 1 ms.
     let max_rate = 1.0 / protocol::limits::MIN_REALTIME_DT_S;
     if !(b.rate.is_finite() && b.rate > 0.0 && b.rate <= max_rate) {
-        return Err(crate::exit::bad_input(format!(
+        return Err(formica_node::exit::bad_input(format!(
             "--rate: give a rate in (0, {max_rate}] Hz (the realtime clock ticks at most every millisecond)"
         )));
     }
     if !(b.seconds.is_finite() && b.seconds > 0.0 && b.seconds <= protocol::limits::MAX_TIME_S) {
-        return Err(crate::exit::bad_input(format!(
+        return Err(formica_node::exit::bad_input(format!(
             "--seconds: must be positive and at most {} (one day)",
             protocol::limits::MAX_TIME_S
         )));
@@ -265,7 +265,7 @@ pub fn run(b: &BenchArgs) -> Result<()> {
             .iter()
             .find(|n| **n == 0 || **n > protocol::wire::MAX_AGENTS)
     {
-        return Err(crate::exit::bad_input(format!(
+        return Err(formica_node::exit::bad_input(format!(
             "--agents: {bad} is not a swarm size (1..={})",
             protocol::wire::MAX_AGENTS
         )));

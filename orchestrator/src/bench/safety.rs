@@ -64,13 +64,13 @@ struct Report {
 
 pub fn run(first_seed: u64, n: u64, json: bool) -> Result<()> {
     if n == 0 {
-        return Err(crate::exit::bad_input(
+        return Err(formica_node::exit::bad_input(
             "--safety: give a number of scenarios ≥ 1",
         ));
     }
     let end = first_seed
         .checked_add(n)
-        .ok_or_else(|| crate::exit::bad_input("--seed: too large for --safety"))?;
+        .ok_or_else(|| formica_node::exit::bad_input("--seed: too large for --safety"))?;
     if !json {
         eprintln!(
             "formica bench: flying {n} generated scenarios in memory (seeds {first_seed}..{end})"

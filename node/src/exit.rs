@@ -73,7 +73,7 @@ fn line(e: &anyhow::Error) -> String {
         line.push_str(&cause.to_string());
     }
     // An iceoryx2 error name alone tells a user nothing: say what to do.
-    if let Some(h) = formica_node::services::hint(&line)
+    if let Some(h) = crate::services::hint(&line)
         && !line.contains(h)
     {
         line.push_str(": ");
