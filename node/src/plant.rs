@@ -1,16 +1,12 @@
-//! The `formica plant` process: steps every robot's dynamics, publishes
-//! measurements and world state, collects set points.
+//! The `formica plant` process: carries the plant node's tick over the bus.
 //!
-//! One tick, both clocks:
+//! One tick, both clocks (the decisions are `plant_sim::node::PlantNode`'s):
 //! 1. publish each agent's measurement of tick k and wake it;
 //! 2. publish the world state of tick k and wake the detector;
 //! 3. collect set points answering tick k — lockstep: until every agent has
 //!    answered or the deadline passed; realtime: until the next tick is due;
-//! 4. record tick k and step the world.
-//!
-//! Non-finite set points are rejected and counted; a missing set point is
-//! held (realtime: for `hold_s`, then the robot brakes to zero, as a real
-//! vehicle's failsafe would).
+//! 4. record what drives each robot (its answer, a held one, or a brake)
+//!    and step the world.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -28,13 +24,14 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
 use protocol::scenario::{Clock, Scenario};
 use protocol::wire::{
-    Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone,
-    Setpoint, WorldState,
+    Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, SenseDone, Setpoint,
+    WorldState,
 };
-use serde::Serialize;
 
-use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Recorder};
-use plant_sim::world::{World, formation_error_m};
+use plant_sim::node::PlantNode;
+pub use plant_sim::node::PlantStats;
+use plant_sim::record::Recorder;
+use plant_sim::world::formation_error_m;
 
 /// What the plant is asked to do.
 #[derive(Debug, Clone)]
@@ -53,22 +50,6 @@ pub struct PlantConfig {
     /// held, before it is published, until the orchestrator says the fault
     /// was carried out, so the fault lands on the same tick in every run.
     pub hold_ticks: Vec<u64>,
-}
-
-/// Counters the plant reports in `plant.json`.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct PlantStats {
-    pub ticks: u64,
-    pub wall_s: f64,
-    /// Lockstep: ticks whose deadline passed with agents missing.
-    /// Realtime: set points that had not arrived when their tick ended.
-    pub deadline_misses: u64,
-    /// Ticks × robots driven by a held or braking set point.
-    pub stale_setpoints: u64,
-    /// Samples rejected as non-finite.
-    pub rejected_samples: u64,
-    /// Realtime: ticks the plant itself started late by more than dt/2.
-    pub late_ticks: u64,
 }
 
 struct Ports {
@@ -154,13 +135,12 @@ fn publish_live(
     window: &mut LiveWindow,
     s: &Scenario,
     clock: Clock,
-    states: &[RobotState],
-    applied: &[Applied],
-    stats: &PlantStats,
+    plant: &PlantNode,
     k: u64,
     total: u64,
     seq: &mut u64,
 ) -> Result<()> {
+    let (states, applied, stats) = (plant.states(), plant.applied(), &plant.stats);
     let mut sample = ports.live.loan().context("plant: loan live sample")?;
     let l = sample.payload_mut();
     *seq += 1;
@@ -186,67 +166,30 @@ fn publish_live(
     Ok(())
 }
 
-/// Per-agent view of the latest set point.
-#[derive(Debug, Clone, Copy, Default)]
-struct Latest {
-    setpoint: Option<Setpoint>,
-    /// Tick of the set point held.
-    tick: u64,
-    /// When it was received (CLOCK_MONOTONIC ns).
-    received_ns: u64,
-}
-
 /// Run the plant until the last tick or a termination request.
 pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let s = &cfg.scenario;
-    let n = s.n_agents();
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node("plant")?;
-    let mut ports = open_ports(&spec, &node, n, !s.obstacles.is_empty())?;
-    let mut world = World::new(s)?;
-    let trajectory = cfg.out_dir.join("trajectory.bin");
-    let first_tick = if cfg.resume {
-        resume(&spec, &node, &mut world, cfg.startup_timeout)?
-    } else {
-        0
+    let mut ports = open_ports(&spec, &node, s.n_agents(), !s.obstacles.is_empty())?;
+    let mut plant = PlantNode::new(s, cfg.clock)?;
+    let first_tick = match cfg.resume {
+        true => resume(&spec, &node, &mut plant, cfg.startup_timeout)?,
+        false => 0,
     };
-    let mut recorder = if cfg.resume {
-        Recorder::append(&trajectory, n, s.dt_s, first_tick)
-    } else {
-        Recorder::create(&trajectory, n, s.dt_s)
-    }
-    .with_context(|| format!("plant: open {}", trajectory.display()))?;
-
-    let mut stats = PlantStats::default();
-    let mut latest = vec![Latest::default(); n];
-    let mut states = vec![RobotState::default(); n];
-    let mut applied = vec![Applied::default(); n];
-    let mut commands = vec![[0.0; 3]; n];
-    // Whether tick k's measurement echoed a slot (for the recording).
-    let mut echoed = vec![false; n];
+    let mut recorder = open_recorder(&cfg, first_tick)?;
+    let mut meters = Meters::new(&cfg.out_dir, s.n_agents());
     let mut seq = 0u64;
-    let mut meters = Meters {
-        book: LatencyBook::new(),
-        live: LiveWindow::new(n),
-        checkpoints: Checkpoints::new(
-            &cfg.out_dir.join("latency"),
-            "plant",
-            1.0,
-            0.5,
-            monotonic_ns(),
-        ),
-    };
     let dt_ns = (s.dt_s * 1e9) as u64;
-    let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
     if !wait_for_agents(&ports, cfg.startup_timeout)? {
         // Stopped before the swarm was up (e.g. an agent could not start):
         // a clean stop, not an error of the plant's.
-        return Ok(stats);
+        return Ok(plant.stats);
     }
     tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
-    let applied_faults = match cfg.clock {
+    let faults_applied = match cfg.clock {
         Clock::Lockstep if !cfg.hold_ticks.is_empty() => Some(
             spec.chaos_applied(&node)?
                 .subscriber_builder()
@@ -256,106 +199,36 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         _ => None,
     };
     let mut faults_done: Option<u64> = None;
-
     for k in first_tick..cfg.ticks {
         if signals::terminated() {
             break;
         }
-        if let Some(sub) = &applied_faults
+        if let Some(sub) = &faults_applied
             && cfg.hold_ticks.binary_search(&k).is_ok()
         {
             hold_for_faults(sub, k, &mut faults_done, deadline);
         }
-        let tick_start = match cfg.clock {
+        let until = match cfg.clock {
             Clock::Realtime => {
                 let due = started + (k - first_tick) * dt_ns;
                 sleep_until_ns(due);
                 if monotonic_ns() > due + dt_ns / 2 {
-                    stats.late_ticks += 1;
+                    plant.stats.late_ticks += 1;
                 }
-                due
+                due + dt_ns
             }
-            Clock::Lockstep => monotonic_ns(),
+            Clock::Lockstep if k == 0 => monotonic_ns() + cfg.startup_timeout.as_nanos() as u64,
+            Clock::Lockstep => monotonic_ns() + deadline.as_nanos() as u64,
         };
-        for (i, st) in states.iter_mut().enumerate() {
-            *st = world.state(i);
-        }
-        for (e, l) in echoed.iter_mut().zip(&latest) {
-            *e = l.setpoint.is_some();
-        }
-        publish_tick(&ports, &world, &states, &latest, k, &mut seq)?;
-
-        // Collect set points answering tick k.
-        let wait_until = match cfg.clock {
-            Clock::Lockstep => {
-                let d = if k == 0 {
-                    cfg.startup_timeout
-                } else {
-                    deadline
-                };
-                monotonic_ns() + d.as_nanos() as u64
-            }
-            Clock::Realtime => tick_start + dt_ns,
-        };
-        let answered = collect(
-            &mut ports,
-            &mut latest,
-            k,
-            wait_until,
-            cfg.clock,
-            &mut stats,
-            &mut meters,
-        );
-        if !answered && cfg.clock == Clock::Lockstep {
-            stats.deadline_misses += 1;
-        }
-
-        for i in 0..n {
-            let l = &latest[i];
-            let (cmd, flags) = match l.setpoint {
-                Some(sp) if l.tick == k => (sp, 0),
-                Some(sp) if k - l.tick <= hold_ticks || cfg.clock == Clock::Lockstep => {
-                    stats.stale_setpoints += 1;
-                    (sp, FLAG_STALE)
-                }
-                Some(sp) => {
-                    stats.stale_setpoints += 1;
-                    (
-                        Setpoint {
-                            velocity_mps: [0.0; 2],
-                            yaw_rate_radps: 0.0,
-                            ..sp
-                        },
-                        FLAG_STALE | FLAG_BRAKED,
-                    )
-                }
-                None => {
-                    stats.stale_setpoints += 1;
-                    (Setpoint::default(), FLAG_STALE | FLAG_BRAKED)
-                }
-            };
-            if cfg.clock == Clock::Realtime && l.tick != k {
-                stats.deadline_misses += 1;
-            }
-            commands[i] = [cmd.velocity_mps[0], cmd.velocity_mps[1], cmd.yaw_rate_radps];
-            let flags = if echoed[i] {
-                flags
-            } else {
-                flags | FLAG_NO_ECHO
-            };
-            applied[i] = Applied::of(commands[i], &cmd, flags);
-            if l.tick == k && l.setpoint.is_some() {
-                // This tick's answer: its loop and hop, per sample.
-                applied[i].loop_ns = Some(l.received_ns.saturating_sub(cmd.answers_ns));
-                applied[i].hop_ns = Some(l.received_ns.saturating_sub(cmd.header.publish_ns));
-            }
-        }
+        plant.begin(k);
+        publish_tick(&ports, &plant, k, &mut seq)?;
+        let complete = collect(&mut ports, &mut plant, k, until, cfg.clock, &mut meters);
+        let (states, applied) = plant.end(complete);
         recorder
-            .write(k, &states, &applied)
+            .write(k, states, applied)
             .context("plant: write trajectory")?;
-        world.step(&commands);
-        stats.ticks = k + 1 - first_tick;
-        publish_status(&ports, &stats, &latest, k, &mut seq)?;
+        plant.step(first_tick);
+        publish_status(&ports, &plant, k, &mut seq)?;
         let now = monotonic_ns();
         meters
             .checkpoints
@@ -367,9 +240,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
                 &mut meters.live,
                 s,
                 cfg.clock,
-                &states,
-                &applied,
-                &stats,
+                &plant,
                 k,
                 cfg.ticks,
                 &mut seq,
@@ -381,10 +252,33 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
         .book
         .write(&cfg.out_dir.join("latency"), "plant")
         .context("plant: write latency histograms")?;
+    let mut stats = plant.stats;
     stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
     std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
     Ok(stats)
+}
+
+/// The trajectory journal: new, or appended to after a restart.
+fn open_recorder(cfg: &PlantConfig, first_tick: u64) -> Result<Recorder> {
+    let path = cfg.out_dir.join("trajectory.bin");
+    let (n, dt) = (cfg.scenario.n_agents(), cfg.scenario.dt_s);
+    match cfg.resume {
+        true => Recorder::append(&path, n, dt, first_tick),
+        false => Recorder::create(&path, n, dt),
+    }
+    .with_context(|| format!("plant: open {}", path.display()))
+}
+
+impl Meters {
+    fn new(out_dir: &std::path::Path, n: usize) -> Self {
+        let dir = out_dir.join("latency");
+        Self {
+            book: LatencyBook::new(),
+            live: LiveWindow::new(n),
+            checkpoints: Checkpoints::new(&dir, "plant", 1.0, 0.5, monotonic_ns()),
+        }
+    }
 }
 
 /// Hold tick `k` until the orchestrator reports the faults due on it carried
@@ -569,7 +463,7 @@ fn reconnect(ports: &Ports) {
 fn resume(
     spec: &RunSpec,
     node: &iceoryx2::node::Node<Ipc>,
-    world: &mut World,
+    plant: &mut PlantNode,
     timeout: Duration,
 ) -> Result<u64> {
     let sub = spec
@@ -582,12 +476,12 @@ fn resume(
         if let Some(sample) = sub.receive().context("plant: receive resume state")? {
             let w = sample.payload();
             anyhow::ensure!(
-                w.len as usize == world.len() && w.as_slice().iter().all(|r| r.is_finite()),
+                w.len as usize == plant.len() && w.as_slice().iter().all(|r| r.is_finite()),
                 "plant: the resume state does not fit this scenario ({} robots, expected {})",
                 w.len,
-                world.len()
+                plant.len()
             );
-            world.resume(w.header.tick, w.as_slice());
+            plant.resume(w.header.tick, w.as_slice());
             tracing::info!("plant: resuming at tick {}", w.header.tick);
             return Ok(w.header.tick);
         }
@@ -602,42 +496,29 @@ fn resume(
     }
 }
 
-fn publish_status(
-    ports: &Ports,
-    stats: &PlantStats,
-    latest: &[Latest],
-    k: u64,
-    seq: &mut u64,
-) -> Result<()> {
+fn publish_status(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
+    let stats = &plant.stats;
     let mut sample = ports.status.loan().context("plant: loan status sample")?;
     let st = sample.payload_mut();
     *seq += 1;
     st.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
-    st.len = latest.len() as u32;
+    st.len = plant.len() as u32;
     st.ticks = stats.ticks;
     st.deadline_misses = stats.deadline_misses;
     st.stale_setpoints = stats.stale_setpoints;
     st.rejected_samples = stats.rejected_samples;
     st.late_ticks = stats.late_ticks;
-    for (slot, l) in st.last_answer_tick.iter_mut().zip(latest) {
-        *slot = if l.setpoint.is_some() { l.tick } else { NEVER };
+    for (slot, last) in st.last_answer_tick.iter_mut().zip(plant.last_answers()) {
+        *slot = last.unwrap_or(NEVER);
     }
     sample.send().context("plant: publish status")?;
     Ok(())
 }
 
-fn publish_tick(
-    ports: &Ports,
-    world: &World,
-    states: &[RobotState],
-    latest: &[Latest],
-    k: u64,
-    seq: &mut u64,
-) -> Result<()> {
+fn publish_tick(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
     for (i, publisher) in ports.measurements.iter().enumerate() {
         *seq += 1;
-        let mut m = world.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
-        m.slot = latest[i].setpoint.map(|sp| sp.slot).unwrap_or_default();
+        let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
         publisher
             .send_copy(m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
@@ -645,12 +526,11 @@ fn publish_tick(
         let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
     }
     let mut sample = ports.world.loan().context("plant: loan world sample")?;
-    let w = sample.payload_mut();
     *seq += 1;
-    w.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
-    w.sim_time_s = world.sim_time_s();
-    w.len = states.len() as u32;
-    w.robots[..states.len()].copy_from_slice(states);
+    plant.world_state(
+        Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()),
+        sample.payload_mut(),
+    );
     sample.send().context("plant: publish world")?;
     let _ = ports.wake_sense.notify();
     Ok(())
@@ -660,17 +540,12 @@ fn publish_tick(
 /// the detector too) or `until_ns`. Returns whether every agent answered.
 fn collect(
     ports: &mut Ports,
-    latest: &mut [Latest],
+    plant: &mut PlantNode,
     k: u64,
     until_ns: u64,
     clock: Clock,
-    stats: &mut PlantStats,
     meters: &mut Meters,
 ) -> bool {
-    let mut answered = latest
-        .iter()
-        .filter(|l| l.tick == k && l.setpoint.is_some())
-        .count();
     // The first pass looks at everyone; later ones only at who woke us.
     ports.ready.iter_mut().for_each(|r| *r = true);
     loop {
@@ -679,29 +554,14 @@ fn collect(
                 continue;
             }
             while let Ok(Some(sample)) = sub.receive() {
-                let sp = *sample.payload();
+                let sp = sample.payload();
                 let now = monotonic_ns();
                 meters
                     .book
                     .record(Link::Setpoint, sp.header.publish_ns, now);
                 meters.book.record(Link::Loop, sp.answers_ns, now);
                 meters.live.record(i, sp.answers_ns, now);
-                if !sp.is_finite() {
-                    stats.rejected_samples += 1;
-                    continue;
-                }
-                // Older answers never replace newer ones.
-                if latest[i].setpoint.is_none() || sp.header.tick >= latest[i].tick {
-                    let was = latest[i].tick == k && latest[i].setpoint.is_some();
-                    latest[i] = Latest {
-                        setpoint: Some(sp),
-                        tick: sp.header.tick,
-                        received_ns: now,
-                    };
-                    if !was && sp.header.tick == k {
-                        answered += 1;
-                    }
-                }
+                plant.offer(i, sp, Some(now));
             }
         }
         let sense_ok = match &mut ports.sense {
@@ -715,12 +575,12 @@ fn collect(
                 clock == Clock::Realtime || p.answered.is_some_and(|a| a >= k)
             }
         };
-        if answered >= latest.len() && sense_ok {
+        if plant.all_answered() && sense_ok {
             return true;
         }
         let now = monotonic_ns();
         if now >= until_ns || signals::terminated() {
-            return answered >= latest.len() && sense_ok;
+            return false;
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
         let mut hello = false;

@@ -16,9 +16,9 @@ use agents::{AgentNode, NiController};
 use anyhow::{Context, Result};
 use formica_node::clock::monotonic_ns;
 use glam::DVec2;
-use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
-use plant_sim::world::World;
-use protocol::scenario::Scenario;
+use plant_sim::node::PlantNode;
+use plant_sim::record::{Applied, Recorder};
+use protocol::scenario::{Clock, Scenario};
 use protocol::wire::{
     AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,
 };
@@ -51,8 +51,8 @@ pub fn fly(
     mut observe: impl FnMut(&Tick) -> Result<ControlFlow<()>>,
 ) -> Result<()> {
     let n = s.n_agents();
-    let mut world = World::new(s)?;
-    // The same agent nodes the processes step, fed by hand.
+    // The same plant and agent nodes the processes step, fed by hand.
+    let mut plant = PlantNode::new(s, Clock::Lockstep)?;
     let mut agents: Vec<AgentNode<NiController>> = (0..n)
         .map(|i| {
             let faults = SensorFaults::new(&s.chaos.sensor_faults(i), s.seed, i);
@@ -67,34 +67,28 @@ pub fn fly(
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
     let mut next: Vec<Option<AgentState>> = vec![None; n];
-    let mut states = vec![RobotState::default(); n];
-    let mut applied = vec![Applied::default(); n];
-    let mut commands = vec![[0.0; 3]; n];
     for k in 0..ticks {
         if formica_node::signals::terminated() {
             break;
         }
-        for i in 0..n {
-            states[i] = world.state(i);
-            let agent = &mut agents[i];
+        plant.begin(k);
+        for (i, agent) in agents.iter_mut().enumerate() {
             if let Some(b) = s.leader[i].and_then(|l| broadcast[l].as_ref()) {
                 agent.offer_leader(b);
             }
             if let Some(o) = &seen[i] {
                 agent.offer_obstacles(o);
             }
-            let m = world.measurement(i, Header::new(k, k, PUBLISHER_PLANT, 0));
+            let m = plant.measurement(i, Header::new(k, k, PUBLISHER_PLANT, 0));
             anyhow::ensure!(
                 agent.accepts(&m),
                 "agent {i}: tick {k}'s measurement is not finite"
             );
             let answer = agent.tick(&m);
             next[i] = Some(answer.state);
-            let sp = answer.setpoint;
-            commands[i] = [sp.velocity_mps[0], sp.velocity_mps[1], sp.yaw_rate_radps];
-            // No slot echo in one process: the controller keeps its own.
-            applied[i] = Applied::of(commands[i], &sp, FLAG_NO_ECHO);
+            plant.offer(i, &answer.setpoint, None);
         }
+        let (states, applied) = plant.end(true);
         let footprints: &[PreparedFootprint] = if scene.is_empty() {
             &[]
         } else {
@@ -109,15 +103,15 @@ pub fn fly(
         };
         let tick = Tick {
             k,
-            states: &states,
-            applied: &applied,
+            states,
+            applied,
             footprints,
             seen: &seen,
         };
         if observe(&tick)?.is_break() {
             break;
         }
-        world.step(&commands);
+        plant.step(0);
         std::mem::swap(&mut broadcast, &mut next);
     }
     Ok(())
