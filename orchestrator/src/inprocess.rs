@@ -15,15 +15,12 @@ use agents::faults::SensorFaults;
 use agents::{AgentNode, NiController};
 use anyhow::{Context, Result};
 use formica_node::clock::monotonic_ns;
-use glam::DVec2;
 use plant_sim::node::PlantNode;
 use plant_sim::record::{Applied, Recorder};
 use protocol::scenario::{Clock, Scenario};
-use protocol::wire::{
-    AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,
-};
-use sensing::Pose;
+use protocol::wire::{AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, RobotState};
 use sensing::footprint::PreparedFootprint;
+use sensing::node::SenseNode;
 
 use crate::metrics::Counters;
 use crate::safety::SafetyTally;
@@ -59,10 +56,9 @@ pub fn fly(
             AgentNode::new(s, i, NiController::from_scenario(s, i), faults)
         })
         .collect();
-    // The camera: obstacles of the previous tick, as the detector process
+    // The cameras: obstacles of the previous tick, as the detector process
     // publishes them and agents read them.
-    let mut scene = sensing::scene::Scene::new(s)?;
-    let mut detectors = sensing::scene::detectors(s)?;
+    let mut sense = SenseNode::new(s)?;
     let mut seen: Vec<Option<Obstacles>> = vec![None; n];
     // Each agent's broadcast of the previous tick: what its followers read.
     let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
@@ -89,17 +85,14 @@ pub fn fly(
             plant.offer(i, &answer.setpoint, None);
         }
         let (states, applied) = plant.end(true);
-        let footprints: &[PreparedFootprint] = if scene.is_empty() {
+        let footprints: &[PreparedFootprint] = if sense.is_empty() {
             &[]
         } else {
-            let footprints = scene.at_tick(k);
-            for (i, det) in detectors.iter_mut().enumerate() {
-                let pose = Pose::new(DVec2::from_array(states[i].position_m), states[i].yaw_rad);
-                let out = seen[i].get_or_insert_with(Obstacles::default);
-                det.sense(pose, footprints, out);
-                out.header = Header::new(k, k, PUBLISHER_SENSE, 0);
+            let (frames, _) = sense.tick(k, states);
+            for (out, frame) in seen.iter_mut().zip(frames) {
+                *out = Some(*frame);
             }
-            footprints
+            sense.footprints()
         };
         let tick = Tick {
             k,

@@ -16,7 +16,8 @@
 //!    optional seeded sensor noise, dropout and latency.
 //!
 //! [`scene`] turns a scenario's obstacles and cameras into the above, at any
-//! tick; `formica_node::sense` is the `formica sense` process built on it; [`probe`]
+//! tick, and [`node`] all robots' cameras at a tick, the step the `formica
+//! sense` process (`formica_node::sense`) carries; [`probe`]
 //! runs the same step on a JSON case for `formica sense probe`.
 //!
 //! Key decision: polygons are clipped in `f64` by Sutherland–Hodgman against
@@ -28,6 +29,7 @@ pub mod circles;
 pub mod detector;
 pub mod footprint;
 pub mod fov;
+pub mod node;
 pub mod probe;
 pub mod record;
 pub mod region;

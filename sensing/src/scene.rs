@@ -76,6 +76,11 @@ impl Scene {
         self.specs.is_empty()
     }
 
+    /// The footprints as of the last [`Self::at_tick`].
+    pub fn prepared(&self) -> &[PreparedFootprint] {
+        &self.prepared
+    }
+
     /// Move the moving obstacles to where they are at `tick`.
     pub fn at_tick(&mut self, tick: u64) -> &[PreparedFootprint] {
         let t_s = tick as f64 * self.dt_s;
