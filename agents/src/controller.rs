@@ -320,8 +320,8 @@ const SWEEP_S: f64 = 2.0;
 impl Guard {
     fn new(s: &Scenario, id: usize) -> Self {
         let a = &s.agents[id];
-        let lag = |name: &str| {
-            plant_sim::world::AxisModel::named(name, s.dt_s)
+        let lag = |model: &protocol::scenario::Model| {
+            plant_sim::world::AxisModel::of(model, s.dt_s)
                 .map(|m| m.velocity_lag(s.dt_s, 30.0))
                 .ok()
         };

@@ -14,7 +14,7 @@ use nalgebra::DMatrix;
 use plant_sim::ss::{DiscreteStateSpace, StateSpace};
 use plant_sim::tf::TransferFunction;
 use plant_sim::{models, ni};
-use protocol::scenario::Scenario;
+use protocol::scenario::{Model, Scenario};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]
@@ -51,7 +51,7 @@ type Block = (usize, Option<usize>, DMatrix<f64>, DMatrix<f64>);
 pub(crate) struct ScenarioLoop {
     pub agent: usize,
     pub axis: &'static str,
-    pub model: String,
+    pub model: Model,
     pub gain: f64,
 }
 
@@ -68,7 +68,7 @@ pub(crate) fn scenario_loops(s: &Scenario) -> Vec<ScenarioLoop> {
         } else {
             (a.k_c[0], a.k_c[1], s.yaw.k_c)
         };
-        let mut push = |axis, model: &String, gain| {
+        let mut push = |axis, model: &Model, gain| {
             loops.push(ScenarioLoop {
                 agent: i,
                 axis,
@@ -97,7 +97,7 @@ pub(crate) fn loop_verdict(
     LoopVerdict {
         agent: l.agent,
         axis: l.axis,
-        model: l.model.clone(),
+        model: l.model.to_string(),
         gain: k,
         continuous_stable: ni::closed_loop_stable(tf, k),
         stable_gain_interval: ni::stable_gain_interval(tf).map(|(lo, hi)| [lo, hi]),
@@ -136,12 +136,12 @@ pub fn certify(s: &Scenario) -> Verdict {
     let mut blocks: Vec<Block> = Vec::new();
     for l in scenario_loops(s) {
         let (i, axis, k) = (l.agent, l.axis, l.gain);
-        let Ok(tf) = models::named(&l.model) else {
-            problems.push(format!("agent {i} {axis}: unknown model {:?}", l.model));
+        let Ok(tf) = models::resolve(&l.model) else {
+            problems.push(format!("agent {i} {axis}: unusable model {}", l.model));
             continue;
         };
         let dss = cache
-            .entry(l.model.clone())
+            .entry(l.model.to_string())
             .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
             .clone();
         let v = loop_verdict(&l, &tf, dss.as_ref());
@@ -236,8 +236,8 @@ fn network_radius(s: &Scenario, blocks: &[Block]) -> (Option<f64>, usize) {
 /// plant library's names): a one-line error naming the field otherwise.
 pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), String> {
     for (i, a) in s.agents.iter().enumerate() {
-        for (axis, name) in [("x", &a.model_x), ("y", &a.model_y), ("yaw", &a.model_yaw)] {
-            if let Err(e) = models::named(name) {
+        for (axis, model) in [("x", &a.model_x), ("y", &a.model_y), ("yaw", &a.model_yaw)] {
+            if let Err(e) = models::resolve(model) {
                 return Err(format!("{}: agents[{i}].model.{axis}: {e}", file.display()));
             }
         }
@@ -362,5 +362,38 @@ mod tests {
             .expect("the network's spectral radius");
         assert!(r.is_finite() && r < 1.0, "{r}");
         assert!(v.stable, "{}", v.summary);
+    }
+
+    /// A user's own plant is certified as a named one is: an inline
+    /// transfer function that the gains destabilise makes the verdict
+    /// unstable (so `run` refuses it without `--force`), and one that is
+    /// not a realisable plant is refused with the field named.
+    #[test]
+    fn an_inline_plant_is_certified_like_a_named_one() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-test1.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let with = |m: &str| {
+            let t = text.replacen(
+                "kind = \"ugv\"",
+                &format!("kind = \"ugv\"\nmodel = {{ x = {m} }}"),
+                1,
+            );
+            Scenario::parse("t.toml", &t).unwrap()
+        };
+        let ok = with("{ num = [0.05], den = [1.0, 0.5, 0.0] }");
+        let v = certify(&ok);
+        assert!(v.stable, "{}", v.summary);
+        assert_eq!(v.loops[0].model, "tf([0.05], [1.0, 0.5, 0.0])");
+        // Positive feedback with a negative gain on an unstable pole: no gain
+        // of that sign stabilises 1/(s − 2).
+        let bad = with("{ num = [1.0], den = [1.0, -2.0] }");
+        assert!(!certify(&bad).stable);
+        let improper = with("{ num = [1.0, 0.0, 0.0], den = [1.0, 1.0] }");
+        let e = validate_models(&improper, std::path::Path::new("t.toml")).unwrap_err();
+        assert!(
+            e.starts_with("t.toml: agents[0].model.x: inline transfer function: improper"),
+            "{e}"
+        );
     }
 }

@@ -184,6 +184,25 @@ pub fn named(name: &str) -> Result<TransferFunction, UnknownModel> {
     })
 }
 
+/// Why a scenario's model cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    #[error(transparent)]
+    Unknown(#[from] UnknownModel),
+    #[error("inline transfer function: {0}")]
+    Tf(#[from] crate::tf::TfError),
+}
+
+/// The transfer function of a scenario's model: a named one from the
+/// library, or the user's own written inline.
+pub fn resolve(model: &protocol::scenario::Model) -> Result<TransferFunction, ModelError> {
+    use protocol::scenario::Model;
+    Ok(match model {
+        Model::Named(name) => named(name)?,
+        Model::Tf { num, den } => TransferFunction::new(num, den)?,
+    })
+}
+
 /// `P` with its slowest real pole `p` moved to the origin and rescaled to
 /// unit velocity gain: with `D(s) = (s − p) R(s)`,
 /// `P_int(s) = g N(s) / (s R(s))`, `g = R(0) / N(0)`, so

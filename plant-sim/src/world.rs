@@ -9,7 +9,7 @@
 //!
 //! Pure: no IPC, no clock; one call to [`World::step`] is one tick of `dt`.
 
-use protocol::scenario::Scenario;
+use protocol::scenario::{Model, Scenario};
 use std::cell::RefCell;
 
 use protocol::wire::{
@@ -51,7 +51,12 @@ pub struct AxisModel {
 impl AxisModel {
     /// Discretise a named model at `dt`.
     pub fn named(name: &str, dt: f64) -> Result<Self, String> {
-        let tf = models::named(name).map_err(|e| e.to_string())?;
+        Self::of(&Model::Named(name.to_string()), dt)
+    }
+
+    /// Discretise a scenario's model (named or inline) at `dt`.
+    pub fn of(model: &Model, dt: f64) -> Result<Self, String> {
+        let tf = models::resolve(model).map_err(|e| e.to_string())?;
         let ss = StateSpace::controllable(&tf);
         let dss = ss.discretize_zoh(dt).map_err(|e| e.to_string())?;
         let flat = dss.to_flat();
@@ -175,11 +180,11 @@ impl World {
         let mut robots = Vec::with_capacity(s.agents.len());
         let mut max_order = 1;
         for (i, a) in s.agents.iter().enumerate() {
-            let build = |axis: &'static str, name: &str| {
-                AxisModel::named(name, s.dt_s).map_err(|reason| WorldError::Model {
+            let build = |axis: &'static str, model: &Model| {
+                AxisModel::of(model, s.dt_s).map_err(|reason| WorldError::Model {
                     agent: i,
                     axis,
-                    name: name.to_string(),
+                    name: model.to_string(),
                     reason,
                 })
             };

@@ -106,12 +106,12 @@ pub const KEYS: &[KeyDoc] = &[
     key("agents[].kind", KIND, "", Required,
         "vehicle kind: picks the default plant models"),
     key("agents[].model", TABLE, "", Optional,
-        "named plant model per axis, from `plant-sim/src/models.rs` (`run` and `check` reject an unknown name)"),
-    key("agents[].model.x", STR, "", Rule("`\"<kind>-x-int\"`"),
+        "plant model per axis: a name from `plant-sim/src/models.rs`, or your own transfer function inline, `{ num = [...], den = [...] }` (descending powers of s, at most 12 coefficients each); `run` and `check` reject an unknown name or an improper transfer function and certify either kind the same way"),
+    key("agents[].model.x", "string or table", "", Rule("`\"<kind>-x-int\"`"),
         "plant model of the x axis"),
-    key("agents[].model.y", STR, "", Rule("`\"<kind>-y-int\"`"),
+    key("agents[].model.y", "string or table", "", Rule("`\"<kind>-y-int\"`"),
         "plant model of the y axis"),
-    key("agents[].model.yaw", STR, "", Value("\"ugv-yaw\""),
+    key("agents[].model.yaw", "string or table", "", Value("\"ugv-yaw\""),
         "plant model of the heading (the default for a UAV too)"),
     key("agents[].start_m", PAIR, "m", Required,
         "start position, within ±1e6 m (as every coordinate and length); robots may not start inside each other"),
@@ -1022,18 +1022,12 @@ position_m = [1.0, 0.0]
     fn rule_defaults_follow_their_rules() {
         let two = parse(AGENTS);
         assert_eq!(
-            (
-                two.agents[0].model_x.as_str(),
-                two.agents[0].model_y.as_str()
-            ),
-            ("ugv-x-int", "ugv-y-int")
+            (two.agents[0].model_x.name(), two.agents[0].model_y.name()),
+            (Some("ugv-x-int"), Some("ugv-y-int"))
         );
         assert_eq!(
-            (
-                two.agents[1].model_x.as_str(),
-                two.agents[1].model_y.as_str()
-            ),
-            ("uav-x-int", "uav-y-int")
+            (two.agents[1].model_x.name(), two.agents[1].model_y.name()),
+            (Some("uav-x-int"), Some("uav-y-int"))
         );
         assert_eq!(two.agents[1].k_c, crate::scenario::defaults::K_C);
         assert_eq!(

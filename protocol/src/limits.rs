@@ -61,6 +61,35 @@ pub fn show(x: f64) -> String {
     }
 }
 
+/// Coefficients of an inline transfer function's numerator or denominator:
+/// order 11 at most, far above any vehicle model and small enough that the
+/// certificate's polynomial roots stay exact.
+pub const MAX_TF_COEFFS: usize = 12;
+/// Largest magnitude of one transfer-function coefficient.
+pub const MAX_TF_COEFF: f64 = 1e12;
+
+/// Why an inline transfer function's coefficients are unusable, if they
+/// are. (Whether it is proper and realisable is the plant library's call.)
+pub fn transfer_function_ok(num: &[f64], den: &[f64]) -> Result<(), String> {
+    for (part, c) in [("num", num), ("den", den)] {
+        if c.is_empty() || c.len() > MAX_TF_COEFFS {
+            return Err(format!(
+                "{part} must have 1 to {MAX_TF_COEFFS} coefficients (descending powers of s), got {}",
+                c.len()
+            ));
+        }
+        if !c.iter().all(|v| v.is_finite() && v.abs() <= MAX_TF_COEFF) {
+            return Err(format!(
+                "{part}: every coefficient must be finite and within ±{MAX_TF_COEFF:e}"
+            ));
+        }
+    }
+    if den.iter().all(|&v| v == 0.0) {
+        return Err("den must not be all zeros".into());
+    }
+    Ok(())
+}
+
 /// Whether every value is finite and within ±[`MAX_COORD_M`].
 pub fn coordinates_ok(values: &[f64]) -> bool {
     values

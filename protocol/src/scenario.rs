@@ -174,12 +174,30 @@ pub mod raw {
         pub k_c: Option<Spanned<[f64; 2]>>,
     }
 
+    /// A model as written: a name, or a transfer function with no other keys.
+    #[derive(Debug, Deserialize)]
+    #[serde(
+        untagged,
+        expecting = "a model name or an inline transfer function { num = [...], den = [...] }"
+    )]
+    pub enum Model {
+        Named(String),
+        Tf(Tf),
+    }
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Tf {
+        pub num: Vec<f64>,
+        pub den: Vec<f64>,
+    }
+
     #[derive(Debug, Deserialize)]
     #[serde(deny_unknown_fields)]
     pub struct Models {
-        pub x: Option<String>,
-        pub y: Option<String>,
-        pub yaw: Option<String>,
+        pub x: Option<super::Model>,
+        pub y: Option<super::Model>,
+        pub yaw: Option<super::Model>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -246,14 +264,61 @@ pub mod raw {
     }
 }
 
+/// The plant model of one axis: a name from plant-sim's library
+/// (`"ugv-x"`, …) or the user's own transfer function, written inline as
+/// `{ num = [...], den = [...] }` (coefficients of descending powers of s).
+/// Both are certified the same way before a run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(untagged, try_from = "raw::Model")]
+pub enum Model {
+    Named(String),
+    Tf { num: Vec<f64>, den: Vec<f64> },
+}
+
+impl TryFrom<raw::Model> for Model {
+    type Error = std::convert::Infallible;
+    fn try_from(m: raw::Model) -> Result<Self, Self::Error> {
+        Ok(match m {
+            raw::Model::Named(name) => Model::Named(name),
+            raw::Model::Tf(raw::Tf { num, den }) => Model::Tf { num, den },
+        })
+    }
+}
+
+impl std::fmt::Display for Model {
+    /// The name, or `tf([num], [den])`: the label reports and certificates use.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Model::Named(name) => f.write_str(name),
+            Model::Tf { num, den } => write!(f, "tf({num:?}, {den:?})"),
+        }
+    }
+}
+
+impl Model {
+    /// The library name, for a named model.
+    pub fn name(&self) -> Option<&str> {
+        match self {
+            Model::Named(name) => Some(name),
+            Model::Tf { .. } => None,
+        }
+    }
+}
+
+impl From<&str> for Model {
+    fn from(name: &str) -> Self {
+        Model::Named(name.to_string())
+    }
+}
+
 /// One robot, resolved.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct AgentSpec {
     pub id: usize,
     pub kind: Kind,
-    pub model_x: String,
-    pub model_y: String,
-    pub model_yaw: String,
+    pub model_x: Model,
+    pub model_y: Model,
+    pub model_yaw: Model,
     pub start_m: [f64; 2],
     pub start_yaw_rad: f64,
     pub max_speed_mps: f64,
@@ -949,19 +1014,29 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                     }
                     let k_c = negative_pair(cx, &a.k_c, &format!("{field}.k_c"), k_c_default)?;
                     let models = a.model.as_ref();
+                    if let Some(m) = models {
+                        for (axis, model) in [("x", &m.x), ("y", &m.y), ("yaw", &m.yaw)] {
+                            if let Some(Model::Tf { num, den }) = model {
+                                let field = format!("{field}.model.{axis}");
+                                if let Err(why) = limits::transfer_function_ok(num, den) {
+                                    return Err(cx.at(Some(span), &field, &why));
+                                }
+                            }
+                        }
+                    }
                     let kind = a.kind.name();
                     agents.push(AgentSpec {
                         id: a.id as usize,
                         kind: a.kind,
                         model_x: models
                             .and_then(|m| m.x.clone())
-                            .unwrap_or(format!("{kind}-x-int")),
+                            .unwrap_or(Model::Named(format!("{kind}-x-int"))),
                         model_y: models
                             .and_then(|m| m.y.clone())
-                            .unwrap_or(format!("{kind}-y-int")),
+                            .unwrap_or(Model::Named(format!("{kind}-y-int"))),
                         model_yaw: models
                             .and_then(|m| m.yaw.clone())
-                            .unwrap_or("ugv-yaw".into()),
+                            .unwrap_or(Model::Named("ugv-yaw".into())),
                         start_m: a.start_m,
                         start_yaw_rad: a.start_yaw_rad.unwrap_or(0.0),
                         max_speed_mps: finite_positive(
@@ -1618,9 +1693,9 @@ fn generate_swarm(
         .map(|i| AgentSpec {
             id: i,
             kind,
-            model_x: format!("{k}-x-int"),
-            model_y: format!("{k}-y-int"),
-            model_yaw: "ugv-yaw".into(),
+            model_x: Model::Named(format!("{k}-x-int")),
+            model_y: Model::Named(format!("{k}-y-int")),
+            model_yaw: Model::Named("ugv-yaw".into()),
             start_m: pos[i],
             start_yaw_rad: 0.0,
             max_speed_mps: speed,
@@ -1673,7 +1748,7 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
         assert_eq!(s.n_agents(), 3);
         assert_eq!(s.master, 0);
         assert_eq!(s.leader, vec![None, Some(0), Some(0)]);
-        assert_eq!(s.agents[1].model_x, "uav-x-int");
+        assert_eq!(s.agents[1].model_x, Model::Named("uav-x-int".into()));
         assert_eq!(s.agents[1].horizon_s, [1.0 / 0.7, 1.0 / 0.7]);
         assert_eq!(s.ticks(), 1000);
         let g = s.graph_matrices();
@@ -1823,6 +1898,57 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
         // Lockstep may tick that fine as long as the ticks stay bounded.
         let e = err(&GOOD.replace("dt_s = 0.01", "dt_s = 1e-7"));
         assert!(e.message.contains("ticks"), "{e}");
+    }
+
+    #[test]
+    fn a_model_is_a_name_or_an_inline_transfer_function_with_bounded_coefficients() {
+        let with = |m: &str| {
+            GOOD.replacen(
+                "kind = \"ugv\"",
+                &format!("kind = \"ugv\"\nmodel = {{ x = {m} }}"),
+                1,
+            )
+        };
+        let s = Scenario::parse("t.toml", &with("{ num = [0.5], den = [1.0, 0.5, 0.0] }")).unwrap();
+        assert_eq!(
+            s.agents[0].model_x,
+            Model::Tf {
+                num: vec![0.5],
+                den: vec![1.0, 0.5, 0.0]
+            }
+        );
+        assert_eq!(
+            s.agents[0].model_x.to_string(),
+            "tf([0.5], [1.0, 0.5, 0.0])"
+        );
+        assert_eq!(s.agents[0].model_y.name(), Some("ugv-y-int"));
+        let s = Scenario::parse("t.toml", &with("\"ugv-x\"")).unwrap();
+        assert_eq!(s.agents[0].model_x, Model::from("ugv-x"));
+        let e = err(&with(&format!(
+            "{{ num = [1.0], den = [{}] }}",
+            ["1.0"; 13].join(", ")
+        )));
+        assert_eq!(e.field, "agents[0].model.x", "{e}");
+        assert!(e.message.contains("1 to 12 coefficients"), "{e}");
+        let e = err(&with("{ num = [], den = [1.0] }"));
+        assert_eq!(e.field, "agents[0].model.x", "{e}");
+        let e = err(&with("{ num = [1.0], den = [0.0, 0.0] }"));
+        assert!(e.message.contains("all zeros"), "{e}");
+        let e = err(&with("{ num = [inf], den = [1.0] }"));
+        assert!(e.message.contains("finite"), "{e}");
+        // Not a name, not exactly { num, den }: refused, not ignored.
+        for bad in [
+            "3",
+            "{ num = [1.0] }",
+            "{ num = [1.0], den = [1.0], gain = 2.0 }",
+        ] {
+            let e = err(&with(bad));
+            assert!(
+                e.message
+                    .contains("a model name or an inline transfer function"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -90,13 +90,13 @@ pub(super) fn section(s: &Scenario) -> String {
     let mut zoh: HashMap<String, Option<DiscreteStateSpace>> = HashMap::new();
     for g in groups.iter().take(MAX_PLOTS) {
         out.push_str("<figure style=\"margin:0 0 1em 0;max-width:500px\">");
-        match models::named(&g.first.model) {
+        match models::resolve(&g.first.model) {
             Ok(tf) => {
                 let d = zoh
-                    .entry(g.first.model.clone())
+                    .entry(g.first.model.to_string())
                     .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok());
                 let plot = Plot::new(&tf, g.first.gain);
-                out.push_str(&plot.svg(&g.first.model));
+                out.push_str(&plot.svg(&g.first.model.to_string()));
                 out.push_str(&caption(s, g, &tf, d.as_ref(), &plot));
             }
             Err(e) => {
@@ -128,7 +128,7 @@ fn distinct_loops(loops: Vec<ScenarioLoop>) -> Vec<LoopGroup> {
     for l in loops {
         // Bit-identical gains only: a gain that differs in the last digit
         // is a different loop, and check lists it as one.
-        let key = (l.model.clone(), l.gain.to_bits());
+        let key = (l.model.to_string(), l.gain.to_bits());
         match index.get(&key) {
             Some(&k) => groups[k].members.push((l.agent, l.axis)),
             None => {
