@@ -269,19 +269,18 @@ pub mod raw {
 /// `{ num = [...], den = [...] }` (coefficients of descending powers of s).
 /// Both are certified the same way before a run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(untagged, try_from = "raw::Model")]
+#[serde(untagged, from = "raw::Model")]
 pub enum Model {
     Named(String),
     Tf { num: Vec<f64>, den: Vec<f64> },
 }
 
-impl TryFrom<raw::Model> for Model {
-    type Error = std::convert::Infallible;
-    fn try_from(m: raw::Model) -> Result<Self, Self::Error> {
-        Ok(match m {
+impl From<raw::Model> for Model {
+    fn from(m: raw::Model) -> Self {
+        match m {
             raw::Model::Named(name) => Model::Named(name),
             raw::Model::Tf(raw::Tf { num, den }) => Model::Tf { num, den },
-        })
+        }
     }
 }
 
