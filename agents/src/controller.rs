@@ -38,8 +38,7 @@ use crate::memory::{MAX_REMEMBERED, ObstacleMemory};
 use crate::route::{RouteStatus, RouteTracker};
 use crate::safety::{Disc, MAX_CONSTRAINTS, SafetyFilter, SafetyParams};
 
-/// Largest yaw rate any agent commands (rad/s).
-pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
+pub use protocol::limits::MAX_YAW_RATE_RADPS;
 
 /// What the leader last told this agent (its broadcast of an earlier tick).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -449,16 +448,7 @@ impl Guard {
     }
 }
 
-/// Wrap an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = core::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -core::f64::consts::PI {
-        w + t
-    } else {
-        w
-    }
-}
+pub use protocol::limits::wrap_angle;
 
 /// Scale `v` down to `max` length, keeping its direction.
 pub fn saturate(v: DVec2, max: f64) -> DVec2 {
@@ -488,13 +478,7 @@ impl NiController {
             let phases = s
                 .phases
                 .iter()
-                .map(|p| {
-                    let t = match p.trigger {
-                        protocol::scenario::Trigger::Waypoint(w) => Trigger::Waypoint(w),
-                        protocol::scenario::Trigger::Time(t) => Trigger::Time(t),
-                    };
-                    (t, DVec2::from_array(p.offsets_m[id]))
-                })
+                .map(|p| (p.trigger, DVec2::from_array(p.offsets_m[id])))
                 .collect();
             Role::Slave {
                 schedule: FormationSchedule::new(phases, s.transition_s),
@@ -505,17 +489,8 @@ impl NiController {
         let avoid = (!s.obstacles.is_empty()).then(|| {
             let r = s.sensing.robot_radius_m;
             let margin = s.sensing.margin_m;
-            let triggers: Vec<(Trigger, DVec2)> = s
-                .phases
-                .iter()
-                .map(|p| {
-                    let t = match p.trigger {
-                        protocol::scenario::Trigger::Waypoint(w) => Trigger::Waypoint(w),
-                        protocol::scenario::Trigger::Time(t) => Trigger::Time(t),
-                    };
-                    (t, DVec2::ZERO)
-                })
-                .collect();
+            let triggers: Vec<(Trigger, DVec2)> =
+                s.phases.iter().map(|p| (p.trigger, DVec2::ZERO)).collect();
             Avoid {
                 params: AvoidParams {
                     robot_radius_m: r,

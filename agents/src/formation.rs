@@ -10,12 +10,8 @@
 
 use glam::DVec2;
 
-/// When a phase fires.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Trigger {
-    Waypoint(u32),
-    Time(f64),
-}
+/// When a phase fires: the scenario's own trigger.
+pub use protocol::scenario::Trigger;
 
 /// One agent's view of the formation schedule.
 #[derive(Debug, Clone, PartialEq)]

@@ -20,8 +20,7 @@ use crate::models;
 use crate::proximity::Proximity;
 use crate::ss::StateSpace;
 
-/// Largest yaw rate a vehicle executes (rad/s).
-pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
+pub use protocol::limits::MAX_YAW_RATE_RADPS;
 
 /// A model could not be built for a robot.
 #[derive(Debug, thiserror::Error)]
@@ -388,15 +387,7 @@ impl World {
     }
 }
 
-fn wrap(a: f64) -> f64 {
-    let t = core::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -core::f64::consts::PI {
-        w + t
-    } else {
-        w
-    }
-}
+use protocol::limits::wrap_angle as wrap;
 
 #[cfg(test)]
 mod tests {

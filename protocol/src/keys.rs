@@ -353,7 +353,12 @@ mod tests {
     /// (`deserialize_any`), so the walk cannot see a shape inside. Each is
     /// read as a `toml::Value` and checked by hand; a new entry here needs
     /// its shapes documented and, if it holds tables, walked some other way.
-    const OPAQUE: &[&str] = &["gains.horizon_s"];
+    const OPAQUE: &[&str] = &[
+        "agents[].model.x",
+        "agents[].model.y",
+        "agents[].model.yaw",
+        "gains.horizon_s",
+    ];
 
     /// The name under which `toml::Spanned` asks for its start, end and value.
     const SPANNED: &str = "$__serde_spanned_private_Spanned";

@@ -90,6 +90,21 @@ pub fn transfer_function_ok(num: &[f64], den: &[f64]) -> Result<(), String> {
     Ok(())
 }
 
+/// Largest yaw rate any agent commands and any vehicle executes (rad/s):
+/// agents saturate to it, the plant clamps to it.
+pub const MAX_YAW_RATE_RADPS: f64 = 2.0;
+
+/// An angle wrapped to (−π, π]: relative yaws on the wire and in every law.
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = core::f64::consts::TAU;
+    let w = a - t * (a / t).round();
+    if w <= -core::f64::consts::PI {
+        w + t
+    } else {
+        w
+    }
+}
+
 /// Whether every value is finite and within ±[`MAX_COORD_M`].
 pub fn coordinates_ok(values: &[f64]) -> bool {
     values

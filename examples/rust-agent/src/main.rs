@@ -16,6 +16,7 @@ use std::process::ExitCode;
 
 use agents::glam::DVec2;
 use agents::{AgentContext, Command, Controller, Observation};
+use protocol::limits::wrap_angle;
 
 /// Position gain (1/s).
 const K_POSITION: f64 = 0.8;
@@ -54,17 +55,11 @@ impl Controller for PFollower {
         } else {
             u
         };
-        let mut cmd = Command::velocity(u, K_YAW * wrap(leader_rel_yaw));
+        let mut cmd = Command::velocity(u, K_YAW * wrap_angle(leader_rel_yaw));
         cmd.offset_m = self.offset_m;
         cmd.tracked_offset_m = self.offset_m;
         cmd
     }
-}
-
-/// An angle in (−π, π].
-fn wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    a - t * (a / t).round()
 }
 
 fn main() -> ExitCode {
