@@ -14,6 +14,7 @@ mod fds;
 mod generate;
 mod hygiene;
 mod inprocess;
+mod layout;
 mod metrics;
 mod recording;
 mod report;
@@ -82,6 +83,10 @@ enum Command {
     Generate { seed: u64 },
     /// Print the scenario key reference (Markdown), as the README carries it.
     Keys,
+    /// Print the wire contract as JSON: every wire type's iceoryx2 type name,
+    /// size, alignment and field offsets, and the constants (what a program
+    /// in another language must match; the Python package is tested against it).
+    Layout,
     /// (role) The plant process: every robot's dynamics.
     #[command(hide = true)]
     Plant(roles::PlantArgs),
@@ -99,6 +104,7 @@ fn main() -> ExitCode {
         cli.command,
         Command::Check(_)
             | Command::Keys
+            | Command::Layout
             | Command::Sense(roles::SenseArgs {
                 command: Some(_),
                 ..
@@ -166,6 +172,12 @@ fn main() -> ExitCode {
                 .write_all(protocol::keys::markdown().as_bytes())
                 .map(|()| ExitCode::SUCCESS)
                 .map_err(|e| anyhow::anyhow!("keys: cannot write to stdout: {e}"))
+        }
+        Command::Layout => {
+            use std::io::Write;
+            writeln!(std::io::stdout(), "{}", layout::json())
+                .map(|()| ExitCode::SUCCESS)
+                .map_err(|e| anyhow::anyhow!("layout: cannot write to stdout: {e}"))
         }
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),

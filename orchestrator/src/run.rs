@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use formica_node::identity;
+use formica_node::services::{RunSpec, new_run_id};
+use formica_node::signals;
 use plant_sim::record::Recording;
 use protocol::chaos::ChaosPlan;
 use protocol::scenario::{Clock, Scenario};
-use formica_node::services::{RunSpec, new_run_id};
-use formica_node::signals;
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
@@ -328,6 +329,27 @@ fn run_processes(
         agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();
         let fixture = parse_fixture(args.agent_fixture.as_deref(), s.n_agents())?;
+        // Users' own agent programs, resolved against the scenario file as
+        // given (its copy in the run directory has no programs beside it).
+        let agent_programs = s
+            .agents
+            .iter()
+            .map(|a| {
+                a.program
+                    .as_ref()
+                    .map(|argv| {
+                        crate::validate::AgentProgram::resolve(&args.scenario, argv).map_err(|e| {
+                            crate::exit::bad_input(format!(
+                                "{}: agents[{}].program: {e}",
+                                args.scenario.display(),
+                                a.id
+                            ))
+                        })
+                    })
+                    .transpose()
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let identity = identity_env(run_id, &spec, scenario_path, out, args.chaos.as_deref())?;
         let launch = Launch {
             exe: exe.clone(),
             agent_exe: agent_exe.clone(),
@@ -353,6 +375,12 @@ fn run_processes(
                     a.extend(["--fixture".into(), f.clone()]);
                 }
                 a
+            }),
+            agent_programs,
+            agent_env: Box::new(move |i| {
+                let mut env = identity.clone();
+                env.push((identity::AGENT_ID, i.to_string()));
+                env
             }),
         };
         let progress = crate::supervise::Progress::new(quiet);
@@ -398,6 +426,42 @@ fn run_processes(
     hygiene::sweep(Some(run_id));
     drop(live);
     result
+}
+
+/// The run's identity as every agent process gets it (all but its own id,
+/// `FORMICA_AGENT_ID`); paths absolute, since a user's program runs in its
+/// scenario's directory.
+fn identity_env(
+    run_id: &str,
+    spec: &RunSpec,
+    scenario: &Path,
+    out: &Path,
+    chaos: Option<&str>,
+) -> Result<Vec<(&'static str, String)>> {
+    let abs = |p: &Path| {
+        std::path::absolute(p)
+            .map(|p| p.display().to_string())
+            .with_context(|| format!("resolve {}", p.display()))
+    };
+    use iceoryx2::prelude::SemanticString;
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    let mut env = vec![
+        (identity::RUN_ID, run_id.to_string()),
+        (identity::SCENARIO, abs(scenario)?),
+        (identity::RUN_DIR, abs(out)?),
+        (
+            identity::IPC_ROOT,
+            text(spec.config().global.root_path().as_bytes()),
+        ),
+        (
+            identity::IPC_PREFIX,
+            text(spec.config().global.prefix.as_bytes()),
+        ),
+    ];
+    if let Some(c) = chaos {
+        env.push((identity::CHAOS, c.to_string()));
+    }
+    Ok(env)
 }
 
 fn parse_fixture(arg: Option<&str>, n: usize) -> Result<Option<(usize, String)>> {

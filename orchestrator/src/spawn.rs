@@ -11,7 +11,7 @@
 //!   the orchestrator, which then stops the run in order.
 
 use std::os::unix::process::{CommandExt, ExitStatusExt};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -139,12 +139,35 @@ fn online_cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// How a child is started: the executable, its arguments, extra
+/// environment variables (the run's identity, see
+/// `formica_node::identity`) and, for a user's program, its directory.
+#[derive(Debug, Clone, Default)]
+pub struct Exec {
+    pub exe: PathBuf,
+    pub args: Vec<String>,
+    pub env: Vec<(&'static str, String)>,
+    pub cwd: Option<PathBuf>,
+}
+
 /// Start `exe args...` as a child of this process.
-pub fn spawn(role: Role, exe: &Path, args: &[String], placing: Placing) -> Result<Proc> {
+pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     let parent = std::process::id() as i32;
+    let exe = &exec.exe;
     let mut cmd = Command::new(exe);
-    cmd.args(args)
-        .stdin(Stdio::null())
+    cmd.args(&exec.args);
+    if !exec.env.is_empty() {
+        // The run's identity, exactly: nothing of an enclosing run's (a
+        // FORMICA_CHAOS this run does not have) leaks through.
+        for k in formica_node::identity::ALL {
+            cmd.env_remove(k);
+        }
+        cmd.envs(exec.env.iter().map(|(k, v)| (k, v)));
+    }
+    if let Some(dir) = &exec.cwd {
+        cmd.current_dir(dir);
+    }
+    cmd.stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit());
     // SAFETY: only async-signal-safe calls (syscall, fcntl, prctl, setpgid, getppid)

@@ -20,12 +20,12 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use formica_node::services::{Ipc, RunSpec};
+use formica_node::signals;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use protocol::chaos::{self, Fault, FaultKind, Target};
 use protocol::scenario::{Policy, Restart, Scenario};
-use formica_node::services::{Ipc, RunSpec};
-use formica_node::signals;
 use protocol::wire::{LiveStatus, NEVER, PlantStatus, WorldState};
 use serde::Serialize;
 
@@ -103,6 +103,12 @@ pub struct Launch {
     pub plant_args: Vec<String>,
     pub sense_args: Option<Vec<String>>,
     pub agent_args: Box<dyn Fn(usize) -> Vec<String>>,
+    /// Per agent: the user's own program (`agents[].program`) started
+    /// instead of `agent_exe agent_args`.
+    pub agent_programs: Vec<Option<crate::validate::AgentProgram>>,
+    /// The run's identity for agent `i` (`formica_node::identity`), set for
+    /// every agent process.
+    pub agent_env: Box<dyn Fn(usize) -> Vec<(&'static str, String)>>,
     pub placement: spawn::Placement,
     /// How long the plant's start-up barrier waits (a process that has not
     /// answered yet is not hung before that).
@@ -146,6 +152,9 @@ pub struct Swarm<'a> {
     resumes: Vec<(usize, Instant)>,
     progress: Progress,
     live_in: iceoryx2::port::subscriber::Subscriber<Ipc, LiveStatus, ()>,
+    /// The wake-up event of each agent that is a user's program: whether it
+    /// listens tells one that never connected from one that is slow.
+    program_wakes: Vec<(usize, formica_node::services::Event)>,
     live_out: iceoryx2::port::publisher::Publisher<Ipc, LiveStatus, ()>,
     /// The plant's newest live view, completed by this loop.
     live: Box<LiveStatus>,
@@ -303,6 +312,12 @@ impl<'a> Swarm<'a> {
             .publisher_builder()
             .create()
             .with_context(|| sub("swarm/status publisher"))?;
+        let mut program_wakes = Vec::new();
+        for (i, p) in launch.agent_programs.iter().enumerate() {
+            if p.is_some() {
+                program_wakes.push((i, spec.agent_wake(node, i)?));
+            }
+        }
         let sup = &s.supervision;
         let now = Instant::now();
         let child = |role: Role, policy: Policy| Child {
@@ -350,6 +365,7 @@ impl<'a> Swarm<'a> {
             resumes: Vec::new(),
             progress,
             live_in,
+            program_wakes,
             live_out,
             live: {
                 let mut l = Box::new(LiveStatus {
@@ -373,25 +389,56 @@ impl<'a> Swarm<'a> {
         !self.s.obstacles.is_empty()
     }
 
-    fn args_of(&self, idx: usize, resume: bool) -> (PathBuf, Vec<String>) {
+    fn exec_of(&self, idx: usize, resume: bool) -> spawn::Exec {
+        let own = |exe: &PathBuf, args: Vec<String>| spawn::Exec {
+            exe: exe.clone(),
+            args,
+            ..Default::default()
+        };
         match self.children[idx].role {
             Role::Plant => {
                 let mut a = self.launch.plant_args.clone();
                 if resume {
                     a.push("--resume".into());
                 }
-                (self.launch.exe.clone(), a)
+                own(&self.launch.exe, a)
             }
-            Role::Sense => (
-                self.launch.exe.clone(),
+            Role::Sense => own(
+                &self.launch.exe,
                 self.launch.sense_args.clone().unwrap_or_default(),
             ),
-            Role::Agent(i) => (self.launch.agent_exe.clone(), (self.launch.agent_args)(i)),
+            Role::Agent(i) => {
+                let env = (self.launch.agent_env)(i);
+                match self.launch.agent_programs.get(i).and_then(Option::as_ref) {
+                    Some(p) => spawn::Exec {
+                        exe: p.exe.clone(),
+                        args: p.args.clone(),
+                        env,
+                        cwd: Some(p.cwd.clone()),
+                    },
+                    None => spawn::Exec {
+                        env,
+                        ..own(&self.launch.agent_exe, (self.launch.agent_args)(i))
+                    },
+                }
+            }
+        }
+    }
+
+    /// `agent 2`, or `agent 2 (program ["python3", "a.py"])` for a user's
+    /// program: what messages about a child call it.
+    fn name_of(&self, role: Role) -> String {
+        match role {
+            Role::Agent(i) => match self.launch.agent_programs.get(i).and_then(Option::as_ref) {
+                Some(p) => format!("{role} (program {:?})", p.written),
+                None => role.to_string(),
+            },
+            _ => role.to_string(),
         }
     }
 
     fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
-        let (exe, args) = self.args_of(idx, resume);
+        let exec = self.exec_of(idx, resume);
         let role = self.children[idx].role;
         let placing = spawn::Placing {
             cpu: self.launch.placement.cpu_of(role, self.s.n_agents()),
@@ -400,7 +447,7 @@ impl<'a> Swarm<'a> {
                 Role::Agent(_) => None,
             },
         };
-        let p = spawn::spawn(role, &exe, &args, placing)?;
+        let p = spawn::spawn(role, &exec, placing)?;
         if role == Role::Plant {
             self.plant_back = Instant::now();
         }
@@ -851,6 +898,24 @@ impl<'a> Swarm<'a> {
                 self.outcome.dead_plant_counters[2] += st.rejected_samples;
                 self.outcome.dead_plant_counters[3] += st.late_ticks;
             }
+            if role == Role::Plant && self.stepped.is_none() && !st.success() {
+                // The plant's start-up barrier gave up: a user's program that
+                // never opened its ports is the likely reason, and restarting
+                // the plant would only wait for it again.
+                let silent: Vec<String> = self
+                    .program_wakes
+                    .iter()
+                    .filter(|(_, w)| w.dynamic_config().number_of_listeners() == 0)
+                    .map(|(i, _)| self.name_of(Role::Agent(*i)))
+                    .collect();
+                if !silent.is_empty() {
+                    bail!(
+                        "{} never connected within the start-up timeout ({:.1} s): an agent program must open its ports and say hello on the plant's wake-up event (README *Bring your own agent*); the run was stopped",
+                        silent.join(", "),
+                        self.launch.startup_timeout.as_secs_f64()
+                    );
+                }
+            }
             if st.code() == Some(i32::from(crate::exit::NO_SPACE)) {
                 // A restarted process could not write either; stopping now
                 // keeps what was written and frees the swarm's cores.
@@ -860,6 +925,7 @@ impl<'a> Swarm<'a> {
                     self.launch.out.display()
                 );
             }
+            let who = self.name_of(role);
             let c = &mut self.children[idx];
             let restart = match c.policy.restart {
                 Restart::Never => false,
@@ -868,7 +934,7 @@ impl<'a> Swarm<'a> {
             };
             if !restart {
                 bail!(
-                    "{role} {} after {:.1} s and its restart policy is {:?}; the run was stopped",
+                    "{who} {} after {:.1} s and its restart policy is {:?}; the run was stopped",
                     spawn::describe(st),
                     now_s,
                     c.policy.restart
@@ -876,7 +942,7 @@ impl<'a> Swarm<'a> {
             }
             if !budget_left(&c.policy, &mut c.restarts, now) {
                 bail!(
-                    "{role} {} and was restarted {} times within {:.0} s: restart budget exhausted, the run was stopped",
+                    "{who} {} and was restarted {} times within {:.0} s: restart budget exhausted, the run was stopped",
                     spawn::describe(st),
                     c.restarts.len(),
                     c.policy.window_s

@@ -46,11 +46,84 @@ pub fn parse(file: &str, text: &str) -> Result<Scenario, String> {
 /// usable, and nobody starts, is sent or ends up in or too near an obstacle.
 fn check(s: &Scenario, file: &str) -> Result<(), String> {
     crate::certify::validate_models(s, Path::new(file))?;
+    for a in &s.agents {
+        if let Some(argv) = &a.program {
+            AgentProgram::resolve(Path::new(file), argv)
+                .map_err(|e| format!("{file}: agents[{}].program: {e}", a.id))?;
+        }
+    }
     let mut scene = sensing::scene::Scene::new(s).map_err(|e| format!("{file}: {e}"))?;
     if scene.is_empty() {
         return Ok(());
     }
     clearances(s, &mut scene).map_err(|e| format!("{file}: {e}"))
+}
+
+/// A user's agent program (`agents[].program`), resolved: what to exec and
+/// where. A program path with a `/` is relative to the scenario file's
+/// directory (a bare name is looked up on `PATH`), and the program runs in
+/// that directory, so a relative script argument resolves there too — the
+/// scenario is portable with its programs beside it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AgentProgram {
+    pub exe: std::path::PathBuf,
+    pub args: Vec<String>,
+    /// The scenario file's directory (absolute).
+    pub cwd: std::path::PathBuf,
+    /// The argv as written, for messages.
+    pub written: Vec<String>,
+}
+
+impl AgentProgram {
+    pub fn resolve(scenario: &Path, argv: &[String]) -> Result<Self, String> {
+        let Some((name, args)) = argv.split_first() else {
+            return Err(
+                "empty: give the program and its arguments, e.g. [\"python3\", \"agent.py\"]"
+                    .into(),
+            );
+        };
+        if name.is_empty() {
+            return Err("the program name is empty".into());
+        }
+        let dir = scenario.parent().filter(|d| !d.as_os_str().is_empty());
+        let cwd = std::path::absolute(dir.unwrap_or(Path::new(".")))
+            .map_err(|e| format!("cannot resolve the scenario's directory: {e}"))?;
+        let exe = if name.contains('/') {
+            let p = cwd.join(name);
+            if !is_executable(&p) {
+                return Err(format!(
+                    "{name:?} ({}) is not an executable file",
+                    p.display()
+                ));
+            }
+            p
+        } else {
+            let path = std::env::var_os("PATH").unwrap_or_default();
+            std::env::split_paths(&path)
+                .map(|d| d.join(name))
+                .find(|p| is_executable(p))
+                .ok_or_else(|| format!("{name:?} is not an executable found on PATH"))?
+        };
+        Ok(Self {
+            exe,
+            args: args.to_vec(),
+            cwd,
+            written: argv.to_vec(),
+        })
+    }
+}
+
+/// A regular file (or a link to one) this user may execute.
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(m) = std::fs::metadata(p) else {
+        return false;
+    };
+    let Ok(c) = std::ffi::CString::new(p.as_os_str().as_bytes()) else {
+        return false;
+    };
+    // SAFETY: access reads the NUL-terminated path it is given.
+    m.is_file() && unsafe { libc::access(c.as_ptr(), libc::X_OK) } == 0
 }
 
 /// A point a robot of `radius_m` must be able to stand on, and the field it

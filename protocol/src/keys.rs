@@ -125,6 +125,8 @@ pub const KEYS: &[KeyDoc] = &[
         "desired position minus its leader's; ignored for the master (left out it is [0, 0], which puts a slave inside its leader and is rejected)"),
     key("agents[].k_c", PAIR, "", Rule("`gains.k_c`"),
         "this slave's consensus gain (x, y); negative"),
+    key("agents[].program", "array of string", "", Optional,
+        "`[\"path/or/name\", \"arg\", …]`: run this program as the agent instead of `formica agent` (left out: the built-in NI controller). A path with a `/` is relative to the scenario file's directory, a bare name is looked up on `PATH`; it runs in the scenario file's directory (so relative arguments resolve there too), with the run's identity in `FORMICA_*` variables (README *Bring your own agent*); `run` and `check` refuse an empty one or a program that is not an executable file"),
 
     key("edges", "array of [integer, integer]", "", Rule("required with more than one agent"),
         "`[[leader, follower], …]` (exactly two ids each, as every `[x, y]` pair holds exactly two numbers): a tree with exactly one master (the agent that follows nobody); not with `[swarm]`"),

@@ -172,6 +172,7 @@ pub mod raw {
         pub radius_m: Option<Spanned<f64>>,
         pub offset_m: Option<[f64; 2]>,
         pub k_c: Option<Spanned<[f64; 2]>>,
+        pub program: Option<Vec<String>>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -262,6 +263,9 @@ pub struct AgentSpec {
     pub k_c: [f64; 2],
     /// Prediction horizon (x, y) in s.
     pub horizon_s: [f64; 2],
+    /// The user's own agent program (argv) to spawn instead of
+    /// `formica agent`, as written (the orchestrator resolves it).
+    pub program: Option<Vec<String>>,
 }
 
 /// Where the master goes.
@@ -979,6 +983,7 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                         )?,
                         k_c,
                         horizon_s: horizon_for(k_c, horizon),
+                        program: a.program.clone(),
                     });
                     offsets.push(a.offset_m);
                     if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
@@ -1627,6 +1632,7 @@ fn generate_swarm(
             radius_m: radius,
             k_c,
             horizon_s: horizon_for(k_c, horizon),
+            program: None,
         })
         .collect();
     Ok((agents, edges, offsets))

@@ -10,6 +10,12 @@
 //! - units in field names (`_m`, `_rad`, `_mps`, `_ns`);
 //! - the size of each type is asserted at compile time: it is part of the
 //!   contract between two binaries.
+//! - its iceoryx2 type name is given, `formica::wire::<Type>` (iceoryx2
+//!   compares it, with size and alignment, before two ends connect): it is
+//!   part of the contract too, and must not follow the crate's name or
+//!   module path, which a refactoring may change (a program in another
+//!   language, `python/formica/wire.py`, registers the same; `formica
+//!   layout` prints them).
 
 #[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
@@ -29,6 +35,7 @@ pub const MAX_NEARBY: usize = 8;
 /// comparable when `host` matches; across hosts measure by round trip.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Header"))]
 #[repr(C)]
 pub struct Header {
     /// Plant tick the sample belongs to.
@@ -96,6 +103,7 @@ impl Freshness {
 /// True state of one robot.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::RobotState"))]
 #[repr(C)]
 pub struct RobotState {
     pub position_m: [f64; 2],
@@ -119,6 +127,7 @@ impl RobotState {
 /// (history) to resume after a restart without teleporting robots.
 #[derive(Debug, Clone, Copy)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::WorldState"))]
 #[repr(C)]
 pub struct WorldState {
     pub header: Header,
@@ -150,6 +159,7 @@ impl WorldState {
 /// What one robot's sensors tell it about one graph neighbour.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Neighbour"))]
 #[repr(C)]
 pub struct Neighbour {
     pub agent: u32,
@@ -167,6 +177,7 @@ const _: () = assert!(core::mem::size_of::<Neighbour>() == 32);
 /// range; see README *Safety*).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Nearby"))]
 #[repr(C)]
 pub struct Nearby {
     pub agent: u32,
@@ -190,6 +201,7 @@ pub const MEAS_HAS_LEADER: u32 = 1 << 1;
 /// own, since it started.
 #[derive(Debug, Clone, Copy)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::PlantStatus"))]
 #[repr(C)]
 pub struct PlantStatus {
     pub header: Header,
@@ -209,6 +221,7 @@ const _: () = assert!(core::mem::size_of::<PlantStatus>() == 40 + 40 + 8 * MAX_A
 /// One agent as people watch it live (`formica top`, the status line).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::AgentLive"))]
 #[repr(C)]
 pub struct AgentLive {
     /// |p − p_leader − formation offset| now, m; NaN for a master.
@@ -232,6 +245,7 @@ const _: () = assert!(core::mem::size_of::<AgentLive>() == 12);
 /// `swarm/status` for `formica top`.
 #[derive(Debug, Clone, Copy)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::LiveStatus"))]
 #[repr(C)]
 pub struct LiveStatus {
     pub header: Header,
@@ -316,6 +330,7 @@ impl Default for PlantStatus {
 /// run (not wherever the wall clock happened to be).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::ChaosApplied"))]
 #[repr(C)]
 pub struct ChaosApplied {
     pub header: Header,
@@ -326,6 +341,7 @@ const _: () = assert!(core::mem::size_of::<ChaosApplied>() == 32);
 /// of one fault spec (see `protocol::chaos`), NUL-padded.
 #[derive(Debug, Clone, Copy)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::ChaosRequest"))]
 #[repr(C)]
 pub struct ChaosRequest {
     pub header: Header,
@@ -363,6 +379,7 @@ impl ChaosRequest {
 /// faults, or why not (NUL-padded UTF-8).
 #[derive(Debug, Clone, Copy)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::ChaosReply"))]
 #[repr(C)]
 pub struct ChaosReply {
     pub header: Header,
@@ -401,6 +418,7 @@ impl ChaosReply {
 /// reference matrix, as in the paper.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Measurement"))]
 #[repr(C)]
 pub struct Measurement {
     pub header: Header,
@@ -468,6 +486,7 @@ impl Measurement {
 /// slot outlives the agent process on the bus (the plant holds it).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Slot"))]
 #[repr(C)]
 pub struct Slot {
     /// The offset the agent tracks: the formation's, or the one an obstacle
@@ -496,6 +515,7 @@ const _: () = assert!(core::mem::size_of::<Slot>() == 48);
 /// slot recovery).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Setpoint"))]
 #[repr(C)]
 pub struct Setpoint {
     pub header: Header,
@@ -527,6 +547,7 @@ impl Setpoint {
 /// agent reads back from its own service's history to recover its slot).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::AgentState"))]
 #[repr(C)]
 pub struct AgentState {
     pub header: Header,
@@ -578,6 +599,7 @@ impl AgentState {
 /// One virtual obstacle circle, in the receiving robot's own frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::ObstacleCircle"))]
 #[repr(C)]
 pub struct ObstacleCircle {
     /// Circle centre relative to the robot, robot frame (x ahead, y left).
@@ -600,6 +622,7 @@ const _: () = assert!(core::mem::size_of::<ObstacleCircle>() == 32);
 /// What one robot's depth camera sees at one tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::Obstacles"))]
 #[repr(C)]
 pub struct Obstacles {
     pub header: Header,
@@ -629,6 +652,7 @@ impl Obstacles {
 /// are published. In lockstep the plant waits for it before the next tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::SenseDone"))]
 #[repr(C)]
 pub struct SenseDone {
     pub header: Header,
