@@ -131,6 +131,14 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
                 .to_string(),
         ));
     }
+    if let Some(a) = scenario.agents.iter().find(|a| a.program.is_some())
+        && args.in_process
+    {
+        return Err(crate::exit::bad_input(format!(
+            "--in-process: agents[{}].program is a process of its own; drop --in-process",
+            a.id
+        )));
+    }
     let run_id = new_run_id();
     let sharing = if args.share {
         Sharing::Readable

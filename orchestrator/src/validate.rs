@@ -89,7 +89,7 @@ impl AgentProgram {
         let cwd = std::path::absolute(dir.unwrap_or(Path::new(".")))
             .map_err(|e| format!("cannot resolve the scenario's directory: {e}"))?;
         let exe = if name.contains('/') {
-            let p = cwd.join(name);
+            let p = std::path::absolute(cwd.join(name)).unwrap_or_else(|_| cwd.join(name));
             if !is_executable(&p) {
                 return Err(format!(
                     "{name:?} ({}) is not an executable file",
