@@ -14,14 +14,14 @@
 
 use std::time::Duration;
 
-use crate::clock::monotonic_ns;
-use crate::latency::{Checkpoints, LatencyBook, Link};
-use crate::services::{self, Ipc, RunSpec};
-use crate::signals;
 use anyhow::{Context, Result};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use crate::clock::monotonic_ns;
+use crate::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::Scenario;
+use crate::services::{self, Ipc, RunSpec};
+use crate::signals;
 use protocol::wire::{AgentState, Freshness, Header, Measurement, Mode, Obstacles};
 
 use agents::controller::{Controller, Observation};

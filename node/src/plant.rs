@@ -15,10 +15,6 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::clock::{monotonic_ns, sleep_until_ns};
-use crate::latency::{Checkpoints, LatencyBook, Link};
-use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
-use crate::signals;
 use anyhow::{Context, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -26,7 +22,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::{EventId, PortFactory};
+use crate::clock::{monotonic_ns, sleep_until_ns};
+use crate::latency::{Checkpoints, LatencyBook, Link};
 use protocol::scenario::{Clock, Scenario};
+use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
+use crate::signals;
 use protocol::wire::{
     Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, RobotState, SenseDone,
     Setpoint, WorldState,

@@ -15,13 +15,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::clock::monotonic_ns;
-use crate::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
-use crate::signals;
 use anyhow::{Context, Result};
 use glam::DVec2;
 use iceoryx2::prelude::*;
+use crate::clock::monotonic_ns;
 use protocol::scenario::Scenario;
+use crate::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
+use crate::signals;
 use protocol::wire::{Freshness, Header, Obstacles, PUBLISHER_SENSE, SenseDone};
 
 use sensing::fov::Pose;

@@ -15,8 +15,8 @@ use std::os::fd::AsRawFd;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
-use formica_node::services::{FILE_PREFIX, Ipc, RunSpec};
 use iceoryx2::prelude::*;
+use formica_node::services::{FILE_PREFIX, Ipc, RunSpec};
 
 pub const SHM_ROOT: &str = "/dev/shm";
 

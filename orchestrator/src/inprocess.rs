@@ -13,10 +13,10 @@ use std::path::Path;
 
 use agents::controller::{Controller, Observation};
 use anyhow::{Context, Result};
-use formica_node::clock::monotonic_ns;
 use glam::DVec2;
 use plant_sim::record::{Applied, FLAG_NO_ECHO, Recorder};
 use plant_sim::world::World;
+use formica_node::clock::monotonic_ns;
 use protocol::scenario::Scenario;
 use protocol::wire::{
     AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, PUBLISHER_SENSE, RobotState,

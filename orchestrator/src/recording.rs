@@ -44,9 +44,9 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use formica_node::latency::LatencyFile;
 use plant_sim::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE, Frame, Recording};
 use plant_sim::world::World;
+use formica_node::latency::LatencyFile;
 use protocol::scenario::Scenario;
 use protocol::wire::{
     Header, MAX_AGENTS, MEAS_HAS_ABSOLUTE, Mode, ObstacleCircle, RobotState, SENSOR_RING, Slot,
