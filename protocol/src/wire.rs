@@ -10,7 +10,7 @@
 //! - units in field names (`_m`, `_rad`, `_mps`, `_ns`);
 //! - the size of each type is asserted at compile time: it is part of the
 //!   contract between two binaries.
-//! - its iceoryx2 type name is given, `formica::wire::<Type>` (iceoryx2
+//! - each type's iceoryx2 type name is given, `formica::wire::<Type>` (iceoryx2
 //!   compares it, with size and alignment, before two ends connect): it is
 //!   part of the contract too, and must not follow the crate's name or
 //!   module path, which a refactoring may change (a program in another
