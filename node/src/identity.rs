@@ -1,25 +1,35 @@
-//! Who a process is in its run, for a program the orchestrator starts from
-//! a scenario's `program` key (a user's agent in Rust, Python or anything
-//! else): the environment variables it is given. `formica run` sets them
-//! for every agent it starts, built-in or not; [`Identity::from_env`] reads
-//! them for [`crate::run_agent`].
+//! A run's identity as a spawned process receives it: the environment
+//! variables the orchestrator sets for every agent process, the built-in
+//! `formica agent` and a user's own program (`agents[].program`) alike.
+//!
+//! They are the whole contract a user's agent needs to join a swarm: which
+//! run and agent it is, where the scenario and the run directory are, and
+//! where iceoryx2 keeps the run's files. The Python package
+//! (`python/formica/services.py`) and `formica_node::run_agent` read the same
+//! names ([`Identity::from_env`] for the latter); a test holds the README
+//! to them.
 
 use std::path::PathBuf;
 
-/// The run's id (service names are `formica/<run>/…`).
+/// The run id: scopes every service name, `formica/<run>/…`.
 pub const RUN_ID: &str = "FORMICA_RUN_ID";
-/// Which agent this process is (0-based index into the scenario's agents).
+/// This process's agent id, `0..N`.
 pub const AGENT_ID: &str = "FORMICA_AGENT_ID";
-/// The scenario file of the run (a validated copy in the run directory).
+/// Absolute path of the run's scenario file (the copy in the run directory).
 pub const SCENARIO: &str = "FORMICA_SCENARIO";
-/// The run directory (latency histograms go to its `latency/`).
+/// Absolute path of the run directory.
 pub const RUN_DIR: &str = "FORMICA_RUN_DIR";
-/// The run's extra chaos spec (`formica run --chaos`); unset when none.
+/// The run's extra `--chaos` spec; unset when there is none.
 pub const CHAOS: &str = "FORMICA_CHAOS";
-/// iceoryx2's root directory for formica's runs (for non-Rust clients).
+/// iceoryx2's root directory for formica's runs (`/tmp/formica-<uid>/iceoryx2/`).
 pub const IPC_ROOT: &str = "FORMICA_IPC_ROOT";
-/// The run's iceoryx2 file prefix (for non-Rust clients).
+/// The run's iceoryx2 file prefix (`fm_<run>_`).
 pub const IPC_PREFIX: &str = "FORMICA_IPC_PREFIX";
+
+/// Every variable, in the order the README lists them.
+pub const ALL: [&str; 7] = [
+    RUN_ID, AGENT_ID, SCENARIO, RUN_DIR, CHAOS, IPC_ROOT, IPC_PREFIX,
+];
 
 /// What a started program is told about itself.
 #[derive(Debug, Clone, PartialEq, Eq)]

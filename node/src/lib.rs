@@ -6,8 +6,8 @@
 //!   [`clock`]: CLOCK_MONOTONIC stamps; [`latency`]: each process's latency
 //!   histograms and their checkpoints; [`log`]: logging set-up; [`exit`]:
 //!   the exit codes every formica process shares;
-//! - [`identity`] and [`run_agent`]: a user's own agent program joins a run
-//!   `formica run` started it in;
+//! - [`identity`]: the environment variables a spawned agent finds its run
+//!   in, and [`run_agent`]: a user's own Rust agent program joins that run;
 //! - [`agent`], [`plant`], [`sense`]: the `formica agent`, `formica plant` and
 //!   `formica sense` processes. Each is transport only: it opens its ports,
 //!   waits, and hands samples to the pure code of `agents`, `plant-sim` and

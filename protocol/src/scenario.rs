@@ -172,6 +172,7 @@ pub mod raw {
         pub radius_m: Option<Spanned<f64>>,
         pub offset_m: Option<[f64; 2]>,
         pub k_c: Option<Spanned<[f64; 2]>>,
+        pub program: Option<Vec<String>>,
     }
 
     /// A model as written: a name, or a transfer function with no other keys.
@@ -326,6 +327,9 @@ pub struct AgentSpec {
     pub k_c: [f64; 2],
     /// Prediction horizon (x, y) in s.
     pub horizon_s: [f64; 2],
+    /// The user's own agent program (argv) to spawn instead of
+    /// `formica agent`, as written (the orchestrator resolves it).
+    pub program: Option<Vec<String>>,
 }
 
 /// Where the master goes.
@@ -1053,6 +1057,7 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
                         )?,
                         k_c,
                         horizon_s: horizon_for(k_c, horizon),
+                        program: a.program.clone(),
                     });
                     offsets.push(a.offset_m);
                     if !a.start_yaw_rad.unwrap_or(0.0).is_finite() {
@@ -1701,6 +1706,7 @@ fn generate_swarm(
             radius_m: radius,
             k_c,
             horizon_s: horizon_for(k_c, horizon),
+            program: None,
         })
         .collect();
     Ok((agents, edges, offsets))
