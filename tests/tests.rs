@@ -14,5 +14,6 @@ mod readme;
 mod recording;
 mod report;
 mod run;
+mod rust_agent;
 mod scenarios;
 mod supervise;
