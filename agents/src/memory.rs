@@ -24,7 +24,7 @@
 
 use glam::DVec2;
 use protocol::obstacles::Fov;
-use protocol::wire::ObstacleCircle;
+use protocol::wire::{ObstacleCircle, SENSOR_RING};
 
 /// Obstacles remembered at once (the farthest is forgotten first).
 pub const MAX_REMEMBERED: usize = 32;
@@ -169,7 +169,15 @@ impl ObstacleMemory {
             if !(center.is_finite() && radius.is_finite() && radius > 0.0) {
                 continue;
             }
-            let whole = self.in_plain_view(at, yaw, center, radius);
+            // Whole only in plain view of the sensor that saw it: a ring view
+            // cut by the ring's edge lies in the camera's plain view when the
+            // obstacle is ahead, and taken as whole it would "move" the
+            // obstacle, with a phantom velocity, every time the cut shifts.
+            let whole = if c.sensor == SENSOR_RING {
+                in_ring(self.ring_m, at, center, radius)
+            } else {
+                in_camera_view(&self.fov, at, yaw, center, radius)
+            };
             self.take(center, radius, whole, t_s, &mut matched);
         }
         // Entries in plain view that nothing matched: gone (after a few frames).
@@ -300,10 +308,6 @@ impl ObstacleMemory {
             .map_or(0, |(k, _)| k)
     }
 
-    fn in_plain_view(&self, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
-        in_plain_view(&self.fov, self.ring_m, at, yaw, center, radius)
-    }
-
     /// Forget what is out of reach: farther than the camera range beyond
     /// its radius.
     pub fn forget_far(&mut self, t_s: f64) {
@@ -338,11 +342,19 @@ impl ObstacleMemory {
 /// proximity ring (`ring_m`) from (`at`, `yaw`), with some room: if so the
 /// robot must see it when it is there.
 fn in_plain_view(fov: &Fov, ring_m: f64, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
+    in_ring(ring_m, at, center, radius) || in_camera_view(fov, at, yaw, center, radius)
+}
+
+/// Whether a circle lies wholly inside the proximity ring, with some room.
+fn in_ring(ring_m: f64, at: DVec2, center: DVec2, radius: f64) -> bool {
+    (center - at).length() + radius < 0.95 * ring_m
+}
+
+/// Whether a circle lies wholly inside the camera's field of view, with
+/// some room.
+fn in_camera_view(fov: &Fov, at: DVec2, yaw: f64, center: DVec2, radius: f64) -> bool {
     let d = center - at;
     let dist = d.length();
-    if dist + radius < 0.95 * ring_m {
-        return true;
-    }
     match *fov {
         Fov::Disc { range_m } => dist + radius < 0.9 * range_m,
         Fov::Sector {
@@ -439,6 +451,27 @@ mod tests {
         assert_eq!(r.len(), 1, "{r:?}");
         let v = ObstacleMemory::velocity_of(&r[0]);
         assert!((v - DVec2::new(-0.3, 0.0)).length() < 0.02, "{v}");
+    }
+
+    #[test]
+    fn a_ring_view_cut_by_the_ring_edge_never_moves_an_obstacle() {
+        // Ahead in the camera's plain view, the ring's view of a big
+        // obstacle's near part slides as the robot drives up to it: parts
+        // of one standing obstacle, not motion.
+        let mut m = ObstacleMemory::new(Fov::Disc { range_m: 2.2 }, 1.5);
+        for k in 0..100u64 {
+            let t = k as f64 * 0.01;
+            m.locate(k, t, Some(DVec2::new(0.3 * t, 0.0)), DVec2::ZERO, 0.0);
+            let cut = ObstacleCircle {
+                sensor: SENSOR_RING,
+                ..circle(1.35, 0.0, 0.12)
+            };
+            m.fuse(k, t, &[cut], k, |_| true);
+        }
+        assert!(
+            m.iter()
+                .all(|r| ObstacleMemory::velocity_of(r) == DVec2::ZERO)
+        );
     }
 
     #[test]
