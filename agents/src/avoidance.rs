@@ -499,128 +499,75 @@ struct PairQuery<'a> {
     reach: f64,
 }
 
-/// What one pair of circles is to a query.
-enum PairOutcome {
-    /// Not a facing pair across the band (same side, staggered, beyond the
-    /// horizon, off the band).
-    NotFacing,
-    /// Too narrow for one robot, and not yet behind: one grouped obstacle.
-    Blocked,
-    /// Passed: behind the formation's tail (or the robot).
-    Behind,
-    /// Passable, in this mode.
-    Passage(PairPlan),
-}
-
-/// Pair `(i, j)` of `query.seen` as a passage; `floor` is the narrowest
-/// mode allowed (a pair event under way keeps the narrowest mode it has
-/// been in, see [`MasterPlanner`]); `facing` whether the pair must still
-/// pass the facing tests (a pair event under way need not: its members are
-/// known, and stepping toward C turns the course line).
-fn pair_between(
-    query: &PairQuery,
-    i: usize,
-    j: usize,
-    floor: Option<Mode>,
-    facing: bool,
-) -> PairOutcome {
-    let p = query.p;
-    let (r, m) = (p.robot_radius_m, p.margin_m);
-    let (a, b) = (query.seen[i], query.seen[j]);
-    let shadow_hits = |o: &Seen| {
-        o.q.y - o.radius - m / 2.0 < query.band.1 && o.q.y + o.radius + m / 2.0 > query.band.0
-    };
-    // One each side of the course line; a centre on it counts as left.
-    let (left, right) = match (a.q.y >= query.line_y, b.q.y >= query.line_y) {
-        (true, false) => (a, b),
-        (false, true) => (b, a),
-        _ if !facing => {
-            if a.q.y >= b.q.y {
-                (a, b)
-            } else {
-                (b, a)
-            }
-        }
-        _ => return PairOutcome::NotFacing,
-    };
-    if facing
-        && ((a.q.x - b.q.x).abs() >= a.radius + b.radius + 2.0 * r
-            || a.q.x >= query.horizon
-            || b.q.x >= query.horizon
-            || !(shadow_hits(&a) || shadow_hits(&b)))
-    {
-        return PairOutcome::NotFacing;
-    }
-    let (e_left, e_right) = (left.q.y - left.radius, right.q.y + right.radius);
-    let width = e_left - e_right;
-    let behind = |tail: f64| a.q.x <= -(a.radius + r) - tail && b.q.x <= -(b.radius + r) - tail;
-    let narrowest = |mode: Mode| match (mode, floor) {
-        (_, Some(Mode::Queue)) | (Mode::Queue, _) => Mode::Queue,
-        (_, Some(Mode::Squeeze)) | (Mode::Squeeze, _) => Mode::Squeeze,
-        _ => mode,
-    };
-    let mode = match gap_mode(p, query.layout, width) {
-        Some(mode) => narrowest(mode),
-        // An event under way has its circles' estimates wobble by
-        // centimetres: one robot through a gap a margin narrower than
-        // wanted is still one robot through (the filter keeps the full
-        // margin), where giving up the gap mid-way turns the master round.
-        None if floor.is_some() && 2.0 * r + m <= width => Mode::Queue,
-        None => {
-            return if behind(0.0) {
-                PairOutcome::Behind
-            } else {
-                PairOutcome::Blocked
-            };
-        }
-    };
-    let tail = match (query.formation_tail, mode) {
-        (false, _) => 0.0,
-        (true, Mode::Queue) => p.spacing_m * query.layout.len().saturating_sub(1) as f64,
-        (true, _) => query.layout.depth_m(),
-    };
-    // One robot radius more for followers lagging their slots.
-    if behind(tail + r) {
-        return PairOutcome::Behind;
-    }
-    // A, B: where the segment O1–O2 meets the circles; C their midpoint.
-    let u = unit(b.q - a.q).unwrap_or(DVec2::Y);
-    let c = ((a.q + u * a.radius) + (b.q - u * b.radius)) / 2.0;
-    let centre = (e_left + e_right) / 2.0;
-    let lateral = match mode {
-        // Centre the formation's band, not the master, in the gap.
-        Mode::Pass => centre - (query.band.0 + query.band.1) / 2.0,
-        _ => centre,
-    };
-    PairOutcome::Passage(PairPlan {
-        mode,
-        via: DVec2::new(c.x.max(query.lead).min(query.reach), lateral),
-        half_width: if mode == Mode::Squeeze {
-            width / 2.0 - m
-        } else {
-            0.0
-        },
-        front: (a.q.x - a.radius).min(b.q.x - b.radius),
-        station: c.x,
-        members: (i, j),
-    })
-}
-
 /// Facing pairs: the first passable one along the course, and every pair too
 /// narrow to pass (to be avoided as one grouped circle).
 fn facing_pairs(query: &PairQuery) -> (Option<PairPlan>, Vec<(usize, usize)>) {
+    let p = query.p;
+    let (r, m) = (p.robot_radius_m, p.margin_m);
+    let seen = query.seen;
+    let shadow_hits = |o: &Seen| {
+        o.q.y - o.radius - m / 2.0 < query.band.1 && o.q.y + o.radius + m / 2.0 > query.band.0
+    };
     let mut best: Option<PairPlan> = None;
     let mut blocked = Vec::new();
-    for i in 0..query.seen.len() {
-        for j in i + 1..query.seen.len() {
-            match pair_between(query, i, j, None, true) {
-                PairOutcome::Blocked => blocked.push((i, j)),
-                PairOutcome::Passage(plan) => {
-                    if best.is_none_or(|chosen| plan.station < chosen.station) {
-                        best = Some(plan);
-                    }
+    for i in 0..seen.len() {
+        for j in i + 1..seen.len() {
+            let (a, b) = (seen[i], seen[j]);
+            // One each side of the course line; a centre on it counts as left.
+            let (left, right) = match (a.q.y >= query.line_y, b.q.y >= query.line_y) {
+                (true, false) => (a, b),
+                (false, true) => (b, a),
+                _ => continue,
+            };
+            if (a.q.x - b.q.x).abs() >= a.radius + b.radius + 2.0 * r
+                || a.q.x >= query.horizon
+                || b.q.x >= query.horizon
+                || !(shadow_hits(&a) || shadow_hits(&b))
+            {
+                continue;
+            }
+            let (e_left, e_right) = (left.q.y - left.radius, right.q.y + right.radius);
+            let width = e_left - e_right;
+            let behind =
+                |tail: f64| a.q.x <= -(a.radius + r) - tail && b.q.x <= -(b.radius + r) - tail;
+            let Some(mode) = gap_mode(p, query.layout, width) else {
+                if !behind(0.0) {
+                    blocked.push((i, j));
                 }
-                PairOutcome::NotFacing | PairOutcome::Behind => {}
+                continue;
+            };
+            let tail = match (query.formation_tail, mode) {
+                (false, _) => 0.0,
+                (true, Mode::Queue) => p.spacing_m * query.layout.len().saturating_sub(1) as f64,
+                (true, _) => query.layout.depth_m(),
+            };
+            // One robot radius more for followers lagging their slots.
+            if behind(tail + r) {
+                continue;
+            }
+            // A, B: where the segment O1–O2 meets the circles; C their midpoint.
+            let u = unit(b.q - a.q).unwrap_or(DVec2::Y);
+            let c = ((a.q + u * a.radius) + (b.q - u * b.radius)) / 2.0;
+            let centre = (e_left + e_right) / 2.0;
+            let lateral = match mode {
+                // Centre the formation's band, not the master, in the gap.
+                Mode::Pass => centre - (query.band.0 + query.band.1) / 2.0,
+                _ => centre,
+            };
+            let plan = PairPlan {
+                mode,
+                via: DVec2::new(c.x.max(query.lead).min(query.reach), lateral),
+                half_width: if mode == Mode::Squeeze {
+                    width / 2.0 - m
+                } else {
+                    0.0
+                },
+                front: (a.q.x - a.radius).min(b.q.x - b.radius),
+                station: c.x,
+                members: (i, j),
+            };
+            if best.is_none_or(|chosen| plan.station < chosen.station) {
+                best = Some(plan);
             }
         }
     }
@@ -758,28 +705,9 @@ struct Detour {
 /// to the side that only pairs up with that obstacle must not change the
 /// mode. Narrower pairs (`Squeeze`, `Queue`, a grouped circle) still do: the
 /// second member is close enough to matter.
-///
-/// It also remembers the pair event under way (both members, matched by
-/// position, and the narrowest mode it has been in): the pair stays the
-/// event until it is behind the formation, though the facing tests fail on
-/// the way (stepping toward C turns the course line, so both members can
-/// fall on one side of it; a member's estimate grows as more of it comes
-/// into view), and its mode only ever narrows. Without it the master
-/// dropped the pair half way through the gap, stepped round one member by
-/// strategy 2, saw the pair again and turned back, and flipped so every
-/// second, wedged between the two, until the run ended.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct MasterPlanner {
     detour: Option<Detour>,
-    pair: Option<PairEvent>,
-}
-
-/// A facing-pair event under way, world axes.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct PairEvent {
-    /// The members' centres and radii as last seen.
-    members: [(DVec2, f64); 2],
-    mode: Mode,
 }
 
 impl MasterPlanner {
@@ -808,7 +736,6 @@ impl MasterPlanner {
         };
         let (Some(frame), true) = (Frame::new(course), position.is_finite()) else {
             self.detour = None;
-            self.pair = None;
             return clear;
         };
         let reach = if to_waypoint.is_finite() {
@@ -830,7 +757,7 @@ impl MasterPlanner {
             q: frame.to_local(d.centre - position),
             radius: d.radius,
         });
-        let query = PairQuery {
+        let (mut pair, blocked) = facing_pairs(&PairQuery {
             p: &p,
             seen: &seen,
             horizon,
@@ -840,34 +767,7 @@ impl MasterPlanner {
             formation_tail: true,
             lead: p.spacing_m,
             reach,
-        };
-        let (mut pair, mut blocked) = facing_pairs(&query);
-        // The pair event under way goes on while both members are seen and
-        // it is not behind the formation.
-        if let Some(ev) = self.pair {
-            let find = |(c, r): (DVec2, f64), other: Option<usize>| {
-                let l = Seen {
-                    q: frame.to_local(c - position),
-                    radius: r,
-                };
-                (0..seen.len())
-                    .filter(|&k| Some(k) != other && same_obstacle(&seen[k], &l))
-                    .min_by(|&x, &y| {
-                        (seen[x].q - l.q)
-                            .length()
-                            .total_cmp(&(seen[y].q - l.q).length())
-                    })
-            };
-            let members = find(ev.members[0], None)
-                .and_then(|i| find(ev.members[1], Some(i)).map(|j| (i, j)));
-            match members.map(|(i, j)| (i, j, pair_between(&query, i, j, Some(ev.mode), false))) {
-                Some((i, j, PairOutcome::Passage(plan))) => {
-                    pair = Some(plan);
-                    blocked.retain(|&(x, y)| !((x == i || x == j) && (y == i || y == j)));
-                }
-                _ => self.pair = None,
-            }
-        }
+        });
         if let (Some(pp), Some(l)) = (pair, latched)
             && pp.mode == Mode::Pass
             && [pp.members.0, pp.members.1]
@@ -912,11 +812,6 @@ impl MasterPlanner {
         match (pair, threat) {
             (Some(pp), t) if t.is_none_or(|(t, _)| pp.front <= front(&t)) => {
                 self.detour = None;
-                let world = |k: usize| (position + frame.to_world(seen[k].q), seen[k].radius);
-                self.pair = Some(PairEvent {
-                    members: [world(pp.members.0), world(pp.members.1)],
-                    mode: pp.mode,
-                });
                 MasterPlan {
                     mode: pp.mode,
                     via: Some(frame.to_world(pp.via)),
@@ -946,7 +841,6 @@ impl MasterPlanner {
             }
             _ => {
                 self.detour = None;
-                self.pair = None;
                 clear
             }
         }
@@ -1829,39 +1723,6 @@ mod tests {
         let plan = plan_master(&p, DVec2::X, DVec2::new(6.0, 0.0), &layout, &[a, b]);
         assert_eq!(plan.mode, Mode::Queue);
         assert!(plan.via.unwrap().y.abs() < 1e-12);
-    }
-
-    #[test]
-    fn a_pair_event_lasts_though_the_course_line_leaves_a_member_behind_it() {
-        let p = params();
-        let layout = FormationLayout::new(&triangle(), DVec2::X);
-        let goal = DVec2::new(6.0, 0.0);
-        let pair = |dy: f64| {
-            [
-                obstacle(1.0, 0.8 + dy, R_OBS),
-                obstacle(1.0, -0.8 + dy, R_OBS),
-            ]
-        };
-        let mut master = MasterPlanner::default();
-        let first = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &pair(0.0));
-        assert_eq!(first.mode, Mode::Queue);
-        // Stepped so far aside that both centres lie left of the course
-        // line: fresh, that is no facing pair; under way, still the gap.
-        assert_ne!(
-            plan_master(&p, DVec2::X, goal, &layout, &pair(0.85)).mode,
-            Mode::Queue
-        );
-        let mut kept = first;
-        for k in 1..=17 {
-            let dy = 0.05 * f64::from(k);
-            kept = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &pair(dy));
-            assert_eq!(kept.mode, Mode::Queue, "stepped {dy}");
-        }
-        assert!((kept.via.unwrap().y - 0.85).abs() < 1e-9, "{kept:?}");
-        // Behind the queue's tail: over.
-        let behind = [obstacle(-3.0, 0.8, R_OBS), obstacle(-3.0, -0.8, R_OBS)];
-        let done = master.plan(&p, DVec2::ZERO, DVec2::X, goal, &layout, &behind);
-        assert_eq!(done.mode, Mode::Formation);
     }
 
     #[test]
