@@ -450,6 +450,43 @@ impl Guard {
 
 pub use protocol::limits::wrap_angle;
 
+/// Any law with the safety layer under its command: the same memory and
+/// filter the NI law flies with ([`Guard`]), so a user's controller keeps
+/// clear of obstacles and robots as the built-in one does. A command that
+/// breaks no constraint passes bit for bit.
+#[derive(Debug)]
+pub struct Guarded<C> {
+    law: C,
+    guard: Guard,
+}
+
+impl<C: crate::Controller> Guarded<C> {
+    /// `law` flown by agent `id` of `s`, filtered.
+    pub fn new(law: C, s: &Scenario, id: usize) -> Self {
+        Self {
+            law,
+            guard: Guard::new(s, id),
+        }
+    }
+}
+
+impl<C: crate::Controller> crate::Controller for Guarded<C> {
+    fn step(&mut self, obs: &Observation) -> Command {
+        self.guard.observe(obs);
+        let mut cmd = self.law.step(obs);
+        if cmd.velocity_mps.is_finite() {
+            let (u, correction) = self.guard.filter(cmd.velocity_mps, obs);
+            cmd.velocity_mps = u;
+            cmd.filter_correction_mps = correction;
+        }
+        cmd
+    }
+
+    fn resume(&mut self, slot: &Slot, t_s: f64) {
+        self.law.resume(slot, t_s)
+    }
+}
+
 /// Scale `v` down to `max` length, keeping its direction.
 pub fn saturate(v: DVec2, max: f64) -> DVec2 {
     let n = v.length();

@@ -488,6 +488,54 @@ mod tests {
         assert!(out.setpoint.is_finite());
     }
 
+    /// A user's law gets the safety layer too: driving at a robot close
+    /// ahead is corrected; driving away from it passes bit for bit.
+    #[test]
+    fn a_guarded_law_is_kept_clear_of_a_robot_ahead_and_untouched_otherwise() {
+        let s = scenario();
+        let toward = DVec2::new(0.4, 0.0);
+        let mut law = crate::controller::Guarded::new(
+            Probe {
+                answer: toward,
+                ..Default::default()
+            },
+            &s,
+            1,
+        );
+        let mut obs = Observation {
+            velocity_mps: toward,
+            ..Default::default()
+        };
+        obs.nearby[0] = protocol::wire::Nearby {
+            rel_position_m: [0.40, 0.0],
+            rel_velocity_mps: [-0.4, 0.0],
+            radius_m: s.agents[0].radius_m,
+            ..Default::default()
+        };
+        obs.nearby_len = 1;
+        let cmd = law.step(&obs);
+        assert!(
+            cmd.velocity_mps.x < toward.x - 1e-3,
+            "{:?}",
+            cmd.velocity_mps
+        );
+        assert!(cmd.filter_correction_mps > 0.0);
+        let away = DVec2::new(-0.4, 0.0);
+        let mut free = crate::controller::Guarded::new(
+            Probe {
+                answer: away,
+                ..Default::default()
+            },
+            &s,
+            1,
+        );
+        obs.velocity_mps = away;
+        obs.nearby[0].rel_velocity_mps = [0.4, 0.0];
+        let cmd = free.step(&obs);
+        assert_eq!(cmd.velocity_mps, away);
+        assert_eq!(cmd.filter_correction_mps, 0.0);
+    }
+
     #[test]
     fn the_earlier_buffer_keeps_the_newest_four_and_serves_the_newest_before_k() {
         let mut b = EarlierBuffer::<AgentState>::default();

@@ -31,9 +31,10 @@ use protocol::scenario::Scenario;
 /// A user's agent program: join the run `formica run` started this process
 /// in (its identity is in the environment, see [`identity`]) as the agent
 /// the scenario's `agents[].program` names, and fly the law `make` builds
-/// until the run stops it. Supervision, chaos, slot resume, latency and
-/// recording treat it as they treat the built-in agent, which is this very
-/// loop flying [`agents::NiController`].
+/// until the run stops it, with the safety filter under its command
+/// ([`agents::controller::Guarded`]). Supervision, chaos, slot resume,
+/// latency and recording treat it as they treat the built-in agent, which
+/// is this very loop flying [`agents::NiController`].
 ///
 /// ```no_run
 /// use agents::glam::DVec2;
@@ -70,6 +71,8 @@ pub fn run_agent<C: Controller>(make: impl FnOnce(AgentContext<'_>) -> C) -> Exi
             scenario: &scenario,
             id: who.agent_id,
         });
+        // The safety layer goes under every law, the user's too.
+        let law = agents::controller::Guarded::new(law, &scenario, who.agent_id);
         let cfg = agent::AgentConfig {
             run_id: who.run_id,
             id: who.agent_id,
