@@ -46,6 +46,20 @@ fn paper_test1_flies_the_lap_in_formation() {
     assert!(err(2) <= 0.07, "UGV formation error {}", err(2));
     assert!(m["min_separation_m"].as_f64().unwrap() > 0.0);
     assert_eq!(m["rejected_samples"], 0);
+    // The start-up's phases are there and add up (never judged by size).
+    let st = &m["startup_s"];
+    let phase = |k: &str| {
+        let x = st[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("startup_s.{k}: {st}"));
+        assert!(x.is_finite() && x >= 0.0, "startup_s.{k} = {x}");
+        x
+    };
+    let parts = phase("setup") + phase("plant_connect") + phase("barrier");
+    assert!((phase("total") - parts).abs() < 1e-6, "{st}");
+    assert!(phase("first_agent") <= phase("barrier"), "{st}");
+    phase("spawn");
+    phase("after_spawn");
 }
 
 #[test]
@@ -218,6 +232,15 @@ fn bench_quick_reports_every_figure() {
     finite(&s["miss_rate"], "miss rate");
     finite(&s["cpu_per_agent_pct"], "cpu");
     assert_eq!(r["lockstep"].as_array().unwrap().len(), 2);
+    let startup = r["startup"].as_array().expect("start-up table");
+    assert_eq!(startup.len(), 2, "{r}");
+    for row in startup {
+        for k in ["total", "setup", "spawn", "plant_connect", "barrier"] {
+            finite(&row["startup_s"][k], k);
+        }
+        finite(&row["run_wall_s"], "run wall");
+    }
+    finite(&startup[1]["growth"], "growth");
     for l in r["lockstep"].as_array().unwrap() {
         finite(&l["ticks_per_s"], "ticks/s");
         finite(&l["in_process_ticks_per_s"], "in-process ticks/s");

@@ -97,7 +97,7 @@ pub fn stderr(o: &Output) -> String {
 /// This user's iceoryx2 root (formica keeps one per user).
 pub fn iceoryx2_root() -> PathBuf {
     // SAFETY: geteuid has no preconditions.
-    PathBuf::from(format!("/tmp/formica-{}/iceoryx2", unsafe {
+    PathBuf::from(format!("/dev/shm/formica-{}/iceoryx2", unsafe {
         libc::geteuid()
     }))
 }
@@ -109,6 +109,9 @@ pub fn leftovers(run_id: &str) -> Vec<String> {
     for root in [PathBuf::from("/dev/shm"), iceoryx2_root()] {
         walk(&root, &prefix, &mut out);
     }
+    // The iceoryx2 root lies under /dev/shm.
+    out.sort();
+    out.dedup();
     out
 }
 

@@ -69,6 +69,22 @@ pub struct PlantStats {
     pub rejected_samples: u64,
     /// Realtime: ticks the plant itself started late by more than dt/2.
     pub late_ticks: u64,
+    /// When this plant's start-up reached each step (CLOCK_MONOTONIC ns, the
+    /// orchestrator's clock too): `metrics.json`'s `startup_s` is made of it.
+    pub startup: Startup,
+}
+
+/// The plant's start-up, in CLOCK_MONOTONIC ns.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Startup {
+    /// Entered `run` (the process is exec'd and has loaded the scenario).
+    pub begin_ns: u64,
+    /// Its node and every port of the swarm it holds are open.
+    pub ports_ns: u64,
+    /// The first agent was seen listening.
+    pub first_agent_ns: u64,
+    /// Every agent (and the detector) listens: tick 0 is published next.
+    pub ticking_ns: u64,
 }
 
 struct Ports {
@@ -198,11 +214,13 @@ struct Latest {
 
 /// Run the plant until the last tick or a termination request.
 pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
+    let begin_ns = monotonic_ns();
     let s = &cfg.scenario;
     let n = s.n_agents();
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node("plant")?;
     let mut ports = open_ports(&spec, &node, n, !s.obstacles.is_empty())?;
+    let ports_ns = monotonic_ns();
     let mut world = World::new(s)?;
     let trajectory = cfg.out_dir.join("trajectory.bin");
     let first_tick = if cfg.resume {
@@ -218,6 +236,8 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     .with_context(|| format!("plant: open {}", trajectory.display()))?;
 
     let mut stats = PlantStats::default();
+    stats.startup.begin_ns = begin_ns;
+    stats.startup.ports_ns = ports_ns;
     let mut latest = vec![Latest::default(); n];
     let mut states = vec![RobotState::default(); n];
     let mut applied = vec![Applied::default(); n];
@@ -239,11 +259,13 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let dt_ns = (s.dt_s * 1e9) as u64;
     let hold_ticks = (s.hold_s / s.dt_s).ceil() as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
-    if !wait_for_agents(&ports, cfg.startup_timeout)? {
+    let Some(first_agent_ns) = wait_for_agents(&ports, cfg.startup_timeout)? else {
         // Stopped before the swarm was up (e.g. an agent could not start):
         // a clean stop, not an error of the plant's.
         return Ok(stats);
-    }
+    };
+    stats.startup.first_agent_ns = first_agent_ns;
+    stats.startup.ticking_ns = monotonic_ns();
     tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
     let applied_faults = match cfg.clock {
@@ -507,28 +529,37 @@ fn open_ports(
 /// follower that subscribes to its leader after the leader's first broadcast
 /// only receives it (from history) on the leader's *next* send, and lockstep
 /// runs stop being deterministic.
-/// Returns false if a termination request came first.
-fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<bool> {
+///
+/// Each agent is looked at until it is seen listening (not all N on each
+/// of the N hellos), and once all were seen, all are looked at once more: an
+/// agent that died and was restarted meanwhile is waited for again.
+/// Returns when the first agent was seen listening (CLOCK_MONOTONIC ns), or
+/// None if a termination request came first.
+fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<Option<u64>> {
     let until = monotonic_ns() + timeout.as_nanos() as u64;
+    let services = &ports.agent_wake_services;
+    let listening = |i: usize| services[i].dynamic_config().number_of_listeners() > 0;
+    let mut missing: Vec<usize> = (0..services.len()).collect();
+    let mut first_ns = None;
     loop {
-        let missing: Vec<usize> = (0..ports.agent_wake_services.len())
-            .filter(|&i| {
-                ports.agent_wake_services[i]
-                    .dynamic_config()
-                    .number_of_listeners()
-                    == 0
-            })
-            .collect();
+        let before = missing.len();
+        missing.retain(|&i| !listening(i));
+        if missing.len() < before {
+            first_ns.get_or_insert_with(monotonic_ns);
+        }
+        if missing.is_empty() {
+            missing = (0..services.len()).filter(|&i| !listening(i)).collect();
+        }
         let sense_missing = ports
             .sense
             .as_ref()
             .is_some_and(|p| p.wake.dynamic_config().number_of_listeners() == 0);
         if missing.is_empty() && !sense_missing {
-            return Ok(true);
+            return Ok(Some(first_ns.unwrap_or_else(monotonic_ns)));
         }
         let now = monotonic_ns();
         if signals::terminated() {
-            return Ok(false);
+            return Ok(None);
         }
         if now >= until {
             let who = if missing.is_empty() {

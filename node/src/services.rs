@@ -4,7 +4,8 @@
 //! Every run has its own id. It scopes the service names
 //! (`formica/<run>/agent/3/setpoint`) and the iceoryx2 file prefix
 //! (`fm_<run>_`), so two runs, or two tests in parallel, never see each other,
-//! and everything a run left in `/dev/shm` can be found and removed by prefix.
+//! and everything a run left in `/dev/shm` (its segments, and its node and
+//! service files under [`iceoryx2_root`]) can be found and removed by prefix.
 //!
 //! Limits are sized for the swarm: iceoryx2's defaults (8 subscribers,
 //! 2 publishers, 20 nodes, 16 notifiers) break at swarm sizes, and an opener
@@ -158,16 +159,21 @@ pub fn hint(raw: &str) -> Option<&'static str> {
         .map(|(_, h)| *h)
 }
 
-/// formica's directory of this user (`/tmp/formica-<uid>`): iceoryx2's
-/// node and service files and the live markers go there, not into a
-/// directory shared with every user (whoever made `/tmp/iceoryx2` first
-/// owned every later user's files). Created 0700; refused unless it is a
-/// directory of this user that no one else may enter.
+/// formica's directory of this user (`/tmp/formica-<uid>`): the live
+/// markers go there, not into a directory shared with every user (whoever
+/// made `/tmp/iceoryx2` first owned every later user's files). Created 0700;
+/// refused unless it is a directory of this user that no one else may enter.
 pub fn user_dir() -> Result<std::path::PathBuf, ServiceError> {
+    // SAFETY: geteuid has no preconditions.
+    private_dir(format!("/tmp/formica-{}", unsafe { libc::geteuid() }).into())
+}
+
+/// `dir`, created 0700 if missing; refused unless it is a directory of this
+/// user that no one else may enter.
+fn private_dir(dir: std::path::PathBuf) -> Result<std::path::PathBuf, ServiceError> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt};
     // SAFETY: geteuid has no preconditions.
     let uid = unsafe { libc::geteuid() };
-    let dir = std::path::PathBuf::from(format!("/tmp/formica-{uid}"));
     let shown = dir.display();
     match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
         Ok(()) => {}
@@ -187,9 +193,17 @@ pub fn user_dir() -> Result<std::path::PathBuf, ServiceError> {
     Ok(dir)
 }
 
-/// iceoryx2's root for formica's runs: `<user_dir>/iceoryx2/`.
+/// iceoryx2's root for formica's runs: `/dev/shm/formica-<uid>/iceoryx2/`
+/// (the directory private like [`user_dir`]). In memory, not on `/tmp`'s
+/// disk: iceoryx2 fsyncs every file it writes there (each service's
+/// configuration and each port's tag, about 24 files per agent), which cost
+/// milliseconds each on disk — tens of seconds for a 1024-agent swarm's
+/// start-up — and nothing on tmpfs. Nothing in it outlives a reboot, and
+/// neither does a run.
 pub fn iceoryx2_root() -> Result<std::path::PathBuf, ServiceError> {
-    Ok(user_dir()?.join("iceoryx2"))
+    // SAFETY: geteuid has no preconditions.
+    let dir = private_dir(format!("/dev/shm/formica-{}", unsafe { libc::geteuid() }).into())?;
+    Ok(dir.join("iceoryx2"))
 }
 
 /// How long an opener waits for a service another process is still
@@ -254,6 +268,18 @@ impl RunSpec {
         let prefix = format!("{FILE_PREFIX}{run_id}_");
         config.global.prefix = FileName::new(prefix.as_bytes())
             .map_err(|_| ServiceError::RunId(run_id.to_string()))?;
+        // No process of a run looks for dead nodes by itself: iceoryx2 would
+        // list every node of the run when a node is created or dropped, and
+        // every node registered with a service when it is opened — each a
+        // few file opens per node, so a swarm of N paid O(N²) at start-up
+        // and again at exit (1024 agents took about 80 s to reach tick 0).
+        // The orchestrator, which sees every death first (they are its
+        // children), removes a dead node's resources before it restarts
+        // anything (`hygiene::cleanup_dead_nodes`), and `formica clean`
+        // removes what a dead run left.
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
         Ok(Self {
             run_id: run_id.to_string(),
             agents: followers.len(),
@@ -635,16 +661,22 @@ mod tests {
         let uid = unsafe { libc::geteuid() };
         assert_eq!(
             spec.config().global.root_path().as_bytes(),
-            format!("/tmp/formica-{uid}/iceoryx2/").as_bytes()
+            format!("/dev/shm/formica-{uid}/iceoryx2/").as_bytes()
         );
     }
 
     #[test]
-    fn the_user_directory_is_private() {
+    fn the_user_directories_are_private() {
         use std::os::unix::fs::MetadataExt;
-        let dir = user_dir().unwrap();
-        let m = std::fs::symlink_metadata(&dir).unwrap();
-        assert!(m.is_dir() && m.mode() & 0o077 == 0, "{:o}", m.mode());
+        for dir in [user_dir().unwrap(), iceoryx2_root().unwrap()] {
+            let dir = if dir.ends_with("iceoryx2") {
+                dir.parent().unwrap().to_path_buf()
+            } else {
+                dir
+            };
+            let m = std::fs::symlink_metadata(&dir).unwrap();
+            assert!(m.is_dir() && m.mode() & 0o077 == 0, "{:o}", m.mode());
+        }
     }
 
     #[test]

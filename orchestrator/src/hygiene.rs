@@ -1,6 +1,6 @@
 //! Leaving nothing behind: a run's iceoryx2 resources are found by their file
 //! prefix (`fm_<run>_`, see `formica_node::services::FILE_PREFIX`) in `/dev/shm`
-//! and under this user's iceoryx2 root (`/tmp/formica-<uid>/iceoryx2`).
+//! and under this user's iceoryx2 root (`/dev/shm/formica-<uid>/iceoryx2`).
 //!
 //! A run is alive while its orchestrator holds the `flock` on its live
 //! marker (`/tmp/formica-<uid>/live/<run>`): the kernel drops the lock when
@@ -71,6 +71,8 @@ pub fn files_of(run_id: Option<&str>) -> Vec<PathBuf> {
         walk(&root, &prefix, &mut out);
     }
     out.sort();
+    // The iceoryx2 root lies under /dev/shm: its files were seen twice.
+    out.dedup();
     out
 }
 

@@ -91,6 +91,9 @@ pub struct Metrics {
     pub latency_us: std::collections::BTreeMap<&'static str, formica_node::latency::LinkSummary>,
     /// CPU time by process kind (s), and per agent as % of the run's wall time.
     pub cpu: CpuStats,
+    /// Wall-clock start-up until tick 0 (multi-process runs whose plant was
+    /// not restarted).
+    pub startup_s: Option<Startup>,
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
@@ -139,6 +142,57 @@ pub struct ModeChange {
     pub tick: u64,
     pub t_s: f64,
     pub mode: &'static str,
+}
+
+/// A run's start-up in wall-clock seconds, from the orchestrator's and the
+/// plant's clocks (both CLOCK_MONOTONIC). `total` = `setup` +
+/// `plant_connect` + `barrier`; `spawn` runs alongside the last two (the
+/// plant is started first and creates its ports while agents are started).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Startup {
+    /// The orchestrator before its first spawn: descriptor limit, its
+    /// node and ports.
+    pub setup: f64,
+    /// Fork and exec of every process (plant, detector, agents), one after
+    /// the other: from the first spawn until the last child has exec'd.
+    pub spawn: f64,
+    /// The plant from its spawn until its node and all of its ports (four
+    /// services per agent) are open: exec, scenario load, node, services.
+    pub plant_connect: f64,
+    /// The start-up barrier: from the plant's ports open until every agent
+    /// (and the detector) listens — agents' exec, node and ports, as far as
+    /// they were not done already.
+    pub barrier: f64,
+    /// From the plant's ports open until the first agent listened.
+    pub first_agent: f64,
+    /// What the swarm still needed after the last process was started.
+    pub after_spawn: f64,
+    /// From the orchestrator's start until tick 0 is published.
+    pub total: f64,
+}
+
+impl Startup {
+    /// From the orchestrator's times (start, first spawn, last spawn done)
+    /// and the plant's (`plant.json`'s `startup`), all CLOCK_MONOTONIC ns.
+    pub fn of(
+        begin_ns: u64,
+        spawn_ns: u64,
+        spawned_ns: u64,
+        plant: &serde_json::Value,
+    ) -> Option<Self> {
+        let at = |k: &str| plant[k].as_u64().filter(|t| *t > 0);
+        let (ports, first, ticking) = (at("ports_ns")?, at("first_agent_ns")?, at("ticking_ns")?);
+        let s = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-9;
+        Some(Self {
+            setup: s(begin_ns, spawn_ns),
+            spawn: s(spawn_ns, spawned_ns),
+            plant_connect: s(spawn_ns, ports),
+            barrier: s(ports, ticking),
+            first_agent: s(ports, first),
+            after_spawn: s(spawned_ns, ticking),
+            total: s(begin_ns, ticking),
+        })
+    }
 }
 
 /// CPU time of the run's processes.
@@ -216,6 +270,8 @@ fn is_avoidance(mode: u32) -> bool {
 #[derive(Debug, Clone, Default)]
 pub struct Counters {
     pub wall_s: f64,
+    /// Multi-process runs: the start-up's phases.
+    pub startup: Option<Startup>,
     pub deadline_misses: u64,
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
@@ -468,6 +524,7 @@ pub fn compute(
         shm_leftovers: 0,
         latency_us: Default::default(),
         cpu: CpuStats::default(),
+        startup_s: None,
         deadline_misses: c.deadline_misses,
         stale_setpoints: c.stale_setpoints,
         rejected_samples: c.rejected_samples,

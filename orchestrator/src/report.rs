@@ -116,6 +116,8 @@ fn rebuild_metrics(dir: &Path) -> Result<bool> {
         rejected_samples: get("rejected_samples"),
         restarts: 0,
         faults: Vec::new(),
+        // The orchestrator's spawn times died with it.
+        startup: None,
     };
     let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, false, &counters);
     m.outcome = "interrupted: the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string();

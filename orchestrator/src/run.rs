@@ -205,6 +205,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     m.outcome = outcome.to_string();
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
+    m.startup_s = counters.startup;
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
     rundir::write_atomic(&out.join("metrics.json"), json.as_bytes(), sharing)?;
@@ -284,6 +285,7 @@ fn run_processes(
     quiet: bool,
 ) -> Result<(Counters, Option<anyhow::Error>)> {
     let started_at = Instant::now();
+    let begin_ns = formica_node::clock::monotonic_ns();
     // Before the first process: a run that cannot open its ports hangs.
     crate::fds::ensure(s.n_agents())?;
     let spec = RunSpec::new(run_id, s.follower_counts())?;
@@ -357,7 +359,9 @@ fn run_processes(
         };
         let progress = crate::supervise::Progress::new(quiet);
         let mut swarm = Swarm::new(s, &spec, &node, launch, plan, progress)?;
+        let spawn_ns = formica_node::clock::monotonic_ns();
         let started = swarm.start_all();
+        let spawned_ns = formica_node::clock::monotonic_ns();
         let outcome = started.and_then(|()| swarm.run());
         // Hundreds of processes leaving at once take a while to unregister.
         let grace = Duration::from_secs(2) + Duration::from_millis(10) * s.n_agents() as u32;
@@ -380,7 +384,11 @@ fn run_processes(
             supervised.dead_plant_counters == [0; 4]
                 && !supervised.faults.iter().any(|f| f.target == "plant")
         });
+        // The plant's start-up, unless a restarted plant wrote plant.json.
+        let startup = ticking
+            .and_then(|_| metrics::Startup::of(begin_ns, spawn_ns, spawned_ns, &stats["startup"]));
         let counters = Counters {
+            startup,
             wall_s: ticking.unwrap_or_else(|| started_at.elapsed().as_secs_f64()),
             deadline_misses: get("deadline_misses") + dead[0],
             stale_setpoints: get("stale_setpoints") + dead[1],
@@ -495,6 +503,16 @@ fn print_summary(m: &Metrics, out: &Path) {
             f(rm),
             f(rx),
             m.shm_leftovers
+        );
+    }
+    if let Some(st) = &m.startup_s {
+        say!(
+            "  start-up {:.2} s to tick 0: setup {:.2} s, plant ports {:.2} s, barrier {:.2} s (spawning all processes {:.2} s alongside)",
+            st.total,
+            st.setup,
+            st.plant_connect,
+            st.barrier,
+            st.spawn
         );
     }
     if let Some(l) = m.latency_us.get("loop") {

@@ -75,6 +75,26 @@ impl Drop for Proc {
     }
 }
 
+/// Whether some child of this process has exited and waits to be reaped,
+/// without reaping it (`waitid` with `WNOWAIT`): one system call, so a
+/// supervisor polling every millisecond need not call `waitpid` on each of
+/// N children (at 1024 agents that was a core's worth of system calls
+/// while the swarm was starting). True when it cannot tell.
+pub fn a_child_exited() -> bool {
+    // SAFETY: a zeroed siginfo_t is valid; waitid only writes into it and
+    // with WNOWAIT leaves the child waitable.
+    unsafe {
+        let mut info: libc::siginfo_t = std::mem::zeroed();
+        let r = libc::waitid(
+            libc::P_ALL,
+            0,
+            &mut info,
+            libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
+        );
+        r != 0 || info.si_pid() != 0
+    }
+}
+
 /// Describe an exit status in words.
 pub fn describe(st: ExitStatus) -> String {
     match (st.code(), st.signal()) {

@@ -811,6 +811,16 @@ impl<'a> Swarm<'a> {
 
     /// Reap dead children. `Some(Ok)` when the plant finished its ticks.
     fn reap(&mut self) -> Result<Option<Result<()>>> {
+        // Nobody died (the usual case): skip asking each child. A child
+        // reaped elsewhere (a fault's liveness check) is still handled here.
+        if !spawn::a_child_exited()
+            && !self
+                .children
+                .iter()
+                .any(|c| c.proc.as_ref().is_some_and(|p| p.exited.is_some()))
+        {
+            return Ok(None);
+        }
         let now = Instant::now();
         let now_s = self.sim_s();
         let mut died = false;

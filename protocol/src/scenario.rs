@@ -652,10 +652,14 @@ impl Scenario {
             .collect()
     }
 
+    /// How many agents follow each agent, in id order (one pass: every
+    /// process of an N-agent swarm calls it at start-up).
     pub fn follower_counts(&self) -> Vec<usize> {
-        (0..self.agents.len())
-            .map(|i| self.followers(i).len())
-            .collect()
+        let mut counts = vec![0; self.agents.len()];
+        for l in self.leader.iter().flatten() {
+            counts[*l] += 1;
+        }
+        counts
     }
 
     /// Depth of each agent in the tree (master 0).
@@ -1495,16 +1499,38 @@ fn horizon_for(k_c: [f64; 2], horizon: Option<f64>) -> [f64; 2] {
     }
 }
 
+/// The first pair (i < j, in lexicographic order) of robots whose circles
+/// overlap at `pos`, and their distance. Sort and sweep along x: only pairs
+/// closer in x than the largest sum of radii are measured, so a swarm costs
+/// O(N log N) here, not O(N²) — every process of the swarm loads the
+/// scenario, so a quadratic check was cubic for the whole start-up.
 fn first_overlap(agents: &[AgentSpec], pos: &[[f64; 2]]) -> Option<(usize, usize, f64)> {
-    for i in 0..pos.len() {
-        for j in i + 1..pos.len() {
-            let d = ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
-            if d < agents[i].radius_m + agents[j].radius_m {
-                return Some((i, j, d));
+    let dist = |i: usize, j: usize| {
+        ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt()
+    };
+    let r_max = agents[..pos.len()]
+        .iter()
+        .map(|a| a.radius_m)
+        .fold(0.0, f64::max);
+    let mut order: Vec<usize> = (0..pos.len()).collect();
+    order.sort_by(|&a, &b| pos[a][0].total_cmp(&pos[b][0]));
+    let mut first: Option<(usize, usize)> = None;
+    for (k, &a) in order.iter().enumerate() {
+        for &b in &order[k + 1..] {
+            // Further along x than any two circles reach: so is the rest.
+            if pos[b][0] - pos[a][0] >= agents[a].radius_m + r_max {
+                break;
+            }
+            let (i, j) = (a.min(b), a.max(b));
+            if first.is_some_and(|f| f <= (i, j)) {
+                continue;
+            }
+            if dist(i, j) < agents[i].radius_m + agents[j].radius_m {
+                first = Some((i, j));
             }
         }
     }
-    None
+    first.map(|(i, j)| (i, j, dist(i, j)))
 }
 
 type Generated = (Vec<AgentSpec>, Vec<(usize, usize)>, Vec<Option<[f64; 2]>>);
@@ -1665,6 +1691,53 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
 
     fn err(text: &str) -> ScenarioError {
         Scenario::parse("s.toml", text).expect_err("should fail")
+    }
+
+    /// The sweep finds the same first overlapping pair as checking every
+    /// pair does (the error message names it), or none when none overlap.
+    #[test]
+    fn the_overlap_sweep_agrees_with_checking_every_pair() {
+        let brute = |agents: &[AgentSpec], pos: &[[f64; 2]]| {
+            for i in 0..pos.len() {
+                for j in i + 1..pos.len() {
+                    let d =
+                        ((pos[i][0] - pos[j][0]).powi(2) + (pos[i][1] - pos[j][1]).powi(2)).sqrt();
+                    if d < agents[i].radius_m + agents[j].radius_m {
+                        return Some((i, j, d));
+                    }
+                }
+            }
+            None
+        };
+        let base = Scenario::parse("s.toml", GOOD).unwrap().agents[0].clone();
+        let mut rng = crate::rng::Rng::new(7);
+        let mut found = 0;
+        for case in 0..300 {
+            let n = 1 + rng.below(40);
+            let spread = 0.5 + 10.0 * rng.next_f64();
+            let agents: Vec<AgentSpec> = (0..n)
+                .map(|id| AgentSpec {
+                    id,
+                    radius_m: rng.uniform(0.05, 0.4),
+                    ..base.clone()
+                })
+                .collect();
+            let pos: Vec<[f64; 2]> = (0..n)
+                .map(|_| {
+                    // Some on one vertical line: ties along the sweep axis.
+                    let x = if rng.chance(0.3) {
+                        1.0
+                    } else {
+                        rng.uniform(0.0, spread)
+                    };
+                    [x, rng.uniform(0.0, spread)]
+                })
+                .collect();
+            let want = brute(&agents, &pos);
+            found += usize::from(want.is_some());
+            assert_eq!(first_overlap(&agents, &pos), want, "case {case}");
+        }
+        assert!(found > 30 && found < 270, "{found} cases overlapped");
     }
 
     #[test]

@@ -53,6 +53,13 @@ pub struct BenchArgs {
     /// First seed of `--safety` (seeds run from it upwards).
     #[arg(long, default_value_t = 0, requires = "safety")]
     pub seed: u64,
+    /// Swarm sizes of the start-up table (default 64,256,1024): each a
+    /// realtime grid swarm flown for one second, timed to tick 0.
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub startup_agents: Option<Vec<usize>>,
+    /// Only the start-up table.
+    #[arg(long)]
+    pub startup_only: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -103,9 +110,30 @@ struct LockstepResult {
     in_process_ticks_per_s: f64,
 }
 
+/// One row of the start-up table: a swarm of `agents` from `formica run`
+/// until tick 0, in wall-clock seconds (see `metrics.json`'s `startup_s`).
+#[derive(Debug, Serialize)]
+struct StartupResult {
+    agents: usize,
+    startup_s: crate::metrics::Startup,
+    /// `total` over the previous row's, and the agents' ratio beside it:
+    /// linear cost has the two equal.
+    growth: Option<f64>,
+    agents_ratio: Option<f64>,
+    /// The whole `formica run`, start to exit (one simulated second flown).
+    run_wall_s: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct StartupReport {
+    machine: String,
+    startup: Vec<StartupResult>,
+}
+
 #[derive(Debug, Serialize)]
 struct Report {
     machine: String,
+    startup: Vec<StartupResult>,
     floor: floor::Floor,
     formica: FormicaLatency,
     uds_round_trip_us: f64,
@@ -218,6 +246,75 @@ fn swarm(n: usize, rate: f64, b: &BenchArgs, dir: &Path) -> Result<(SwarmResult,
     ))
 }
 
+/// A grid of `n` UGVs (⌈√n⌉ chains), realtime at 50 Hz for one second: how
+/// long a swarm of that size takes to reach tick 0.
+fn startup_scenario(n: usize) -> String {
+    format!(
+        r#"name = "startup-{n}"
+description = "formica bench: start-up of {n} agents"
+dt_s = 0.02
+duration_s = 1.0
+clock = "realtime"
+settle_s = 0.5
+
+[swarm]
+count = {n}
+shape = "grid"
+spacing_m = 0.8
+kind = "ugv"
+start_m = [0.0, 0.0]
+max_speed_mps = 0.3
+radius_m = 0.16
+
+[gains]
+k_r = [-0.28, -0.28]
+k_c = [-0.69, -0.69]
+
+[yaw]
+enabled = false
+
+[path]
+waypoints_m = [[0.0, 0.0], [20.0, 0.0], [20.0, 12.0], [0.0, 12.0]]
+tolerance_m = 0.1
+"#
+    )
+}
+
+fn startup_sizes(b: &BenchArgs) -> Vec<usize> {
+    match (&b.startup_agents, b.quick) {
+        (Some(list), _) => list.clone(),
+        (None, true) => vec![4, 8],
+        (None, false) => vec![64, 256, 1024],
+    }
+}
+
+/// The start-up table: each size flown once, in order.
+fn startup(b: &BenchArgs, dir: &Path, progress: &dyn Fn(&str)) -> Result<Vec<StartupResult>> {
+    let mut rows: Vec<StartupResult> = Vec::new();
+    for n in startup_sizes(b) {
+        progress(&format!("start-up of {n} agents"));
+        let path = dir.join(format!("startup-{n}.toml"));
+        std::fs::write(&path, startup_scenario(n))?;
+        let mut args = run_args(path, dir.join(format!("startup-{n}")), b);
+        args.startup_timeout = 120.0 + 1.5 * n as f64;
+        let t = std::time::Instant::now();
+        let m = run::run(&args, true).with_context(|| format!("bench: start-up of {n} agents"))?;
+        let run_wall_s = t.elapsed().as_secs_f64();
+        let st = m.startup_s.with_context(|| {
+            format!("bench: start-up of {n} agents: the run reported no start-up phases")
+        })?;
+        let prev = rows.last();
+        rows.push(StartupResult {
+            agents: n,
+            startup_s: st,
+            growth: prev.map(|p| st.total / p.startup_s.total.max(1e-9)),
+            agents_ratio: prev.map(|p| n as f64 / p.agents as f64),
+            run_wall_s,
+        });
+    }
+    Ok(rows)
+}
+
 fn lockstep(scenario: &str, b: &BenchArgs, dir: &Path) -> Result<LockstepResult> {
     let name = Path::new(scenario)
         .file_stem()
@@ -260,18 +357,47 @@ pub fn run(b: &BenchArgs) -> Result<()> {
             protocol::limits::MAX_TIME_S
         )));
     }
-    if let Some(a) = &b.agents
-        && let Some(bad) = a
-            .iter()
-            .find(|n| **n == 0 || **n > protocol::wire::MAX_AGENTS)
-    {
-        return Err(crate::exit::bad_input(format!(
-            "--agents: {bad} is not a swarm size (1..={})",
-            protocol::wire::MAX_AGENTS
-        )));
+    for (flag, list) in [
+        ("--agents", &b.agents),
+        ("--startup-agents", &b.startup_agents),
+    ] {
+        if let Some(a) = list
+            && let Some(bad) = a
+                .iter()
+                .find(|n| **n == 0 || **n > protocol::wire::MAX_AGENTS)
+        {
+            return Err(crate::exit::bad_input(format!(
+                "{flag}: {bad} is not a swarm size (1..={})",
+                protocol::wire::MAX_AGENTS
+            )));
+        }
     }
     let dir = std::env::temp_dir().join(format!("formica-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
+    if b.startup_only {
+        let progress = |what: &str| {
+            if !b.json {
+                eprintln!("formica bench: {what}");
+            }
+        };
+        let rows = startup(b, &dir, &progress);
+        let _ = std::fs::remove_dir_all(&dir);
+        let report = StartupReport {
+            machine: machine(),
+            startup: rows?,
+        };
+        if b.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&report).expect("serialises")
+            );
+        } else {
+            println!("machine: {}", report.machine);
+            println!();
+            print_startup(&report.startup);
+        }
+        return Ok(());
+    }
     let result = measure(b, &dir);
     let _ = std::fs::remove_dir_all(&dir);
     let report = result?;
@@ -307,6 +433,7 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
     let same_core = BenchArgs {
         placement: Placement::SameCore,
         agents: None,
+        startup_agents: None,
         ..*b
     };
     let path = dir.join("hop.toml");
@@ -359,8 +486,10 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
         progress(&format!("lockstep {sc}"));
         lock.push(lockstep(sc, b, dir)?);
     }
+    let startup = startup(b, dir, &progress)?;
     Ok(Report {
         machine: machine(),
+        startup,
         uds_round_trip_us: floor.uds_round_trip_us,
         floor,
         formica,
@@ -425,12 +554,41 @@ fn print_table(r: &Report) {
         );
     }
     println!();
+    print_startup(&r.startup);
+    println!();
     println!("lockstep");
     println!("  scenario          ticks/s   × real time   in-process ticks/s");
     for l in &r.lockstep {
         println!(
             "  {:<16} {:>8.0} {:>12.1} {:>20.0}",
             l.scenario, l.ticks_per_s, l.realtime_factor, l.in_process_ticks_per_s
+        );
+    }
+}
+
+fn print_startup(rows: &[StartupResult]) {
+    println!(
+        "start-up to tick 0 (realtime grid swarms, wall-clock s; spawn runs alongside plant ports and barrier)"
+    );
+    println!(
+        "  agents    total    setup    spawn  plant ports  barrier  growth (agents ×)   whole run"
+    );
+    for r in rows {
+        let st = &r.startup_s;
+        let growth = match (r.growth, r.agents_ratio) {
+            (Some(g), Some(a)) => format!("{g:>6.2}× ({a:.0}×)"),
+            _ => "—".to_string(),
+        };
+        println!(
+            "  {:>6} {:>8.2} {:>8.2} {:>8.2} {:>12.2} {:>8.2} {:>18} {:>11.2}",
+            r.agents,
+            st.total,
+            st.setup,
+            st.spawn,
+            st.plant_connect,
+            st.barrier,
+            growth,
+            r.run_wall_s
         );
     }
 }
