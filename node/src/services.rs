@@ -280,6 +280,14 @@ impl RunSpec {
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
         config.global.service.cleanup_dead_nodes_on_open = false;
+        // A subscriber keeps room for connections of publishers that went
+        // away while it still borrowed their samples: 128 by default, each
+        // allocated and zeroed when it is created and freed when dropped —
+        // the largest single cost of the plant's start-up (it subscribes to
+        // every agent). formica borrows a sample only while copying it (at
+        // most 2, iceoryx2's default), and a publisher goes away only when
+        // its process dies: a few are plenty.
+        config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
         Ok(Self {
             run_id: run_id.to_string(),
             agents: followers.len(),
