@@ -29,7 +29,7 @@ use protocol::wire::{
 };
 
 use plant_sim::node::PlantNode;
-pub use plant_sim::node::PlantStats;
+pub use plant_sim::node::{PlantStats, Startup};
 use plant_sim::record::Recorder;
 use plant_sim::world::formation_error_m;
 
@@ -168,11 +168,15 @@ fn publish_live(
 
 /// Run the plant until the last tick or a termination request.
 pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
+    let begin_ns = monotonic_ns();
     let s = &cfg.scenario;
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node("plant")?;
     let mut ports = open_ports(&spec, &node, s.n_agents(), !s.obstacles.is_empty())?;
+    let ports_ns = monotonic_ns();
     let mut plant = PlantNode::new(s, cfg.clock)?;
+    plant.stats.startup.begin_ns = begin_ns;
+    plant.stats.startup.ports_ns = ports_ns;
     let first_tick = match cfg.resume {
         true => resume(&spec, &node, &mut plant, cfg.startup_timeout)?,
         false => 0,
@@ -182,11 +186,13 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let mut seq = 0u64;
     let dt_ns = (s.dt_s * 1e9) as u64;
     let deadline = Duration::from_secs_f64(s.deadline_ms / 1e3);
-    if !wait_for_agents(&ports, cfg.startup_timeout)? {
+    let Some(first_agent_ns) = wait_for_agents(&ports, cfg.startup_timeout)? else {
         // Stopped before the swarm was up (e.g. an agent could not start):
         // a clean stop, not an error of the plant's.
         return Ok(plant.stats);
-    }
+    };
+    plant.stats.startup.first_agent_ns = first_agent_ns;
+    plant.stats.startup.ticking_ns = monotonic_ns();
     tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
     let faults_applied = match cfg.clock {
@@ -401,28 +407,37 @@ fn open_ports(
 /// follower that subscribes to its leader after the leader's first broadcast
 /// only receives it (from history) on the leader's *next* send, and lockstep
 /// runs stop being deterministic.
-/// Returns false if a termination request came first.
-fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<bool> {
+///
+/// Each agent is looked at until it is seen listening (not all N on each
+/// of the N hellos), and once all were seen, all are looked at once more: an
+/// agent that died and was restarted meanwhile is waited for again.
+/// Returns when the first agent was seen listening (CLOCK_MONOTONIC ns), or
+/// None if a termination request came first.
+fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<Option<u64>> {
     let until = monotonic_ns() + timeout.as_nanos() as u64;
+    let services = &ports.agent_wake_services;
+    let listening = |i: usize| services[i].dynamic_config().number_of_listeners() > 0;
+    let mut missing: Vec<usize> = (0..services.len()).collect();
+    let mut first_ns = None;
     loop {
-        let missing: Vec<usize> = (0..ports.agent_wake_services.len())
-            .filter(|&i| {
-                ports.agent_wake_services[i]
-                    .dynamic_config()
-                    .number_of_listeners()
-                    == 0
-            })
-            .collect();
+        let before = missing.len();
+        missing.retain(|&i| !listening(i));
+        if missing.len() < before {
+            first_ns.get_or_insert_with(monotonic_ns);
+        }
+        if missing.is_empty() {
+            missing = (0..services.len()).filter(|&i| !listening(i)).collect();
+        }
         let sense_missing = ports
             .sense
             .as_ref()
             .is_some_and(|p| p.wake.dynamic_config().number_of_listeners() == 0);
         if missing.is_empty() && !sense_missing {
-            return Ok(true);
+            return Ok(Some(first_ns.unwrap_or_else(monotonic_ns)));
         }
         let now = monotonic_ns();
         if signals::terminated() {
-            return Ok(false);
+            return Ok(None);
         }
         if now >= until {
             let who = if missing.is_empty() {

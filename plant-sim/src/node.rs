@@ -33,6 +33,22 @@ pub struct PlantStats {
     pub rejected_samples: u64,
     /// Realtime: ticks the plant itself started late by more than dt/2.
     pub late_ticks: u64,
+    /// When this plant's start-up reached each step (CLOCK_MONOTONIC ns, the
+    /// orchestrator's clock too): `metrics.json`'s `startup_s` is made of it.
+    pub startup: Startup,
+}
+
+/// The plant's start-up, in CLOCK_MONOTONIC ns (the transport stamps it).
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize, PartialEq, Eq)]
+pub struct Startup {
+    /// Entered `run` (the process is exec'd and has loaded the scenario).
+    pub begin_ns: u64,
+    /// Its node and every port of the swarm it holds are open.
+    pub ports_ns: u64,
+    /// The first agent was seen listening.
+    pub first_agent_ns: u64,
+    /// Every agent (and the detector) listens: tick 0 is published next.
+    pub ticking_ns: u64,
 }
 
 /// An agent's newest set point, as the plant holds it.
