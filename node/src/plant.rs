@@ -129,17 +129,15 @@ impl LiveWindow {
 
 /// Publish the live view of tick `k` (every 1/LIVE_HZ s of wall time, and
 /// at the end) and start a new window.
-#[allow(clippy::too_many_arguments)]
 fn publish_live(
     ports: &Ports,
     window: &mut LiveWindow,
-    s: &Scenario,
-    clock: Clock,
+    cfg: &PlantConfig,
     plant: &PlantNode,
     k: u64,
-    total: u64,
     seq: &mut u64,
 ) -> Result<()> {
+    let (s, clock, total) = (&cfg.scenario, cfg.clock, cfg.ticks);
     let (states, applied, stats) = (plant.states(), plant.applied(), &plant.stats);
     let mut sample = ports.live.loan().context("plant: loan live sample")?;
     let l = sample.payload_mut();
@@ -195,15 +193,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     plant.stats.startup.ticking_ns = monotonic_ns();
     tracing::debug!("plant: every agent is listening; ticking from {first_tick}");
     let started = monotonic_ns();
-    let faults_applied = match cfg.clock {
-        Clock::Lockstep if !cfg.hold_ticks.is_empty() => Some(
-            spec.chaos_applied(&node)?
-                .subscriber_builder()
-                .create()
-                .context("plant: chaos/applied subscriber")?,
-        ),
-        _ => None,
-    };
+    let faults_applied = fault_reports(&cfg, &spec, &node)?;
     let mut faults_done: Option<u64> = None;
     for k in first_tick..cfg.ticks {
         if signals::terminated() {
@@ -241,25 +231,41 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             .maybe_write(&meters.book, now)
             .context("plant: checkpoint latency histograms")?;
         if now >= meters.live.next_ns || k + 1 == cfg.ticks {
-            publish_live(
-                &ports,
-                &mut meters.live,
-                s,
-                cfg.clock,
-                &plant,
-                k,
-                cfg.ticks,
-                &mut seq,
-            )?;
+            publish_live(&ports, &mut meters.live, &cfg, &plant, k, &mut seq)?;
         }
     }
+    finish(&cfg, recorder, &meters, plant.stats, started)
+}
+
+/// Lockstep with process faults due: the orchestrator's word that a tick's
+/// faults were carried out.
+fn fault_reports(
+    cfg: &PlantConfig,
+    spec: &RunSpec,
+    node: &iceoryx2::node::Node<Ipc>,
+) -> Result<Option<Subscriber<Ipc, protocol::wire::ChaosApplied, ()>>> {
+    if cfg.clock != Clock::Lockstep || cfg.hold_ticks.is_empty() {
+        return Ok(None);
+    }
+    let sub = spec.chaos_applied(node)?.subscriber_builder().create();
+    Ok(Some(sub.context("plant: chaos/applied subscriber")?))
+}
+
+/// The run's end, however it came: the journal flushed, the latency
+/// histograms and `plant.json` written.
+fn finish(
+    cfg: &PlantConfig,
+    recorder: Recorder,
+    meters: &Meters,
+    mut stats: PlantStats,
+    started_ns: u64,
+) -> Result<PlantStats> {
     recorder.finish().context("plant: flush trajectory")?;
     meters
         .book
         .write(&cfg.out_dir.join("latency"), "plant")
         .context("plant: write latency histograms")?;
-    let mut stats = plant.stats;
-    stats.wall_s = (monotonic_ns() - started) as f64 * 1e-9;
+    stats.wall_s = (monotonic_ns() - started_ns) as f64 * 1e-9;
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
     std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
     Ok(stats)
