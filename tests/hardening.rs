@@ -370,8 +370,33 @@ fn as_nobody(args: &[&str]) -> Option<std::process::Output> {
     Some(o)
 }
 
+/// The per-user directories the second user's formica makes (its iceoryx2
+/// root on tmpfs, its run markers), removed when the test ends if the test
+/// made them: a test leaves nothing in /dev/shm, pass or fail.
+struct NobodysDirs(Vec<std::path::PathBuf>);
+
+impl NobodysDirs {
+    fn note() -> Self {
+        let dirs = ["/dev/shm/formica-65534", "/tmp/formica-65534"]
+            .into_iter()
+            .map(std::path::PathBuf::from)
+            .filter(|d| !d.exists())
+            .collect();
+        Self(dirs)
+    }
+}
+
+impl Drop for NobodysDirs {
+    fn drop(&mut self) {
+        for d in &self.0 {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}
+
 #[test]
 fn another_user_cannot_read_write_stop_or_sweep_a_run() {
+    let _made = NobodysDirs::note();
     let dir = TempDir::new("nobody");
     let out = dir.join("run");
     let mut child = util::spawn_realtime(SCENARIO, &out, &["--duration", "30"]);

@@ -190,37 +190,52 @@ impl World {
             }
         };
 
-        let busy = self
-            .iceoryx2("busy", apart, Wake::Spin)
-            .context("busy pub/sub")?;
-        let same = self
-            .iceoryx2("event-same", (first, first), Wake::Event)
-            .context("event, same core")?;
+        // A figure that times out on a loaded machine is tried once more,
+        // then reported as failed (NaN, with a note): one bad figure must
+        // not throw away the rest of the bench.
+        let mut figure = |what: &str, measure: &dyn Fn(u32) -> Result<Vec<u64>>| {
+            let mut last = None;
+            for attempt in 1..=2 {
+                match measure(attempt) {
+                    Ok(v) => return Some(v),
+                    Err(e) => last = Some(format!("{e:#}")),
+                }
+            }
+            notes.push(format!(
+                "{what}: failed twice ({}); reported as NaN",
+                last.unwrap_or_default()
+            ));
+            None
+        };
+        let busy = figure("busy pub/sub", &|n| {
+            self.iceoryx2(&format!("busy-{n}"), apart, Wake::Spin)
+        });
+        let same = figure("event, same core", &|n| {
+            self.iceoryx2(&format!("event-same-{n}"), (first, first), Wake::Event)
+        });
         let cross = match second {
-            Some(_) => Some(
-                self.iceoryx2("event-cross", apart, Wake::Event)
-                    .context("event, cross core")?,
-            ),
+            Some(_) => figure("event, cross core", &|n| {
+                self.iceoryx2(&format!("event-cross-{n}"), apart, Wake::Event)
+            }),
             None => None,
         };
-        let uds = self.uds(apart).context("unix socket")?;
+        let uds = figure("unix socket", &|_| self.uds(apart));
 
-        let one_way = |sorted: &[u64], p: f64| us(percentile(sorted, p)) / 2.0;
         let round_trip = |sorted: &Option<Vec<u64>>, p: f64| {
             sorted.as_deref().map_or(f64::NAN, |s| us(percentile(s, p)))
         };
         Ok(Floor {
             payload_bytes: PAYLOAD_BYTES,
-            pubsub_busy_one_way_us: one_way(&busy, 0.5),
-            event_round_trip_same_core_us: us(percentile(&same, 0.5)),
+            pubsub_busy_one_way_us: round_trip(&busy, 0.5) / 2.0,
+            event_round_trip_same_core_us: round_trip(&same, 0.5),
             event_round_trip_cross_core_us: round_trip(&cross, 0.5),
-            uds_round_trip_us: us(percentile(&uds, 0.5)),
+            uds_round_trip_us: round_trip(&uds, 0.5),
             samples: self.iterations,
             p99: FloorP99 {
-                pubsub_busy_one_way_us: one_way(&busy, 0.99),
-                event_round_trip_same_core_us: us(percentile(&same, 0.99)),
+                pubsub_busy_one_way_us: round_trip(&busy, 0.99) / 2.0,
+                event_round_trip_same_core_us: round_trip(&same, 0.99),
                 event_round_trip_cross_core_us: round_trip(&cross, 0.99),
-                uds_round_trip_us: us(percentile(&uds, 0.99)),
+                uds_round_trip_us: round_trip(&uds, 0.99),
             },
             notes,
         })
