@@ -9,10 +9,7 @@ use crate::util::{self, TempDir};
 const WATCHDOG: Duration = Duration::from_secs(240);
 
 fn run_id(dir: &TempDir) -> String {
-    std::fs::read_to_string(dir.join("run_id"))
-        .expect("run_id written at start")
-        .trim()
-        .to_string()
+    util::run_id(dir.path())
 }
 
 /// A lockstep run that must succeed and leave nothing behind; its metrics.

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::util::{self, TempDir};
+use crate::util::{self, TempDir, run_id};
 
 const WATCHDOG: Duration = Duration::from_secs(240);
 const SCENARIO: &str = "scenarios/paper-test1.toml";
@@ -30,13 +30,6 @@ fn wait(child: &mut std::process::Child) -> std::process::ExitStatus {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-fn run_id(out: &Path) -> String {
-    std::fs::read_to_string(out.join("run_id"))
-        .expect("run_id")
-        .trim()
-        .to_string()
 }
 
 /// A run's record: metrics with an outcome, the MCAP and a report that does

@@ -40,27 +40,6 @@ fn python_agent_available() -> bool {
     python_has("import iceoryx2, numpy", "the iceoryx2 and numpy modules")
 }
 
-fn run_id(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("run_id"))
-        .expect("run_id written at start")
-        .trim()
-        .to_string()
-}
-
-fn assert_clean(dir: &Path) {
-    let id = run_id(dir);
-    assert!(
-        util::leftovers(&id).is_empty(),
-        "leftovers: {:?}",
-        util::leftovers(&id)
-    );
-    assert!(
-        util::processes_with(&id).is_empty(),
-        "processes left: {:?}",
-        util::processes_with(&id)
-    );
-}
-
 fn run(args: &[&str], out: &Path) -> std::process::Output {
     let out = out.display().to_string();
     let mut a = vec!["run"];
@@ -138,7 +117,7 @@ fn a_python_agent_flies_paper_test1_as_the_rust_one_does() {
     let py = TempDir::new("py-agent");
     let o = run(&["scenarios/paper-test1-python.toml"], py.path());
     assert!(o.status.success(), "{}", util::stderr(&o));
-    assert_clean(py.path());
+    util::assert_clean(py.path());
     let (a, b) = (positions(rust.path()), positions(py.path()));
     assert_eq!(a.len(), b.len(), "both runs fly every tick");
     let mut worst = 0.0f64;
@@ -173,7 +152,7 @@ fn a_killed_python_agent_gets_its_slot_back() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", util::stderr(&o));
-    assert_clean(dir.path());
+    util::assert_clean(dir.path());
     let m = util::metrics(dir.path());
     let faults = m["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{faults:?}");
@@ -238,7 +217,7 @@ fn a_program_that_never_connects_stops_the_run_naming_it() {
         err.contains("agent 2 (program [\"sleep\", \"600\"]) never connected"),
         "{err}"
     );
-    assert_clean(&out);
+    util::assert_clean(&out);
 }
 
 #[test]
@@ -271,5 +250,5 @@ fn garbage_set_points_of_a_program_are_rejected_and_counted() {
     );
     assert_eq!(m["outcome"], "completed");
     assert!(m["rejected_samples"].as_u64().unwrap() > 0, "{m}");
-    assert_clean(&out);
+    util::assert_clean(&out);
 }

@@ -47,9 +47,7 @@ fn run(scenario: &std::path::Path, dir: &TempDir, extra: &[&str]) -> serde_json:
     args.extend_from_slice(extra);
     let o = util::formica_run(&args, WATCHDOG);
     assert!(o.status.success(), "{}", util::stderr(&o));
-    let id = std::fs::read_to_string(dir.join("run/run_id")).unwrap();
-    assert!(util::leftovers(id.trim()).is_empty());
-    assert!(util::processes_with(id.trim()).is_empty());
+    util::assert_clean(&dir.join("run"));
     util::metrics(&dir.join("run"))
 }
 

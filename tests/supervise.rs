@@ -7,26 +7,8 @@ use crate::util::{self, TempDir};
 
 const WATCHDOG: Duration = Duration::from_secs(240);
 
-/// The run id a run directory was given.
-fn run_id(dir: &TempDir) -> String {
-    std::fs::read_to_string(dir.join("run_id"))
-        .expect("run_id written at start")
-        .trim()
-        .to_string()
-}
-
 fn assert_clean(dir: &TempDir) {
-    let id = run_id(dir);
-    assert!(
-        util::leftovers(&id).is_empty(),
-        "leftovers: {:?}",
-        util::leftovers(&id)
-    );
-    assert!(
-        util::processes_with(&id).is_empty(),
-        "processes left: {:?}",
-        util::processes_with(&id)
-    );
+    util::assert_clean(dir.path())
 }
 
 /// A run that flew to its end: exit 0, or 4 when some fault was never

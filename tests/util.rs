@@ -185,3 +185,22 @@ pub fn wait_for_frames(out: &Path, robots: u64, frames: u64) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// The run id a run directory was given.
+pub fn run_id(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("run_id"))
+        .expect("run_id written at start")
+        .trim()
+        .to_string()
+}
+
+/// The run of `dir` left nothing behind: no shared memory, no process.
+pub fn assert_clean(dir: &Path) {
+    let id = run_id(dir);
+    assert!(leftovers(&id).is_empty(), "leftovers: {:?}", leftovers(&id));
+    assert!(
+        processes_with(&id).is_empty(),
+        "processes left: {:?}",
+        processes_with(&id)
+    );
+}

@@ -143,17 +143,25 @@ struct Report {
 
 /// A swarm scenario: a wedge of `n` UGVs on a rectangle, realtime.
 fn swarm_scenario(n: usize, rate_hz: f64, seconds: f64) -> String {
+    let head = format!(
+        "name = \"bench-{n}\"\ndescription = \"formica bench: {n} agents at {rate_hz} Hz\""
+    );
+    realtime_swarm(&head, n, "wedge", 1.0 / rate_hz, seconds)
+}
+
+/// A realtime swarm of `n` UGVs in `shape` on a rectangle: the one body
+/// every bench scenario shares (`head` holds its name and description).
+fn realtime_swarm(head: &str, n: usize, shape: &str, dt_s: f64, seconds: f64) -> String {
     format!(
-        r#"name = "bench-{n}"
-description = "formica bench: {n} agents at {rate_hz} Hz"
-dt_s = {dt}
+        r#"{head}
+dt_s = {dt_s}
 duration_s = {seconds}
 clock = "realtime"
 settle_s = 0.5
 
 [swarm]
 count = {n}
-shape = "wedge"
+shape = "{shape}"
 spacing_m = 0.8
 kind = "ugv"
 start_m = [0.0, 0.0]
@@ -170,8 +178,7 @@ enabled = false
 [path]
 waypoints_m = [[0.0, 0.0], [20.0, 0.0], [20.0, 12.0], [0.0, 12.0]]
 tolerance_m = 0.1
-"#,
-        dt = 1.0 / rate_hz
+"#
     )
 }
 
@@ -249,35 +256,9 @@ fn swarm(n: usize, rate: f64, b: &BenchArgs, dir: &Path) -> Result<(SwarmResult,
 /// A grid of `n` UGVs (⌈√n⌉ chains), realtime at 50 Hz for one second: how
 /// long a swarm of that size takes to reach tick 0.
 fn startup_scenario(n: usize) -> String {
-    format!(
-        r#"name = "startup-{n}"
-description = "formica bench: start-up of {n} agents"
-dt_s = 0.02
-duration_s = 1.0
-clock = "realtime"
-settle_s = 0.5
-
-[swarm]
-count = {n}
-shape = "grid"
-spacing_m = 0.8
-kind = "ugv"
-start_m = [0.0, 0.0]
-max_speed_mps = 0.3
-radius_m = 0.16
-
-[gains]
-k_r = [-0.28, -0.28]
-k_c = [-0.69, -0.69]
-
-[yaw]
-enabled = false
-
-[path]
-waypoints_m = [[0.0, 0.0], [20.0, 0.0], [20.0, 12.0], [0.0, 12.0]]
-tolerance_m = 0.1
-"#
-    )
+    let head =
+        format!("name = \"startup-{n}\"\ndescription = \"formica bench: start-up of {n} agents\"");
+    realtime_swarm(&head, n, "grid", 0.02, 1.0)
 }
 
 fn startup_sizes(b: &BenchArgs) -> Vec<usize> {
