@@ -48,11 +48,6 @@ pub struct AxisModel {
 }
 
 impl AxisModel {
-    /// Discretise a named model at `dt`.
-    pub fn named(name: &str, dt: f64) -> Result<Self, String> {
-        Self::of(&Model::Named(name.to_string()), dt)
-    }
-
     /// Discretise a scenario's model (named or inline) at `dt`.
     pub fn of(model: &Model, dt: f64) -> Result<Self, String> {
         let tf = models::resolve(model).map_err(|e| e.to_string())?;
