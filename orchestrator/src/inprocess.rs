@@ -202,7 +202,9 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../scenarios")
             .join(name);
-        crate::validate::load(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"))
+        // paper-test1-rust names the example's release binary, which a
+        // fresh clone has not built; everything else about it is checked.
+        crate::validate::load_unbuilt(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"))
     }
 
     #[test]

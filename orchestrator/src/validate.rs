@@ -31,25 +31,49 @@ use sensing::footprint::PreparedFootprint;
 /// problem is a one-line bad-input error (exit 2) naming the field.
 pub fn load(path: &Path) -> Result<Scenario> {
     let s = Scenario::load(path).map_err(|e| formica_node::exit::bad_input(e.to_string()))?;
-    check(&s, &path.display().to_string()).map_err(formica_node::exit::bad_input)?;
+    check(&s, &path.display().to_string(), Programs::MustExist)
+        .map_err(formica_node::exit::bad_input)?;
     Ok(s)
+}
+
+/// [`load`] for a scenario whose `agents[].program` may name a binary of
+/// this workspace that is not built yet (a shipped scenario on a fresh
+/// clone): the program argv is still checked, only its file is not.
+#[cfg(test)]
+pub fn load_unbuilt(path: &Path) -> Result<Scenario> {
+    let s = Scenario::load(path).map_err(|e| formica_node::exit::bad_input(e.to_string()))?;
+    check(&s, &path.display().to_string(), Programs::MayBeUnbuilt)
+        .map_err(formica_node::exit::bad_input)?;
+    Ok(s)
+}
+
+/// Whether validation requires each agent program's file to exist now.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Programs {
+    MustExist,
+    #[cfg_attr(not(test), allow(dead_code))]
+    MayBeUnbuilt,
 }
 
 /// [`load`] on text in memory; `file` names it in errors.
 pub fn parse(file: &str, text: &str) -> Result<Scenario, String> {
     let s = Scenario::parse(file, text).map_err(|e| e.to_string())?;
-    check(&s, file)?;
+    check(&s, file, Programs::MustExist)?;
     Ok(s)
 }
 
 /// What the schema cannot check: the models exist, the footprints are
 /// usable, and nobody starts, is sent or ends up in or too near an obstacle.
-fn check(s: &Scenario, file: &str) -> Result<(), String> {
+fn check(s: &Scenario, file: &str, programs: Programs) -> Result<(), String> {
     crate::certify::validate_models(s, Path::new(file))?;
     for a in &s.agents {
         if let Some(argv) = &a.program {
-            AgentProgram::resolve(Path::new(file), argv)
-                .map_err(|e| format!("{file}: agents[{}].program: {e}", a.id))?;
+            let resolved = AgentProgram::resolve(Path::new(file), argv);
+            let unbuilt = programs == Programs::MayBeUnbuilt
+                && matches!(&resolved, Err(e) if e.ends_with(NOT_EXECUTABLE));
+            if !unbuilt {
+                resolved.map_err(|e| format!("{file}: agents[{}].program: {e}", a.id))?;
+            }
         }
     }
     let mut scene = sensing::scene::Scene::new(s).map_err(|e| format!("{file}: {e}"))?;
@@ -91,10 +115,7 @@ impl AgentProgram {
         let exe = if name.contains('/') {
             let p = std::path::absolute(cwd.join(name)).unwrap_or_else(|_| cwd.join(name));
             if !is_executable(&p) {
-                return Err(format!(
-                    "{name:?} ({}) is not an executable file",
-                    p.display()
-                ));
+                return Err(format!("{name:?} ({}){NOT_EXECUTABLE}", p.display()));
             }
             p
         } else {
@@ -112,6 +133,8 @@ impl AgentProgram {
         })
     }
 }
+
+const NOT_EXECUTABLE: &str = " is not an executable file";
 
 /// A regular file (or a link to one) this user may execute.
 fn is_executable(p: &Path) -> bool {
