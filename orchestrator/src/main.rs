@@ -6,26 +6,7 @@
 //! (`formica_node::plant`, `formica_node::sense`, `formica_node::agent`), this
 //! binary only parses arguments and dispatches.
 
-mod bench;
-mod certify;
-mod check;
-use formica_node::exit;
-mod fds;
-mod generate;
-mod hygiene;
-mod inprocess;
-mod layout;
-mod metrics;
-mod recording;
-mod report;
-mod roles;
-mod run;
-mod rundir;
-mod safety;
-mod spawn;
-mod supervise;
-mod top;
-mod validate;
+use formica::{bench, check, exit, generate, hygiene, layout, report, roles, run, top};
 
 use std::process::ExitCode;
 

@@ -97,6 +97,7 @@ struct Child {
 }
 
 /// How a child is started.
+#[allow(missing_debug_implementations)] // two closures
 pub struct Launch {
     pub exe: PathBuf,
     pub agent_exe: PathBuf,
@@ -121,6 +122,7 @@ pub struct Launch {
 }
 
 /// The supervised swarm.
+#[allow(missing_debug_implementations)] // its Launch
 pub struct Swarm<'a> {
     s: &'a Scenario,
     spec: &'a RunSpec,
@@ -166,6 +168,7 @@ pub struct Swarm<'a> {
 /// progress bar (ticks, simulated and wall time); for realtime a live status
 /// line (agents alive, restarts, loop p99, worst formation error). Nothing
 /// at all when stderr is not a terminal or with `-q`.
+#[derive(Debug)]
 pub struct Progress {
     on: bool,
     shown: bool,
