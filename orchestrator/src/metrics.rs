@@ -3,9 +3,11 @@
 //! by the same code.
 
 use plant_sim::record::Recording;
+use protocol::chaos::{FaultKind, SensorFault};
+use protocol::role::Role;
 use protocol::scenario::{Route, Scenario};
 use protocol::wire::Mode;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 #[derive(Debug, Clone, Serialize)]
@@ -78,7 +80,7 @@ pub struct Metrics {
     /// Stretches of time when some agent avoided an obstacle.
     pub avoidances: Vec<AvoidanceWindow>,
     /// Every fault, on purpose or not, and how the swarm recovered.
-    pub faults: Vec<crate::supervise::FaultRecord>,
+    pub faults: Vec<FaultRecord>,
     /// Process restarts in total.
     pub restarts: u32,
     /// Faults after which the formation error never got back under tolerance.
@@ -142,6 +144,134 @@ pub struct ModeChange {
     pub tick: u64,
     pub t_s: f64,
     pub mode: &'static str,
+}
+
+/// One fault and what became of it. Times: `*_s` simulated (the plant's
+/// clock), `*_ms` wall-clock latencies measured by this loop.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FaultRecord {
+    pub target: Role,
+    pub kind: Incident,
+    /// Scheduled, chaos request, or noticed (a crash or hang nobody asked for).
+    pub origin: Origin,
+    pub at_s: f64,
+    pub detected_s: Option<f64>,
+    pub restarted_s: Option<f64>,
+    pub rejoined_s: Option<f64>,
+    /// From the fault to the death being seen.
+    pub detection_ms: Option<f64>,
+    /// From the death being seen to the first answer of the new process.
+    pub rejoin_ms: Option<f64>,
+    /// Filled from the recording by `metrics`.
+    pub recovered_s: Option<f64>,
+    pub peak_error_m: Option<f64>,
+    pub min_separation_m: Option<f64>,
+    #[serde(skip)]
+    pub(crate) at_wall: Option<std::time::Instant>,
+    #[serde(skip)]
+    pub(crate) detected_wall: Option<std::time::Instant>,
+    /// Tick the new process must answer beyond to count as rejoined.
+    #[serde(skip)]
+    pub(crate) rejoin_after_tick: Option<u64>,
+    #[serde(skip)]
+    pub(crate) open: bool,
+}
+
+impl FaultRecord {
+    /// A fault just carried out or noticed, at simulated time `at_s`.
+    pub fn new(target: Role, kind: Incident, origin: Origin, at_s: f64) -> Self {
+        Self {
+            target,
+            kind,
+            origin,
+            at_s,
+            detected_s: None,
+            restarted_s: None,
+            rejoined_s: None,
+            detection_ms: None,
+            rejoin_ms: None,
+            recovered_s: None,
+            peak_error_m: None,
+            min_separation_m: None,
+            at_wall: None,
+            detected_wall: None,
+            rejoin_after_tick: None,
+            open: true,
+        }
+    }
+}
+
+/// What happened to a process: a fault asked for (as the chaos language
+/// names it) or one nobody asked for (`hang`, `crash`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Incident {
+    Kill,
+    Stop,
+    Noise,
+    Dropout,
+    Stuck,
+    Delay,
+    /// Silent past its limit: the supervisor killed it.
+    Hang,
+    /// Died without being asked to.
+    Crash,
+}
+
+impl Incident {
+    pub fn of(k: &FaultKind) -> Self {
+        match k {
+            FaultKind::Kill => Incident::Kill,
+            FaultKind::Stop { .. } => Incident::Stop,
+            FaultKind::Sensor { fault, .. } => match fault {
+                SensorFault::Noise { .. } => Incident::Noise,
+                SensorFault::Dropout { .. } => Incident::Dropout,
+                SensorFault::Stuck => Incident::Stuck,
+                SensorFault::Delay { .. } => Incident::Delay,
+            },
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Incident::Kill => "kill",
+            Incident::Stop => "stop",
+            Incident::Noise => "noise",
+            Incident::Dropout => "dropout",
+            Incident::Stuck => "stuck",
+            Incident::Delay => "delay",
+            Incident::Hang => "hang",
+            Incident::Crash => "crash",
+        }
+    }
+}
+
+impl std::fmt::Display for Incident {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Where a fault came from; written `scheduled`, `request`, `noticed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Origin {
+    /// The scenario's `[[chaos]]` or `--chaos`.
+    Scheduled,
+    /// `formica chaos` while the run flew.
+    Request,
+    /// Nobody asked: the supervisor saw a crash or a hang.
+    Noticed,
+}
+
+impl std::fmt::Display for Origin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Origin::Scheduled => "scheduled",
+            Origin::Request => "request",
+            Origin::Noticed => "noticed",
+        })
+    }
 }
 
 /// A run's start-up in wall-clock seconds, from the orchestrator's and the
@@ -276,7 +406,7 @@ pub struct Counters {
     pub stale_setpoints: u64,
     pub rejected_samples: u64,
     pub restarts: u32,
-    pub faults: Vec<crate::supervise::FaultRecord>,
+    pub faults: Vec<FaultRecord>,
 }
 
 /// Running max and RMS of an error.
@@ -470,7 +600,7 @@ pub fn compute(
                 restarts: c
                     .faults
                     .iter()
-                    .filter(|f| f.restarted_s.is_some() && f.target == format!("agent {i}"))
+                    .filter(|f| f.restarted_s.is_some() && f.target == Role::Agent(i))
                     .count() as u32,
                 formation_error_m: formation[i].finish(),
                 formation_error_outside_avoidance_m: outside[i].finish(),

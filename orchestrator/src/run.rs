@@ -418,7 +418,10 @@ fn run_processes(
         // The plant's own ticking time; across a plant restart, the whole run.
         let ticking = stats["wall_s"].as_f64().filter(|_| {
             supervised.dead_plant_counters == [0; 4]
-                && !supervised.faults.iter().any(|f| f.target == "plant")
+                && !supervised
+                    .faults
+                    .iter()
+                    .any(|f| f.target == protocol::role::Role::Plant)
         });
         // The plant's start-up, unless a restarted plant wrote plant.json.
         let startup = ticking

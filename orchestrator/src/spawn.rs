@@ -17,23 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-/// What a child is, for messages and supervision.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Role {
-    Plant,
-    Sense,
-    Agent(usize),
-}
-
-impl std::fmt::Display for Role {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Role::Plant => write!(f, "plant"),
-            Role::Sense => write!(f, "sense"),
-            Role::Agent(i) => write!(f, "agent {i}"),
-        }
-    }
-}
+pub use protocol::role::Role;
 
 /// A running child, killed on drop if still alive.
 #[derive(Debug)]

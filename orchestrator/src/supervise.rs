@@ -24,44 +24,13 @@ use formica_node::services::{Ipc, RunSpec};
 use formica_node::signals;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use protocol::chaos::{self, Fault, FaultKind, Target};
+use protocol::chaos::{self, Fault, FaultKind};
 use protocol::scenario::{Policy, Restart, Scenario};
 use protocol::wire::{LiveStatus, NEVER, PlantStatus, WorldState};
-use serde::Serialize;
 
 use crate::hygiene;
+use crate::metrics::{FaultRecord, Incident, Origin};
 use crate::spawn::{self, Proc, Role};
-
-/// One fault and what became of it. Times: `*_s` simulated (the plant's
-/// clock), `*_ms` wall-clock latencies measured by this loop.
-#[derive(Debug, Clone, Serialize)]
-pub struct FaultRecord {
-    pub target: String,
-    pub kind: &'static str,
-    /// Scheduled, chaos request, or noticed (a crash or hang nobody asked for).
-    pub origin: &'static str,
-    pub at_s: f64,
-    pub detected_s: Option<f64>,
-    pub restarted_s: Option<f64>,
-    pub rejoined_s: Option<f64>,
-    /// From the fault to the death being seen.
-    pub detection_ms: Option<f64>,
-    /// From the death being seen to the first answer of the new process.
-    pub rejoin_ms: Option<f64>,
-    /// Filled from the recording by `metrics`.
-    pub recovered_s: Option<f64>,
-    pub peak_error_m: Option<f64>,
-    pub min_separation_m: Option<f64>,
-    #[serde(skip)]
-    at_wall: Option<Instant>,
-    #[serde(skip)]
-    detected_wall: Option<Instant>,
-    /// Tick the new process must answer beyond to count as rejoined.
-    #[serde(skip)]
-    rejoin_after_tick: Option<u64>,
-    #[serde(skip)]
-    open: bool,
-}
 
 /// What a supervised run reports.
 #[derive(Debug, Clone, Default)]
@@ -129,7 +98,7 @@ pub struct Swarm<'a> {
     launch: Launch,
     children: Vec<Child>,
     /// Faults to carry out, in time order, with where they came from.
-    schedule: VecDeque<(Fault, &'static str)>,
+    schedule: VecDeque<(Fault, Origin)>,
     status: iceoryx2::port::subscriber::Subscriber<Ipc, PlantStatus, ()>,
     world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
@@ -247,11 +216,11 @@ pub fn status_line(l: &LiveStatus, dt_s: f64) -> String {
     }
 }
 
-fn index_of(s: &Scenario, t: Target) -> Option<usize> {
+fn index_of(s: &Scenario, t: Role) -> Option<usize> {
     match t {
-        Target::Plant => Some(0),
-        Target::Sense => (!s.obstacles.is_empty()).then_some(1),
-        Target::Agent(i) => Some(2 + i),
+        Role::Plant => Some(0),
+        Role::Sense => (!s.obstacles.is_empty()).then_some(1),
+        Role::Agent(i) => Some(2 + i),
     }
 }
 
@@ -349,7 +318,7 @@ impl<'a> Swarm<'a> {
                 .schedule(s.n_agents(), s.duration_s)
                 .into_iter()
                 .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
-                .map(|f| (f, "scheduled"))
+                .map(|f| (f, Origin::Scheduled))
                 .collect(),
             status,
             world,
@@ -529,9 +498,8 @@ impl<'a> Swarm<'a> {
                     let c = &mut self.children[2 + i];
                     c.last_progress = now;
                     c.alive_seen = true;
-                    let name = Role::Agent(i).to_string();
                     for f in self.outcome.faults.iter_mut().filter(|f| f.open) {
-                        if f.target == name
+                        if f.target == Role::Agent(i)
                             && f.rejoin_after_tick.is_some_and(|k| t >= k)
                             && f.rejoined_s.is_none()
                         {
@@ -547,11 +515,11 @@ impl<'a> Swarm<'a> {
                 .outcome
                 .faults
                 .iter_mut()
-                .filter(|f| f.open && f.target == "plant")
+                .filter(|f| f.open && f.target == Role::Plant)
             {
                 // A restarted plant, or a stopped one that ticks again.
-                let stopped_back =
-                    f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| st.header.tick >= k);
+                let stopped_back = f.kind == Incident::Stop
+                    && f.rejoin_after_tick.is_some_and(|k| st.header.tick >= k);
                 if (f.restarted_s.is_some() && self.children[0].alive_seen) || stopped_back {
                     f.rejoined_s = Some(st.header.tick as f64 * self.s.dt_s);
                     f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
@@ -591,11 +559,11 @@ impl<'a> Swarm<'a> {
                     .outcome
                     .faults
                     .iter_mut()
-                    .filter(|f| f.open && f.target == "sense")
+                    .filter(|f| f.open && f.target == Role::Sense)
                 {
                     let tick = sample.payload().header.tick;
                     let stopped_back =
-                        f.kind == "stop" && f.rejoin_after_tick.is_some_and(|k| tick >= k);
+                        f.kind == Incident::Stop && f.rejoin_after_tick.is_some_and(|k| tick >= k);
                     if f.restarted_s.is_some() || stopped_back {
                         f.rejoined_s = Some(tick as f64 * self.s.dt_s);
                         f.rejoin_ms = f.detected_wall.map(|d| ms(now - d));
@@ -669,9 +637,9 @@ impl<'a> Swarm<'a> {
         }
         let count = faults.len();
         for f in faults {
-            self.schedule.push_front((f, "request"));
+            self.schedule.push_front((f, Origin::Request));
         }
-        let mut v: Vec<(Fault, &'static str)> = self.schedule.drain(..).collect();
+        let mut v: Vec<(Fault, Origin)> = self.schedule.drain(..).collect();
         v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
         self.schedule = v.into();
         Ok(format!("{count} fault(s) scheduled"))
@@ -738,7 +706,7 @@ impl<'a> Swarm<'a> {
             let Some(idx) = index_of(self.s, f.target) else {
                 continue;
             };
-            let mut rec = new_record(f.target.to_string(), f.kind.name(), origin, now_s);
+            let mut rec = FaultRecord::new(f.target, Incident::of(&f.kind), origin, now_s);
             rec.at_wall = Some(now);
             let alive = self.children[idx]
                 .proc
@@ -846,13 +814,13 @@ impl<'a> Swarm<'a> {
             };
             if hung {
                 p.signal(libc::SIGKILL);
-                let name = c.role.to_string();
+                let role = c.role;
                 tracing::warn!(
-                    "{name} silent for {:.0} ms: hung, killed (it will be restarted by its policy)",
+                    "{role} silent for {:.0} ms: hung, killed (it will be restarted by its policy)",
                     silent.as_secs_f64() * 1e3
                 );
                 self.children[idx].doomed = true;
-                let mut rec = new_record(name, "hang", "noticed", now_s);
+                let mut rec = FaultRecord::new(role, Incident::Hang, Origin::Noticed, now_s);
                 rec.at_wall = Some(now);
                 self.outcome.faults.push(rec);
             }
@@ -886,16 +854,15 @@ impl<'a> Swarm<'a> {
             died = true;
             self.children[idx].proc = None;
             // Find the fault this death answers, or record it as noticed.
-            let name = role.to_string();
             let pos = self
                 .outcome
                 .faults
                 .iter()
-                .rposition(|f| f.open && f.target == name && f.detected_s.is_none());
+                .rposition(|f| f.open && f.target == role && f.detected_s.is_none());
             let rec = match pos {
                 Some(k) => &mut self.outcome.faults[k],
                 None => {
-                    let mut r = new_record(name.clone(), "crash", "noticed", now_s);
+                    let mut r = FaultRecord::new(role, Incident::Crash, Origin::Noticed, now_s);
                     r.at_wall = Some(now);
                     self.outcome.faults.push(r);
                     self.outcome.faults.last_mut().expect("pushed")
@@ -1005,13 +972,13 @@ impl<'a> Swarm<'a> {
                 self.outcome.restarts += 1;
                 self.children[idx].restarted += 1;
                 let now_s = self.sim_s();
-                let name = self.children[idx].role.to_string();
+                let role = self.children[idx].role;
                 if let Some(f) = self
                     .outcome
                     .faults
                     .iter_mut()
                     .rev()
-                    .find(|f| f.open && f.target == name)
+                    .find(|f| f.open && f.target == role)
                 {
                     f.restarted_s = Some(now_s);
                     f.rejoin_after_tick = Some(self.tick);
@@ -1081,27 +1048,6 @@ fn backoff(policy: &Policy, uptime_s: f64, young: u32, on_purpose: bool) -> (Dur
 
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
-}
-
-fn new_record(target: String, kind: &'static str, origin: &'static str, at_s: f64) -> FaultRecord {
-    FaultRecord {
-        target,
-        kind,
-        origin,
-        at_s,
-        detected_s: None,
-        restarted_s: None,
-        rejoined_s: None,
-        detection_ms: None,
-        rejoin_ms: None,
-        recovered_s: None,
-        peak_error_m: None,
-        min_separation_m: None,
-        at_wall: None,
-        detected_wall: None,
-        rejoin_after_tick: None,
-        open: true,
-    }
 }
 
 #[cfg(test)]

@@ -27,24 +27,7 @@ use serde::Deserialize;
 
 use crate::limits;
 use crate::rng::Rng;
-
-/// What a fault hits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
-pub enum Target {
-    Agent(usize),
-    Sense,
-    Plant,
-}
-
-impl std::fmt::Display for Target {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Target::Agent(i) => write!(f, "agent {i}"),
-            Target::Sense => write!(f, "sense"),
-            Target::Plant => write!(f, "plant"),
-        }
-    }
-}
+use crate::role::Role;
 
 /// A sensor fault on what one agent receives.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -91,7 +74,7 @@ impl FaultKind {
 /// A scheduled fault: `at_s` `None` means as soon as possible.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Fault {
-    pub target: Target,
+    pub target: Role,
     pub kind: FaultKind,
     pub at_s: Option<f64>,
 }
@@ -131,7 +114,7 @@ impl Random {
             return times
                 .into_iter()
                 .map(|at| Fault {
-                    target: Target::Agent(pool[rng.below(pool.len())]),
+                    target: Role::Agent(pool[rng.below(pool.len())]),
                     kind: FaultKind::Kill,
                     at_s: Some(at),
                 })
@@ -146,7 +129,7 @@ impl Random {
                 return out;
             }
             out.push(Fault {
-                target: Target::Agent(pool[rng.below(pool.len())]),
+                target: Role::Agent(pool[rng.below(pool.len())]),
                 kind: FaultKind::Kill,
                 at_s: Some(t),
             });
@@ -198,7 +181,7 @@ impl ChaosPlan {
         self.faults
             .iter()
             .filter_map(|f| match (f.target, f.kind) {
-                (Target::Agent(a), FaultKind::Sensor { fault, for_s }) if a == id => {
+                (Role::Agent(a), FaultKind::Sensor { fault, for_s }) if a == id => {
                     Some((f.at_s.unwrap_or(0.0), for_s, fault))
                 }
                 _ => None,
@@ -369,10 +352,10 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 if a >= n_agents {
                     return Err(e(format!("agent {a} does not exist (ids 0..{n_agents})")));
                 }
-                Target::Agent(a)
+                Role::Agent(a)
             }
-            "sense" | "detector" => Target::Sense,
-            "plant" => Target::Plant,
+            "sense" | "detector" => Role::Sense,
+            "plant" => Role::Plant,
             other => return Err(e(format!("target {other:?}: use agent N, sense or plant"))),
         };
         // The fault's own argument, if it has one.
@@ -441,7 +424,7 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
                 for_s: for_s.ok_or_else(|| e("a stop needs `for Ts`".into()))?,
             },
             (_, Some(fault)) => {
-                if !matches!(target, Target::Agent(_)) {
+                if !matches!(target, Role::Agent(_)) {
                     return Err(e(
                         "sensor faults hit an agent's measurements: use agent N".into()
                     ));
@@ -481,12 +464,12 @@ mod tests {
         assert_eq!(
             p.faults[1],
             Fault {
-                target: Target::Agent(1),
+                target: Role::Agent(1),
                 kind: FaultKind::Stop { for_s: 2.0 },
                 at_s: Some(15.0)
             }
         );
-        assert_eq!(p.faults[2].target, Target::Sense);
+        assert_eq!(p.faults[2].target, Role::Sense);
         assert_eq!(p.random[0].seed, 7);
     }
 

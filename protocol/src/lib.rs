@@ -17,5 +17,6 @@ pub mod keys;
 pub mod limits;
 pub mod obstacles;
 pub mod rng;
+pub mod role;
 pub mod scenario;
 pub mod wire;
