@@ -11,24 +11,47 @@
 use std::collections::HashMap;
 
 use nalgebra::DMatrix;
+use plant_sim::report::LoopReport;
 use plant_sim::ss::{DiscreteStateSpace, StateSpace};
 use plant_sim::tf::TransferFunction;
 use plant_sim::{models, ni};
 use protocol::scenario::{Model, Scenario};
 use serde::Serialize;
 
+/// One loop of a scenario and its certificate: the same [`LoopReport`]
+/// `formica check --tf` prints for a single plant, for this agent's axis.
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopVerdict {
     pub agent: usize,
     pub axis: &'static str,
+    /// The model's name, or `tf([num], [den])` for an inline one.
     pub model: String,
-    pub gain: f64,
-    pub continuous_stable: bool,
-    pub stable_gain_interval: Option<[Option<f64>; 2]>,
-    pub discrete_spectral_radius: Option<f64>,
-    pub discrete_stable: bool,
-    pub sni: bool,
-    pub ni: bool,
+    #[serde(flatten)]
+    pub report: LoopReport,
+}
+
+impl LoopVerdict {
+    /// The continuous closed loop is stable.
+    pub fn continuous_stable(&self) -> bool {
+        self.report.closed_loop.stable
+    }
+
+    /// The loop discretised at the scenario's `dt` is stable; a plant that
+    /// could not be discretised counts as unstable.
+    pub fn discrete_stable(&self) -> bool {
+        self.report.discrete.as_ref().is_some_and(|d| d.stable)
+    }
+
+    pub fn discrete_spectral_radius(&self) -> Option<f64> {
+        self.report
+            .discrete
+            .as_ref()
+            .and_then(|d| d.spectral_radius)
+    }
+
+    pub fn stable_gain_interval(&self) -> Option<[Option<f64>; 2]> {
+        self.report.closed_loop.stable_gain_interval
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -85,26 +108,14 @@ pub(crate) fn scenario_loops(s: &Scenario) -> Vec<ScenarioLoop> {
     loops
 }
 
-/// The certificate of one loop around `tf`; `zoh` is the plant discretised
-/// at the scenario's `dt` (`None` when that failed, which makes the discrete
-/// loop count as unstable).
-pub(crate) fn loop_verdict(
-    l: &ScenarioLoop,
-    tf: &TransferFunction,
-    zoh: Option<&DiscreteStateSpace>,
-) -> LoopVerdict {
-    let k = l.gain;
+/// The certificate of one loop around `tf`, discretised by ZOH at `dt_s`.
+pub(crate) fn loop_verdict(l: &ScenarioLoop, tf: &TransferFunction, dt_s: f64) -> LoopVerdict {
+    let name = l.model.name().unwrap_or("custom");
     LoopVerdict {
         agent: l.agent,
         axis: l.axis,
         model: l.model.to_string(),
-        gain: k,
-        continuous_stable: ni::closed_loop_stable(tf, k),
-        stable_gain_interval: ni::stable_gain_interval(tf).map(|(lo, hi)| [lo, hi]),
-        discrete_spectral_radius: zoh.and_then(|d| ni::discrete_spectral_radius(d, k)),
-        discrete_stable: zoh.is_some_and(|d| ni::discrete_stable(d, k)),
-        sni: ni::is_sni(tf),
-        ni: ni::is_ni(tf),
+        report: plant_sim::report::loop_report(name, tf, l.gain, Some(dt_s)),
     }
 }
 
@@ -119,9 +130,9 @@ pub(crate) fn interval_text(interval: Option<[Option<f64>; 2]>) -> String {
 
 /// The plant's NI class as `formica check` prints it.
 pub(crate) fn ni_class(v: &LoopVerdict) -> &'static str {
-    if v.sni {
+    if v.report.ni.sni {
         "SNI"
-    } else if v.ni {
+    } else if v.report.ni.ni {
         "NI"
     } else {
         "not NI"
@@ -133,6 +144,7 @@ pub fn certify(s: &Scenario) -> Verdict {
     let mut problems = Vec::new();
     // Per-model discretisations are shared: a swarm has few distinct models.
     let mut cache: HashMap<String, Option<DiscreteStateSpace>> = HashMap::new();
+    let mut reports: HashMap<(String, u64), LoopVerdict> = HashMap::new();
     let mut blocks: Vec<Block> = Vec::new();
     for l in scenario_loops(s) {
         let (i, axis, k) = (l.agent, l.axis, l.gain);
@@ -144,12 +156,18 @@ pub fn certify(s: &Scenario) -> Verdict {
             .entry(l.model.to_string())
             .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok())
             .clone();
-        let v = loop_verdict(&l, &tf, dss.as_ref());
-        if !v.continuous_stable || !v.discrete_stable {
+        // A swarm has few distinct (plant, gain) pairs: certify each once.
+        let key = (l.model.to_string(), k.to_bits());
+        let mut v = reports
+            .entry(key)
+            .or_insert_with(|| loop_verdict(&l, &tf, s.dt_s))
+            .clone();
+        (v.agent, v.axis) = (i, axis);
+        if !v.continuous_stable() || !v.discrete_stable() {
             problems.push(format!(
                 "agent {i} {axis} ({}, K = {k}) is unstable{}",
                 l.model,
-                v.discrete_spectral_radius
+                v.discrete_spectral_radius()
                     .map_or(String::new(), |r| format!(
                         " (discrete spectral radius {r:.6})"
                     ))
@@ -232,120 +250,6 @@ fn network_radius(s: &Scenario, blocks: &[Block]) -> (Option<f64>, usize) {
     (rho, total)
 }
 
-/// Every model a scenario names must exist (the schema cannot know the
-/// plant library's names): a one-line error naming the field otherwise.
-pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), String> {
-    for (i, a) in s.agents.iter().enumerate() {
-        for (axis, model) in [("x", &a.model_x), ("y", &a.model_y), ("yaw", &a.model_yaw)] {
-            if let Err(e) = models::resolve(model) {
-                return Err(format!("{}: agents[{i}].model.{axis}: {e}", file.display()));
-            }
-        }
-    }
-    Ok(())
-}
-
-/// `formica check SCENARIO`: print the certificate; exit 0 stable, 3 not, 2 bad file.
-pub fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitCode {
-    use std::process::ExitCode;
-    let s = match crate::validate::load(path) {
-        Ok(s) => s,
-        Err(e) => return formica_node::exit::report(&e),
-    };
-    let v = certify(&s);
-    let g = s.graph_matrices();
-    if json {
-        let out = serde_json::json!({
-            "scenario": s.name,
-            "stable": v.stable,
-            "summary": v.summary,
-            "loops": v.loops,
-            "network": {
-                "states": v.network_states,
-                "spectral_radius": v.network_spectral_radius,
-                "dt": s.dt_s,
-                "method": "zoh",
-            },
-            "graph": {
-                "edges": g.edges,
-                "incidence": g.incidence,
-                "consensus": g.consensus,
-                "reference": g.reference,
-            },
-        });
-        println!("{}", serde_json::to_string_pretty(&out).expect("serialise"));
-    } else {
-        println!(
-            "scenario {} ({} agents, dt {} s, ZOH)",
-            s.name,
-            s.n_agents(),
-            s.dt_s
-        );
-        println!("graph: edges (leader, follower) {:?}", g.edges);
-        let show = |name: &str, m: &Vec<Vec<i8>>| {
-            println!("  {name}:");
-            for row in m {
-                println!("    {row:?}");
-            }
-        };
-        if s.n_agents() <= 16 {
-            show("Q_i (incidence)", &g.incidence);
-            show("Q_c (consensus)", &g.consensus);
-            println!("  Q_r (reference): {:?}", g.reference);
-        }
-        println!(
-            "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  NI",
-            "agent", "axis", "model", "K", "continuous", "stable K interval", "rho(dt)"
-        );
-        let show_n = s.n_agents().min(12);
-        for l in v.loops.iter().filter(|l| l.agent < show_n) {
-            println!(
-                "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  {}",
-                l.agent,
-                l.axis,
-                l.model,
-                l.gain,
-                if l.continuous_stable {
-                    "stable"
-                } else {
-                    "UNSTABLE"
-                },
-                interval_text(l.stable_gain_interval),
-                l.discrete_spectral_radius
-                    .map_or("-".into(), |r| format!("{r:.6}")),
-                ni_class(l),
-            );
-        }
-        if s.n_agents() > show_n {
-            println!("  … {} more agents", s.n_agents() - show_n);
-        }
-        match v.network_spectral_radius {
-            Some(r) => println!(
-                "network: {} states, discrete closed-loop spectral radius {r:.6} ({})",
-                v.network_states,
-                if r < 1.0 { "stable" } else { "UNSTABLE" }
-            ),
-            None => println!(
-                "network: {} states; the tree makes it block-triangular, so its spectrum is the union of the loops above",
-                v.network_states
-            ),
-        }
-        println!(
-            "verdict: {}",
-            if v.stable {
-                "stable — every loop and the network"
-            } else {
-                &v.summary
-            }
-        );
-    }
-    ExitCode::from(if v.stable {
-        0
-    } else {
-        formica_node::exit::UNSTABLE
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -385,12 +289,14 @@ mod tests {
         let v = certify(&ok);
         assert!(v.stable, "{}", v.summary);
         assert_eq!(v.loops[0].model, "tf([0.05], [1.0, 0.5, 0.0])");
+        assert_eq!(v.loops[0].report.plant, "custom");
         // Positive feedback with a negative gain on an unstable pole: no gain
         // of that sign stabilises 1/(s − 2).
         let bad = with("{ num = [1.0], den = [1.0, -2.0] }");
         assert!(!certify(&bad).stable);
         let improper = with("{ num = [1.0, 0.0, 0.0], den = [1.0, 1.0] }");
-        let e = validate_models(&improper, std::path::Path::new("t.toml")).unwrap_err();
+        let e = crate::validate::validate_models(&improper, std::path::Path::new("t.toml"))
+            .unwrap_err();
         assert!(
             e.starts_with("t.toml: agents[0].model.x: inline transfer function: improper"),
             "{e}"

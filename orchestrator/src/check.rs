@@ -14,6 +14,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::certify;
 use plant_sim::models;
 use plant_sim::report::{self, LoopReport};
 use plant_sim::ss;
@@ -214,7 +215,7 @@ pub fn run(args: &CheckArgs) -> ExitCode {
             );
             return ExitCode::from(EXIT_BAD_INPUT);
         }
-        return crate::certify::check_scenario(path, args.json);
+        return check_scenario(path, args.json);
     }
     let plan = match plan(args) {
         Ok(plan) => plan,
@@ -246,6 +247,107 @@ pub fn run(args: &CheckArgs) -> ExitCode {
     } else {
         ExitCode::from(EXIT_UNSTABLE)
     }
+}
+
+/// `formica check SCENARIO`: print the certificate; exit 0 stable, 3 not, 2 bad file.
+fn check_scenario(path: &std::path::Path, json: bool) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    let s = match crate::validate::load(path) {
+        Ok(s) => s,
+        Err(e) => return formica_node::exit::report(&e),
+    };
+    let v = certify::certify(&s);
+    let g = s.graph_matrices();
+    if json {
+        let out = serde_json::json!({
+            "scenario": s.name,
+            "stable": v.stable,
+            "summary": v.summary,
+            "loops": v.loops,
+            "network": {
+                "states": v.network_states,
+                "spectral_radius": v.network_spectral_radius,
+                "dt": s.dt_s,
+                "method": "zoh",
+            },
+            "graph": {
+                "edges": g.edges,
+                "incidence": g.incidence,
+                "consensus": g.consensus,
+                "reference": g.reference,
+            },
+        });
+        println!("{}", serde_json::to_string_pretty(&out).expect("serialise"));
+    } else {
+        println!(
+            "scenario {} ({} agents, dt {} s, ZOH)",
+            s.name,
+            s.n_agents(),
+            s.dt_s
+        );
+        println!("graph: edges (leader, follower) {:?}", g.edges);
+        let show = |name: &str, m: &Vec<Vec<i8>>| {
+            println!("  {name}:");
+            for row in m {
+                println!("    {row:?}");
+            }
+        };
+        if s.n_agents() <= 16 {
+            show("Q_i (incidence)", &g.incidence);
+            show("Q_c (consensus)", &g.consensus);
+            println!("  Q_r (reference): {:?}", g.reference);
+        }
+        println!(
+            "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  NI",
+            "agent", "axis", "model", "K", "continuous", "stable K interval", "rho(dt)"
+        );
+        let show_n = s.n_agents().min(12);
+        for l in v.loops.iter().filter(|l| l.agent < show_n) {
+            println!(
+                "{:<6} {:<4} {:<10} {:>8} {:>12} {:>22} {:>10}  {}",
+                l.agent,
+                l.axis,
+                l.model,
+                l.report.gain,
+                if l.continuous_stable() {
+                    "stable"
+                } else {
+                    "UNSTABLE"
+                },
+                certify::interval_text(l.stable_gain_interval()),
+                l.discrete_spectral_radius()
+                    .map_or("-".into(), |r| format!("{r:.6}")),
+                certify::ni_class(l),
+            );
+        }
+        if s.n_agents() > show_n {
+            println!("  … {} more agents", s.n_agents() - show_n);
+        }
+        match v.network_spectral_radius {
+            Some(r) => println!(
+                "network: {} states, discrete closed-loop spectral radius {r:.6} ({})",
+                v.network_states,
+                if r < 1.0 { "stable" } else { "UNSTABLE" }
+            ),
+            None => println!(
+                "network: {} states; the tree makes it block-triangular, so its spectrum is the union of the loops above",
+                v.network_states
+            ),
+        }
+        println!(
+            "verdict: {}",
+            if v.stable {
+                "stable — every loop and the network"
+            } else {
+                &v.summary
+            }
+        );
+    }
+    ExitCode::from(if v.stable {
+        0
+    } else {
+        formica_node::exit::UNSTABLE
+    })
 }
 
 #[cfg(test)]

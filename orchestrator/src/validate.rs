@@ -65,7 +65,7 @@ pub fn parse(file: &str, text: &str) -> Result<Scenario, String> {
 /// What the schema cannot check: the models exist, the footprints are
 /// usable, and nobody starts, is sent or ends up in or too near an obstacle.
 fn check(s: &Scenario, file: &str, programs: Programs) -> Result<(), String> {
-    crate::certify::validate_models(s, Path::new(file))?;
+    validate_models(s, Path::new(file))?;
     for a in &s.agents {
         if let Some(argv) = &a.program {
             let resolved = AgentProgram::resolve(Path::new(file), argv);
@@ -81,6 +81,19 @@ fn check(s: &Scenario, file: &str, programs: Programs) -> Result<(), String> {
         return Ok(());
     }
     clearances(s, &mut scene).map_err(|e| format!("{file}: {e}"))
+}
+
+/// Every model a scenario names must exist (the schema cannot know the
+/// plant library's names): a one-line error naming the field otherwise.
+pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), String> {
+    for (i, a) in s.agents.iter().enumerate() {
+        for (axis, model) in [("x", &a.model_x), ("y", &a.model_y), ("yaw", &a.model_yaw)] {
+            if let Err(e) = plant_sim::models::resolve(model) {
+                return Err(format!("{}: agents[{i}].model.{axis}: {e}", file.display()));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A user's agent program (`agents[].program`), resolved: what to exec and

@@ -31,7 +31,6 @@ use plant_sim::models;
 use plant_sim::ni;
 use plant_sim::poly::Complex64;
 use plant_sim::report::sig;
-use plant_sim::ss::{DiscreteStateSpace, StateSpace};
 use plant_sim::tf::TransferFunction;
 use protocol::scenario::Scenario;
 
@@ -86,18 +85,13 @@ pub(super) fn section(s: &Scenario) -> String {
         );
     }
     out.push_str("<div class=\"nyquist\" style=\"display:flex;flex-wrap:wrap;gap:0 16px\">\n");
-    // A swarm has few distinct models: discretise each once.
-    let mut zoh: HashMap<String, Option<DiscreteStateSpace>> = HashMap::new();
     for g in groups.iter().take(MAX_PLOTS) {
         out.push_str("<figure style=\"margin:0 0 1em 0;max-width:500px\">");
         match models::resolve(&g.first.model) {
             Ok(tf) => {
-                let d = zoh
-                    .entry(g.first.model.to_string())
-                    .or_insert_with(|| StateSpace::controllable(&tf).discretize_zoh(s.dt_s).ok());
                 let plot = Plot::new(&tf, g.first.gain);
                 out.push_str(&plot.svg(&g.first.model.to_string()));
-                out.push_str(&caption(s, g, &tf, d.as_ref(), &plot));
+                out.push_str(&caption(s, g, &tf, &plot));
             }
             Err(e) => {
                 let _ = write!(
@@ -196,24 +190,18 @@ fn ranges(ids: &[usize]) -> String {
 
 /// The verdict `formica check SCENARIO` prints for this loop, in words,
 /// under the plot.
-fn caption(
-    s: &Scenario,
-    g: &LoopGroup,
-    tf: &TransferFunction,
-    zoh: Option<&DiscreteStateSpace>,
-    plot: &Plot,
-) -> String {
-    let v = certify::loop_verdict(&g.first, tf, zoh);
+fn caption(s: &Scenario, g: &LoopGroup, tf: &TransferFunction, plot: &Plot) -> String {
+    let v = certify::loop_verdict(&g.first, tf, s.dt_s);
     let stable = |b: bool| if b { "stable" } else { "UNSTABLE" };
-    let discrete = match v.discrete_spectral_radius {
-        Some(r) => format!("spectral radius {r:.6}, {}", stable(v.discrete_stable)),
+    let discrete = match v.discrete_spectral_radius() {
+        Some(r) => format!("spectral radius {r:.6}, {}", stable(v.discrete_stable())),
         None => "no discretisation, UNSTABLE".to_string(),
     };
     let mut out = format!(
         "<figcaption style=\"font-size:.85em\"><b>{}</b>. Continuous loop {}; stable K interval {}. ZOH at dt = {} s: {}. Plant {}.",
         esc(&g.loops_text()),
-        stable(v.continuous_stable),
-        esc(&certify::interval_text(v.stable_gain_interval)),
+        stable(v.continuous_stable()),
+        esc(&certify::interval_text(v.stable_gain_interval())),
         s.dt_s,
         esc(&discrete),
         certify::ni_class(&v),
@@ -988,10 +976,10 @@ k_c = [-0.0069, -0.0069]
         let v = certify::loop_verdict(
             &certify::scenario_loops(&s)[0],
             &models::named("ugv-x").unwrap(),
-            None,
+            s.dt_s,
         );
         assert_eq!(
-            certify::interval_text(v.stable_gain_interval),
+            certify::interval_text(v.stable_gain_interval()),
             "(-15.16738, 0.02719)"
         );
         assert!(html.contains("<b>agent 0 x</b>. Continuous loop stable; stable K interval (-15.16738, 0.02719). ZOH at dt = 0.01 s: spectral radius"), "{html}");
