@@ -11,6 +11,8 @@
 use std::time::Duration;
 
 use agents::faults::SensorFaults;
+
+use crate::run_dir::RunDir;
 use agents::node::News;
 use agents::{AgentNode, Controller};
 use anyhow::{Context, Result};
@@ -38,7 +40,7 @@ pub struct AgentConfig {
     /// A misbehaviour on purpose, for the supervision tests.
     pub fixture: Option<Fixture>,
     /// The run directory: the latency histograms go to its `latency/`.
-    pub out_dir: Option<std::path::PathBuf>,
+    pub out_dir: Option<RunDir>,
 }
 
 /// Test fixtures: an agent that misbehaves in a way supervision must handle.
@@ -213,7 +215,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         let share = id as f64 / s.n_agents() as f64;
         let every = Checkpoints::interval_s(s.n_agents());
         Checkpoints::new(
-            &dir.join("latency"),
+            &dir.latency_dir(),
             &format!("agent-{id}"),
             every,
             share,
@@ -262,7 +264,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         let _ = ports.wake_me.try_wait(|_| {});
     }
     if let Some(dir) = &cfg.out_dir {
-        book.write(&dir.join("latency"), &format!("agent-{id}"))
+        book.write(&dir.latency_dir(), &format!("agent-{id}"))
             .with_context(|| format!("agent {id}: write latency histograms"))?;
     }
     Ok(())

@@ -19,6 +19,7 @@ pub mod identity;
 pub mod latency;
 pub mod log;
 pub mod plant;
+pub mod run_dir;
 pub mod sense;
 pub mod services;
 pub mod signals;
@@ -78,7 +79,7 @@ pub fn run_agent<C: Controller>(make: impl FnOnce(AgentContext<'_>) -> C) -> Exi
             id: who.agent_id,
             chaos: who.chaos,
             fixture: None,
-            out_dir: who.run_dir,
+            out_dir: who.run_dir.map(run_dir::RunDir::new),
             scenario: scenario.clone(),
         };
         agent::run(cfg, law)

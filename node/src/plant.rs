@@ -8,11 +8,11 @@
 //! 4. record what drives each robot (its answer, a held one, or a brake)
 //!    and step the world.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::latency::{Checkpoints, LatencyBook, Link};
+use crate::run_dir::RunDir;
 use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use crate::signals;
 use anyhow::{Context, Result};
@@ -40,7 +40,7 @@ pub struct PlantConfig {
     pub scenario: Scenario,
     pub clock: Clock,
     pub ticks: u64,
-    pub out_dir: PathBuf,
+    pub out_dir: RunDir,
     /// How long tick 0 waits for every agent to come up.
     pub startup_timeout: Duration,
     /// A restart: resume from the world state the orchestrator republishes
@@ -263,17 +263,17 @@ fn finish(
     recorder.finish().context("plant: flush trajectory")?;
     meters
         .book
-        .write(&cfg.out_dir.join("latency"), "plant")
+        .write(&cfg.out_dir.latency_dir(), "plant")
         .context("plant: write latency histograms")?;
     stats.wall_s = (monotonic_ns() - started_ns) as f64 * 1e-9;
     let json = serde_json::to_string_pretty(&stats).expect("stats serialise");
-    std::fs::write(cfg.out_dir.join("plant.json"), json).context("plant: write plant.json")?;
+    std::fs::write(cfg.out_dir.plant_stats(), json).context("plant: write plant.json")?;
     Ok(stats)
 }
 
 /// The trajectory journal: new, or appended to after a restart.
 fn open_recorder(cfg: &PlantConfig, first_tick: u64) -> Result<Recorder> {
-    let path = cfg.out_dir.join("trajectory.bin");
+    let path = cfg.out_dir.trajectory();
     let (n, dt) = (cfg.scenario.n_agents(), cfg.scenario.dt_s);
     match cfg.resume {
         true => Recorder::append(&path, n, dt, first_tick),
@@ -283,8 +283,8 @@ fn open_recorder(cfg: &PlantConfig, first_tick: u64) -> Result<Recorder> {
 }
 
 impl Meters {
-    fn new(out_dir: &std::path::Path, n: usize) -> Self {
-        let dir = out_dir.join("latency");
+    fn new(out_dir: &RunDir, n: usize) -> Self {
+        let dir = out_dir.latency_dir();
         Self {
             book: LatencyBook::new(),
             live: LiveWindow::new(n),

@@ -9,7 +9,6 @@
 //! Agents are not woken for obstacles: they read them with their next
 //! measurement, which saves N wake-ups a tick.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
@@ -19,6 +18,7 @@ use sensing::node::SenseNode;
 use sensing::record::ObstacleRecorder;
 
 use crate::clock::monotonic_ns;
+use crate::run_dir::RunDir;
 use crate::services::{self, RunSpec, WAKE_HELLO, WAKE_SENSE_DONE};
 use crate::signals;
 
@@ -28,7 +28,7 @@ pub struct SenseConfig {
     pub run_id: String,
     pub scenario: Scenario,
     /// The run directory: `obstacles.bin` is written there.
-    pub out_dir: PathBuf,
+    pub out_dir: RunDir,
 }
 
 /// Run the detector until a termination request.
@@ -38,7 +38,7 @@ pub fn run(cfg: SenseConfig) -> Result<()> {
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let node = spec.node("sense")?;
     let mut sense = SenseNode::new(s).context("sense")?;
-    let path = cfg.out_dir.join("obstacles.bin");
+    let path = cfg.out_dir.obstacles();
     let mut recorder = ObstacleRecorder::open(&path, n)
         .with_context(|| format!("sense: open {}", path.display()))?;
 

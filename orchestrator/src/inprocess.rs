@@ -8,6 +8,7 @@
 //! keeps only the safety figures in memory, for the property test and
 //! `formica bench --safety` (thousands of flights, no files).
 
+use formica_node::run_dir::RunDir;
 use std::ops::ControlFlow;
 use std::path::Path;
 
@@ -115,10 +116,10 @@ pub fn fly(
 /// the detector process do.
 pub fn run(s: &Scenario, ticks: u64, out_dir: &Path) -> Result<Counters> {
     let n = s.n_agents();
-    let path = out_dir.join("trajectory.bin");
+    let path = RunDir::new(out_dir).trajectory();
     let mut recorder =
         Recorder::create(&path, n, s.dt_s).with_context(|| format!("create {}", path.display()))?;
-    let path = out_dir.join("obstacles.bin");
+    let path = RunDir::new(out_dir).obstacles();
     let mut obstacle_log = if s.obstacles.is_empty() {
         None
     } else {

@@ -2,6 +2,7 @@
 //! multi-process run and the in-process run of the same scenario are judged
 //! by the same code.
 
+use formica_node::run_dir::RunDir;
 use plant_sim::record::Recording;
 use protocol::chaos::{FaultKind, SensorFault};
 use protocol::role::Role;
@@ -346,7 +347,7 @@ pub fn latency_from_dir(
     use formica_node::latency::{LatencyBook, LatencyFile};
     let mut book = LatencyBook::new();
     let mut cpu = CpuStats::default();
-    let entries = std::fs::read_dir(dir.join("latency"))
+    let entries = std::fs::read_dir(RunDir::new(dir).latency_dir())
         .into_iter()
         .flatten()
         .flatten();

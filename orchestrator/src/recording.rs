@@ -39,6 +39,7 @@
 //!   and each robot's virtual circles. A view of the channels above, so
 //!   thinned to 10 Hz; the data channels hold every tick.
 
+use formica_node::run_dir::RunDir;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -54,9 +55,6 @@ use protocol::wire::{
 use sensing::record::ObstacleFrame;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-
-/// The file name inside a run directory.
-pub const FILE: &str = "run.mcap";
 
 /// Everything a run left, as read back from its MCAP file.
 #[derive(Debug, Clone)]
@@ -509,11 +507,11 @@ impl Out {
 /// exactly). Written to a temporary name and renamed, so a reader never
 /// sees half a file.
 pub fn write(dir: &Path) -> Result<RunData> {
-    let scenario_toml = std::fs::read_to_string(dir.join("scenario.toml"))
+    let scenario_toml = std::fs::read_to_string(RunDir::new(dir).scenario())
         .with_context(|| format!("{}: read scenario.toml", dir.display()))?;
     let scenario = Scenario::parse("scenario.toml", &scenario_toml)
         .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    let path = dir.join("trajectory.bin");
+    let path = RunDir::new(dir).trajectory();
     let rec = Recording::read(&path).with_context(|| format!("read {}", path.display()))?;
     if rec.agents != scenario.n_agents() {
         bail!(
@@ -523,14 +521,14 @@ pub fn write(dir: &Path) -> Result<RunData> {
             scenario.n_agents()
         );
     }
-    let path = dir.join("obstacles.bin");
+    let path = RunDir::new(dir).obstacles();
     let obstacles = if path.exists() {
         sensing::record::read(&path, scenario.n_agents())
             .with_context(|| format!("read {}", path.display()))?
     } else {
         Vec::new()
     };
-    let path = dir.join("metrics.json");
+    let path = RunDir::new(dir).metrics();
     let metrics: Value = match std::fs::read_to_string(&path) {
         Ok(text) => {
             serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))?
@@ -547,7 +545,7 @@ pub fn write(dir: &Path) -> Result<RunData> {
         metrics,
         latency,
     };
-    let out = dir.join(FILE);
+    let out = RunDir::new(dir).recording();
     let tmp = crate::rundir::part_path(&out);
     let _ = std::fs::remove_file(&tmp);
     if let Err(e) = encode(&data, &tmp, crate::rundir::Sharing::of_dir(dir)) {
@@ -568,7 +566,7 @@ pub fn write(dir: &Path) -> Result<RunData> {
 
 /// Every process's latency file, in a stable order (by file name).
 fn latency_files(dir: &Path) -> Vec<LatencyFile> {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("latency"))
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(RunDir::new(dir).latency_dir())
         .into_iter()
         .flatten()
         .flatten()
@@ -1075,7 +1073,7 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
         let _ = std::fs::remove_dir_all(&dir);
         journals(&dir);
         let written = write(&dir).unwrap();
-        let back = read(&dir.join(FILE)).unwrap();
+        let back = read(&RunDir::new(&dir).recording()).unwrap();
         assert_eq!(
             back.rec, written.rec,
             "what write returns is what the file holds"

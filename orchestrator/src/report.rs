@@ -12,6 +12,7 @@
 mod nyquist;
 mod svg;
 
+use formica_node::run_dir::RunDir;
 use std::fmt::Write;
 use std::path::Path;
 use std::process::ExitCode;
@@ -52,7 +53,7 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
         )));
     }
     if let Some(holder) = crate::rundir::holder(dir) {
-        let run = std::fs::read_to_string(dir.join("run_id")).unwrap_or_default();
+        let run = std::fs::read_to_string(RunDir::new(dir).run_id()).unwrap_or_default();
         return Err(exit::bad_input(format!(
             "report: {}: {holder} is still flying there; its report is written when it ends (`formica top {}` shows it live)",
             dir.display(),
@@ -63,11 +64,11 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
     for p in crate::rundir::remove_stale_parts(dir) {
         tracing::info!("removed {}", p.display());
     }
-    let mcap = dir.join(recording::FILE);
+    let mcap = RunDir::new(dir).recording();
     // An orchestrator killed (SIGKILL) before the end wrote no metrics:
     // they are computed here from what its processes recorded.
-    let rebuilt = !dir.join("metrics.json").exists()
-        && dir.join("trajectory.bin").exists()
+    let rebuilt = !RunDir::new(dir).metrics().exists()
+        && RunDir::new(dir).trajectory().exists()
         && rebuild_metrics(dir)?;
     let inputs = if mcap.exists() && !rebuilt {
         recording::read(&mcap).map_err(|e| exit::bad_input(format!("report: {e:#}")))?
@@ -76,7 +77,7 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
             exit::bad_input(format!(
                 "report: {}: no {}, and assembling it from the run's journals failed: {e:#}",
                 dir.display(),
-                recording::FILE
+                RunDir::RECORDING
             ))
         })?;
         tracing::warn!(
@@ -92,17 +93,17 @@ pub fn write(dir: &Path) -> Result<std::path::PathBuf> {
 /// writing it, from the recording its plant kept (`outcome`: interrupted).
 /// Returns whether it was written.
 fn rebuild_metrics(dir: &Path) -> Result<bool> {
-    let text = std::fs::read_to_string(dir.join("scenario.toml"))
+    let text = std::fs::read_to_string(RunDir::new(dir).scenario())
         .with_context(|| format!("report: {}: read scenario.toml", dir.display()))?;
     let s = Scenario::parse("scenario.toml", &text)
         .map_err(|e| exit::bad_input(format!("report: {}: {e}", dir.display())))?;
-    let path = dir.join("trajectory.bin");
+    let path = RunDir::new(dir).trajectory();
     let rec = Recording::read(&path)
         .map_err(|e| exit::bad_input(format!("report: {}: {e}", path.display())))?;
     if rec.frames.is_empty() {
         return Ok(false);
     }
-    let plant: Value = std::fs::read_to_string(dir.join("plant.json"))
+    let plant: Value = std::fs::read_to_string(RunDir::new(dir).plant_stats())
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(Value::Null);
@@ -121,12 +122,12 @@ fn rebuild_metrics(dir: &Path) -> Result<bool> {
     };
     let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, false, &counters);
     m.outcome = "interrupted: the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string();
-    m.run_id = std::fs::read_to_string(dir.join("run_id"))
+    m.run_id = std::fs::read_to_string(RunDir::new(dir).run_id())
         .ok()
         .map(|r| r.trim().to_string());
     (m.latency_us, m.cpu) = crate::metrics::latency_from_dir(dir, s.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
-    let path = dir.join("metrics.json");
+    let path = RunDir::new(dir).metrics();
     crate::rundir::write_atomic(&path, json.as_bytes(), crate::rundir::Sharing::of_dir(dir))
         .context("report")?;
     tracing::warn!(
@@ -146,7 +147,7 @@ pub fn write_from(dir: &Path, inputs: &RunData) -> Result<std::path::PathBuf> {
         )));
     }
     let html = render(inputs);
-    let out = dir.join("report.html");
+    let out = RunDir::new(dir).report();
     crate::rundir::write_atomic(&out, html.as_bytes(), crate::rundir::Sharing::of_dir(dir))
         .context("report")?;
     Ok(out)

@@ -2,6 +2,7 @@
 //! started by `formica run` (never by hand), `formica sense probe` and
 //! `formica clean`.
 
+use formica_node::run_dir::RunDir;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -75,7 +76,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
         scenario,
         clock: a.clock,
         ticks,
-        out_dir: a.out.clone(),
+        out_dir: RunDir::new(&a.out),
         startup_timeout: Duration::try_from_secs_f64(a.startup_timeout)
             .map_err(|e| exit::bad_input(format!("--startup-timeout: {e}")))?,
         resume: a.resume,
@@ -100,7 +101,7 @@ pub fn agent(a: &AgentArgs) -> Result<ExitCode> {
         id: a.id,
         chaos: a.chaos.clone(),
         fixture: a.fixture,
-        out_dir: a.out.clone(),
+        out_dir: a.out.as_ref().map(RunDir::new),
     };
     formica_node::agent::run(cfg, law)?;
     Ok(ExitCode::SUCCESS)
@@ -145,7 +146,7 @@ pub fn sense(a: &SenseArgs) -> Result<ExitCode> {
             formica_node::sense::run(formica_node::sense::SenseConfig {
                 run_id: run.clone(),
                 scenario,
-                out_dir: out.clone(),
+                out_dir: RunDir::new(out),
             })?;
             Ok(ExitCode::SUCCESS)
         }

@@ -3,6 +3,7 @@
 //! supervise them, stop them in order, clean up, and write the run directory
 //! (the scenario as run, the trajectory recording, `metrics.json`).
 
+use formica_node::run_dir::RunDir;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -17,7 +18,7 @@ use protocol::scenario::{Clock, Scenario};
 
 use crate::hygiene;
 use crate::metrics::{self, Counters, Metrics};
-use crate::rundir::{self, RunDir, Sharing};
+use crate::rundir::{self, Sharing};
 use crate::spawn;
 use crate::supervise::{Launch, Swarm};
 
@@ -157,13 +158,13 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     };
     // Held until the run's files are all written: a second run with the
     // same --out is refused (exit 2) instead of mixing its files in.
-    let dir = RunDir::claim(&out, given, args.force, sharing, &run_id)?;
+    let dir = rundir::Claimed::claim(&out, given, args.force, sharing, &run_id)?;
     // The run id, for `formica chaos RUN` from another terminal.
-    let path = out.join("run_id");
+    let path = dir.files().run_id();
     rundir::create_new(&path, sharing)
         .and_then(|mut f| f.write_all(format!("{run_id}\n").as_bytes()))
         .map_err(|e| rundir::io_error(&path, e))?;
-    let scenario_copy = out.join("scenario.toml");
+    let scenario_copy = dir.files().scenario();
     let text = std::fs::read(&args.scenario)
         .with_context(|| format!("read {}", args.scenario.display()))?;
     rundir::create_new(&scenario_copy, sharing)
@@ -177,7 +178,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     } else {
         run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)
     };
-    let recorded = out.join("trajectory.bin");
+    let recorded = dir.files().trajectory();
     let (counters, failure) = match flown {
         Ok(flown) => flown,
         Err(e) => {
@@ -187,7 +188,7 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
                 && recorded.exists()
                 && let Err(e) = crate::recording::write(&out)
             {
-                tracing::warn!("no {}: {e:#}", crate::recording::FILE);
+                tracing::warn!("no {}: {e:#}", RunDir::RECORDING);
             }
             return Err(e);
         }
@@ -217,9 +218,9 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     m.startup_s = counters.startup;
     (m.latency_us, m.cpu) = metrics::latency_from_dir(&out, scenario.n_agents(), m.wall_s);
     let json = serde_json::to_string_pretty(&m).expect("metrics serialise");
-    rundir::write_atomic(&out.join("metrics.json"), json.as_bytes(), sharing)?;
+    rundir::write_atomic(&dir.files().metrics(), json.as_bytes(), sharing)?;
     if !args.metrics_only {
-        let mcap = out.join(crate::recording::FILE);
+        let mcap = dir.files().recording();
         let recorded = crate::recording::write(&out)
             .with_context(|| format!("assemble {}", mcap.display()))?;
         tracing::info!("wrote {}", mcap.display());
@@ -408,7 +409,8 @@ fn run_processes(
         let supervised = swarm.into_outcome();
         // A failed run is still measured: the plant's counters when it
         // wrote them, what the dead plants reported otherwise.
-        let stats: serde_json::Value = match std::fs::read_to_string(out.join("plant.json")) {
+        let stats: serde_json::Value = match std::fs::read_to_string(RunDir::new(out).plant_stats())
+        {
             Ok(text) => serde_json::from_str(&text).context("parse plant.json")?,
             Err(e) if outcome.is_ok() => return Err(e).context("read plant.json"),
             Err(_) => serde_json::Value::Null,

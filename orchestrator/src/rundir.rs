@@ -13,6 +13,7 @@
 //! processes inherit); `formica run --share` makes them 0755/0644, readable
 //! by other users, never writable.
 
+use formica_node::run_dir::RunDir;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
@@ -21,24 +22,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use formica_node::exit::bad_input;
-
-/// The lock file: held (`flock`) by the run using the directory, and
-/// naming it (`pid <pid> run <id>`) for the run that is refused.
-pub const LOCK: &str = ".lock";
-
-/// What a run leaves in its directory: any of them means the directory
-/// holds a run.
-pub const RUN_FILES: &[&str] = &[
-    "run_id",
-    "scenario.toml",
-    "trajectory.bin",
-    "obstacles.bin",
-    "plant.json",
-    "metrics.json",
-    "report.html",
-    crate::recording::FILE,
-    "latency",
-];
 
 /// Who may read a run's files.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,13 +62,19 @@ impl Sharing {
 
 /// A claimed run directory: locked for as long as this lives.
 #[derive(Debug)]
-pub struct RunDir {
+pub struct Claimed {
     /// Holds the `flock`; closing it (drop, or the process dying in any
     /// way) releases the directory.
     _lock: File,
+    files: RunDir,
 }
 
-impl RunDir {
+impl Claimed {
+    /// Where this run's files go.
+    pub fn files(&self) -> &RunDir {
+        &self.files
+    }
+
     /// Claim `path` for run `run_id`: `given` says it came from `--out` (a
     /// default directory under `runs/` is created fresh). A directory
     /// holding another run is refused unless `force`; with `force` that
@@ -96,7 +85,7 @@ impl RunDir {
         force: bool,
         sharing: Sharing,
         run_id: &str,
-    ) -> Result<RunDir> {
+    ) -> Result<Claimed> {
         let what = if given { "--out" } else { "run directory" };
         let shown = path.display();
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -149,14 +138,14 @@ impl RunDir {
             )),
             Locked::Io(e) => bad_input(format!("{what}: cannot lock {shown}: {e}")),
         })?;
-        let held: Vec<&str> = RUN_FILES
+        let held: Vec<&str> = RunDir::RUN_FILES
             .iter()
             .copied()
             .filter(|f| path.join(f).symlink_metadata().is_ok())
             .collect();
         if !held.is_empty() {
             if !force {
-                let old = std::fs::read_to_string(path.join("run_id"))
+                let old = std::fs::read_to_string(RunDir::new(path).run_id())
                     .ok()
                     .map(|r| format!("run {}", r.trim()))
                     .unwrap_or_else(|| format!("an earlier run ({})", held.join(", ")));
@@ -178,8 +167,11 @@ impl RunDir {
         lock.set_len(0).ok();
         // The holder's name, for a run refused while this one flies.
         write!(lock, "pid {} run {run_id}", std::process::id())
-            .with_context(|| format!("{what}: write {}", path.join(LOCK).display()))?;
-        Ok(RunDir { _lock: lock })
+            .with_context(|| format!("{what}: write {}", path.join(RunDir::LOCK).display()))?;
+        Ok(Claimed {
+            _lock: lock,
+            files: RunDir::new(path),
+        })
     }
 }
 
@@ -189,7 +181,7 @@ enum Locked {
 }
 
 fn lock(dir: &Path, sharing: Sharing) -> Result<File, Locked> {
-    let path = dir.join(LOCK);
+    let path = RunDir::new(dir).lock();
     let f = OpenOptions::new()
         .read(true)
         .write(true)
@@ -227,7 +219,7 @@ pub fn holder(dir: &Path) -> Option<String> {
     let f = OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NOFOLLOW)
-        .open(dir.join(LOCK))
+        .open(RunDir::new(dir).lock())
         .ok()?;
     // SAFETY: flock on a descriptor this function owns; closing it drops
     // the shared lock again.
@@ -238,7 +230,7 @@ pub fn holder(dir: &Path) -> Option<String> {
         )
     } != 0;
     held.then(|| {
-        std::fs::read_to_string(dir.join(LOCK))
+        std::fs::read_to_string(RunDir::new(dir).lock())
             .map(|h| h.trim().to_string())
             .unwrap_or_default()
     })
@@ -342,8 +334,8 @@ mod tests {
     #[test]
     fn a_directory_in_use_is_refused_naming_its_holder() {
         let d = temp("lock");
-        let a = RunDir::claim(&d, true, false, Sharing::Private, "rA").unwrap();
-        let e = RunDir::claim(&d, true, true, Sharing::Private, "rB").unwrap_err();
+        let a = Claimed::claim(&d, true, false, Sharing::Private, "rA").unwrap();
+        let e = Claimed::claim(&d, true, true, Sharing::Private, "rB").unwrap_err();
         assert_eq!(code(&e), formica_node::exit::BAD_INPUT, "{e:#}");
         let msg = format!("{e:#}");
         assert!(msg.contains("--out") && msg.contains("run rA"), "{msg}");
@@ -363,14 +355,14 @@ mod tests {
     #[test]
     fn a_directory_holding_a_run_needs_force() {
         let d = temp("force");
-        drop(RunDir::claim(&d, true, false, Sharing::Private, "rA").unwrap());
+        drop(Claimed::claim(&d, true, false, Sharing::Private, "rA").unwrap());
         std::fs::write(d.join("run_id"), "rA\n").unwrap();
         std::fs::create_dir(d.join("latency")).unwrap();
-        let e = RunDir::claim(&d, true, false, Sharing::Private, "rB").unwrap_err();
+        let e = Claimed::claim(&d, true, false, Sharing::Private, "rB").unwrap_err();
         assert_eq!(code(&e), formica_node::exit::BAD_INPUT);
         assert!(format!("{e:#}").contains("holds run rA"), "{e:#}");
         assert!(d.join("run_id").exists(), "a refusal removes nothing");
-        drop(RunDir::claim(&d, true, true, Sharing::Private, "rB").unwrap());
+        drop(Claimed::claim(&d, true, true, Sharing::Private, "rB").unwrap());
         assert!(!d.join("run_id").exists() && !d.join("latency").exists());
         std::fs::remove_dir_all(&d).unwrap();
     }
@@ -384,15 +376,15 @@ mod tests {
         // --out itself a link: refused.
         let link = d.join("out-link");
         std::os::unix::fs::symlink(&d, &link).unwrap();
-        let e = RunDir::claim(&link, true, true, Sharing::Private, "rA").unwrap_err();
+        let e = Claimed::claim(&link, true, true, Sharing::Private, "rA").unwrap_err();
         assert!(format!("{e:#}").contains("symbolic link"), "{e:#}");
         // A link planted where a run file goes: removed, its target untouched.
         let out = d.join("out");
         std::fs::create_dir(&out).unwrap();
         std::fs::set_permissions(&out, std::fs::Permissions::from_mode(0o700)).unwrap();
         std::os::unix::fs::symlink(&target, out.join("scenario.toml")).unwrap();
-        assert!(RunDir::claim(&out, true, false, Sharing::Private, "rA").is_err());
-        let claimed = RunDir::claim(&out, true, true, Sharing::Private, "rA").unwrap();
+        assert!(Claimed::claim(&out, true, false, Sharing::Private, "rA").is_err());
+        let claimed = Claimed::claim(&out, true, true, Sharing::Private, "rA").unwrap();
         assert!(out.join("scenario.toml").symlink_metadata().is_err());
         // And the orchestrator's own files never go through a link.
         std::os::unix::fs::symlink(&target, out.join("run_id")).unwrap();
@@ -408,14 +400,14 @@ mod tests {
     fn run_directories_and_files_are_private_unless_shared() {
         let d = temp("modes");
         let mode = |p: &Path| std::fs::metadata(p).unwrap().mode() & 0o777;
-        let r = RunDir::claim(&d, true, false, Sharing::Private, "rA").unwrap();
+        let r = Claimed::claim(&d, true, false, Sharing::Private, "rA").unwrap();
         assert_eq!(mode(&d), 0o700);
         write_atomic(&d.join("metrics.json"), b"{}", Sharing::Private).unwrap();
         assert_eq!(mode(&d.join("metrics.json")), 0o600);
-        assert_eq!(mode(&d.join(LOCK)), 0o600);
+        assert_eq!(mode(&d.join(RunDir::LOCK)), 0o600);
         assert_eq!(Sharing::of_dir(&d), Sharing::Private);
         drop(r);
-        let r = RunDir::claim(&d, true, true, Sharing::Readable, "rB").unwrap();
+        let r = Claimed::claim(&d, true, true, Sharing::Readable, "rB").unwrap();
         assert_eq!(mode(&d), 0o755);
         assert_eq!(Sharing::of_dir(&d), Sharing::Readable);
         write_atomic(&d.join("metrics.json"), b"{}", Sharing::Readable).unwrap();
@@ -423,7 +415,7 @@ mod tests {
         drop(r);
         // A directory others may write into is refused (they could plant links).
         std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o777)).unwrap();
-        let e = RunDir::claim(&d, true, true, Sharing::Private, "rC").unwrap_err();
+        let e = Claimed::claim(&d, true, true, Sharing::Private, "rC").unwrap_err();
         assert!(
             format!("{e:#}").contains("writable by other users"),
             "{e:#}"
