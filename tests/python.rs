@@ -1,6 +1,8 @@
 //! Users' agent programs (`agents[].program`) and the Python agent package:
-//! the ctypes layout against `formica layout`, paper-test1 with agent 2 as
-//! the Python process against the all-Rust run, a chaos kill of the Python
+//! the ctypes layout, service limits and latency links against `formica
+//! layout`, paper-test1 with agent 2 as the Python process against the
+//! all-Rust run (latency files merged), the same under chaos sensor faults,
+//! the fault generator against `protocol::rng`, a chaos kill of the Python
 //! agent, and user programs that never connect or send garbage.
 //!
 //! The Python tests need `python3` with `iceoryx2` (and numpy); without
@@ -71,6 +73,27 @@ fn positions(dir: &Path) -> Vec<(u64, Vec<[f64; 2]>)> {
         .collect()
 }
 
+/// Run `python3 script` with `input` on stdin; its output, or a failure
+/// saying `what` disagrees.
+fn python_check(script: &str, input: &[u8], what: &str) {
+    let mut child = Command::new("python3")
+        .arg(util::root().join(script))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start python3");
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        o.status.success(),
+        "{what}:\n{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    eprint!("{script}: {}", String::from_utf8_lossy(&o.stdout));
+}
+
 #[test]
 fn the_ctypes_structures_match_the_rust_layout() {
     if !python_has("import ctypes", "ctypes") {
@@ -78,25 +101,46 @@ fn the_ctypes_structures_match_the_rust_layout() {
     }
     let layout = util::formica_run(&["layout"], WATCHDOG);
     assert!(layout.status.success(), "{}", util::stderr(&layout));
-    let mut child = Command::new("python3")
-        .arg(util::root().join("python/tests/check_layout.py"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start python3");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(&layout.stdout)
-        .unwrap();
-    let o = child.wait_with_output().unwrap();
-    assert!(
-        o.status.success(),
-        "formica layout and python/formica/wire.py disagree:\n{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
+    // The services were opened on a throwaway run: nothing of it is left.
+    let v: serde_json::Value = serde_json::from_slice(&layout.stdout).unwrap();
+    let run = v["services"]["run_id"].as_str().unwrap();
+    assert_eq!(util::leftovers(run), Vec::<String>::new());
+    python_check(
+        "python/tests/check_layout.py",
+        &layout.stdout,
+        "formica layout and python/formica/{wire,names,qos,latency}.py disagree",
+    );
+}
+
+/// The Python agent's sensor-fault generator draws the numbers of
+/// `protocol::rng` bit for bit (so its noise and dropouts are the Rust
+/// agent's), and its fault, spec and latency-book units pass.
+#[test]
+fn the_python_fault_generator_draws_the_rust_numbers() {
+    if !python_has("import json", "the standard library") {
+        return;
+    }
+    use protocol::rng::Rng;
+    let cases: Vec<serde_json::Value> = [(0u64, 2002u64), (7, 2001), (u64::MAX, 2000 + 1023)]
+        .iter()
+        .map(|&(seed, stream)| {
+            let mut r = Rng::stream(seed, stream);
+            let u: Vec<u64> = (0..64).map(|_| r.next_u64()).collect();
+            let f: Vec<f64> = (0..64).map(|_| r.next_f64()).collect();
+            let n: Vec<f64> = (0..256).map(|_| r.normal()).collect();
+            serde_json::json!({ "seed": seed, "stream": stream, "u64": u, "f64": f, "normal": n })
+        })
+        .collect();
+    let input = serde_json::to_vec(&serde_json::json!({ "cases": cases })).unwrap();
+    python_check(
+        "python/tests/check_rng.py",
+        &input,
+        "python/formica/faults.py's Rng and protocol::rng disagree",
+    );
+    python_check(
+        "python/tests/test_faults.py",
+        b"",
+        "python/tests/test_faults.py failed",
     );
 }
 
@@ -135,6 +179,142 @@ fn a_python_agent_flies_paper_test1_as_the_rust_one_does() {
     let m = util::metrics(py.path());
     assert_eq!(m["rejected_samples"], 0);
     assert!(m["lap_time_s"].is_f64(), "the lap is done: {m}");
+    // The Python agent's latency book is merged like the Rust agent's: its
+    // measurement hops count as many samples (one a tick for each agent),
+    // its leader hops as many give or take one a follower (the last tick's
+    // broadcast may arrive after a follower's last answer; a first one taken
+    // while waiting for it is no hop, in Rust as in Python).
+    let r = util::metrics(rust.path());
+    let count =
+        |m: &serde_json::Value, link: &str| m["latency_us"][link]["count"].as_u64().unwrap();
+    assert_eq!(
+        count(&m, "measurement"),
+        count(&r, "measurement"),
+        "{}",
+        m["latency_us"]
+    );
+    assert!(
+        count(&m, "leader").abs_diff(count(&r, "leader")) <= 2,
+        "{} vs {}",
+        m["latency_us"],
+        r["latency_us"]
+    );
+    let files = latency_files(py.path(), "agent-2");
+    assert_eq!(files.len(), 1, "{files:?}");
+    let f = &files[0];
+    assert!(f["cpu_s"].as_f64().unwrap() > 0.0, "{f}");
+    let counted = |f: &serde_json::Value, link: &str| -> u64 {
+        let l = f["links"].as_array().unwrap().iter().find(|l| l[0] == link);
+        l.map_or(0, |l| {
+            l[1].as_array()
+                .unwrap()
+                .iter()
+                .map(|b| b[1].as_u64().unwrap())
+                .sum()
+        })
+    };
+    let ticks = m["ticks"].as_u64().unwrap();
+    assert_eq!(counted(f, "measurement"), ticks, "one measurement a tick");
+    assert!(counted(f, "leader") > 0, "{f}");
+}
+
+/// The latency files of `process` in a run directory, parsed.
+fn latency_files(dir: &Path, process: &str) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir.join("latency")).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&format!("{process}-")) && name.ends_with(".json") {
+            let f: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(e.path()).unwrap()).unwrap();
+            assert_eq!(f["process"], process, "{name}");
+            out.push(f);
+        }
+    }
+    out
+}
+
+/// The sensor faults of a run, one from a `[[chaos]]` table, the others
+/// from `--chaos`: all four kinds on agent 2, windows 8–29 s.
+const TABLE_FAULT: &str = "dropout agent 2 0.3 at 8s for 4s";
+const CHAOS_FAULTS: &str = "noise agent 2 0.05m at 10s for 5s; stuck agent 2 at 20s for 3s; delay agent 2 0.2s at 26s for 3s";
+
+/// `scenario` with [`TABLE_FAULT`] as a `[[chaos]]` table, written into
+/// `dir` (its program path made absolute).
+fn with_table_fault(dir: &TempDir, scenario: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(util::root().join("scenarios").join(scenario)).unwrap();
+    let agent = util::root().join("examples/python/ni_agent.py");
+    let text = text.replace(
+        "\"../examples/python/ni_agent.py\"",
+        &format!("{:?}", agent.display().to_string()),
+    );
+    let p = dir.join(scenario);
+    std::fs::write(
+        &p,
+        format!("{text}\n[[chaos]]\nfault = \"{TABLE_FAULT}\"\n"),
+    )
+    .unwrap();
+    p
+}
+
+/// A Python agent under chaos sensor faults sees what the Rust agent sees:
+/// the same seeded dropouts and noise, the same frozen and delayed
+/// readings, so the two runs fly the same trajectory; against the run
+/// without faults, agent 2 alone departs once the first window opens and
+/// comes back after the last one closes.
+#[test]
+fn a_python_agent_under_sensor_faults_flies_as_the_rust_one_does() {
+    if !python_agent_available() {
+        return;
+    }
+    let dir = TempDir::new("py-faults");
+    let mut runs = Vec::new();
+    for (scenario, tag) in [
+        ("paper-test1.toml", "rust"),
+        ("paper-test1-python.toml", "py"),
+    ] {
+        let s = with_table_fault(&dir, scenario);
+        let out = dir.join(tag);
+        let o = run(&[s.to_str().unwrap(), "--chaos", CHAOS_FAULTS], &out);
+        assert!(o.status.success(), "{tag}: {}", util::stderr(&o));
+        util::assert_clean(&out);
+        runs.push(positions(&out));
+    }
+    let clean = dir.join("clean");
+    let o = run(&["scenarios/paper-test1.toml"], &clean);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let (rust, py, clean) = (&runs[0], &runs[1], positions(&clean));
+    assert_eq!(rust.len(), py.len());
+    assert_eq!(py.len(), clean.len());
+    let gap = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).abs().max((p[1] - q[1]).abs());
+    let (mut worst, mut during, mut after) = (0.0f64, 0.0f64, 0.0f64);
+    for (((t, a), (_, b)), (_, c)) in rust.iter().zip(py).zip(&clean) {
+        worst = worst.max(a.iter().zip(b).map(|(p, q)| gap(p, q)).fold(0.0, f64::max));
+        // Agent 2 leads no one: the others fly as without faults.
+        assert_eq!(&b[..2], &c[..2], "tick {t}: agents 0 and 1 are untouched");
+        let d = gap(&b[2], &c[2]);
+        match t {
+            // The first fault starts at 8 s (tick 800).
+            0..=800 => assert_eq!(d, 0.0, "tick {t}: before the first window"),
+            801..=2900 => during = during.max(d),
+            6000.. => after = after.max(d),
+            _ => {}
+        }
+    }
+    eprintln!(
+        "under faults: python vs rust {worst:e} m; agent 2 vs no faults: {during:e} m in 8–29 s, {after:e} m after 60 s"
+    );
+    assert!(
+        worst <= TOLERANCE_M,
+        "python vs rust under faults: {worst} m"
+    );
+    assert!(
+        during > 1e-3,
+        "the faults had no visible effect: {during} m"
+    );
+    assert!(
+        after < 1e-4,
+        "agent 2 did not come back: {after} m after 60 s"
+    );
 }
 
 #[test]
@@ -166,6 +346,9 @@ fn a_killed_python_agent_gets_its_slot_back() {
     assert_eq!(m["restarts"], 1);
     assert_eq!(m["unrecovered"], 0);
     assert_eq!(m["agents"][2]["restarts"], 1);
+    // The restarted Python agent leaves its latency book (the killed one
+    // its last checkpoint, if it lived to one).
+    assert!(!latency_files(dir.path(), "agent-2").is_empty());
 }
 
 /// paper-test1 with agent 2 given `program` (TOML text), in `dir`.

@@ -50,7 +50,7 @@ impl Link {
 }
 
 /// Longest latency a histogram holds (longer ones are recorded as this).
-const MAX_NS: u64 = 60_000_000_000;
+pub const MAX_NS: u64 = 60_000_000_000;
 
 /// One process's histograms, one per link.
 #[derive(Debug, Clone)]

@@ -1,15 +1,22 @@
 //! `formica layout`: the wire contract as data — every wire type's iceoryx2
 //! type name, size, alignment and each field's offset and size, and the
 //! constants a program on the bus needs (capacities, flags, event ids, mode
-//! codes). Printed as JSON, from the compiled types themselves
-//! (`size_of`, `align_of`, `offset_of!`), so it cannot drift from them; the
-//! Python package's ctypes structures are tested against it
-//! (`tests/python.rs`).
+//! codes), the services a program opens with their limits and QoS, and the
+//! latency file's links. Printed as JSON, from the compiled types themselves
+//! (`size_of`, `align_of`, `offset_of!`) and from the services as iceoryx2
+//! holds them once `formica_node::services` opened them, so it cannot drift
+//! from them; the Python package's ctypes structures, service limits and
+//! latency links are tested against it (`tests/python.rs`).
 
 use std::mem::{MaybeUninit, align_of, offset_of, size_of};
 
-use formica_node::{identity, services};
-use iceoryx2::prelude::ZeroCopySend;
+use anyhow::{Context, Result};
+use formica_node::identity;
+use formica_node::latency::{self, Link};
+use formica_node::services::{self, Ipc, RunSpec};
+use iceoryx2::node::Node;
+use iceoryx2::prelude::{SemanticString, ZeroCopySend};
+use iceoryx2::service::port_factory::PortFactory;
 use protocol::wire::*;
 use serde::Serialize;
 
@@ -252,15 +259,175 @@ pub fn constants() -> serde_json::Map<String, serde_json::Value> {
     m
 }
 
+/// One service as iceoryx2 holds it after formica's builder opened it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Service {
+    /// `formica/<run>/agent/3/setpoint`.
+    pub name: String,
+    #[serde(flatten)]
+    pub limits: Limits,
+}
+
+/// What both ends of a service must ask for alike.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Limits {
+    PublishSubscribe {
+        /// The payload's iceoryx2 type name.
+        payload: String,
+        max_publishers: usize,
+        max_subscribers: usize,
+        max_nodes: usize,
+        history_size: usize,
+        subscriber_max_buffer_size: usize,
+        safe_overflow: bool,
+    },
+    Event {
+        max_notifiers: usize,
+        max_listeners: usize,
+        max_nodes: usize,
+        event_id_max_value: usize,
+    },
+}
+
+fn pubsub<T: core::fmt::Debug + ZeroCopySend>(f: &services::PubSub<T>) -> Service {
+    let c = f.static_config();
+    Service {
+        name: f.name().as_str().to_string(),
+        limits: Limits::PublishSubscribe {
+            payload: c.message_type_details().payload.type_name().to_string(),
+            max_publishers: c.max_publishers(),
+            max_subscribers: c.max_subscribers(),
+            max_nodes: c.max_nodes(),
+            history_size: c.history_size(),
+            subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
+            safe_overflow: c.has_safe_overflow(),
+        },
+    }
+}
+
+fn event(f: &services::Event) -> Service {
+    let c = f.static_config();
+    Service {
+        name: f.name().as_str().to_string(),
+        limits: Limits::Event {
+            max_notifiers: c.max_notifiers(),
+            max_listeners: c.max_listeners(),
+            max_nodes: c.max_nodes(),
+            event_id_max_value: c.event_id_max_value(),
+        },
+    }
+}
+
+/// Every service of `spec`'s swarm, opened through `formica_node::services`
+/// on `node` and read back.
+fn open_all(spec: &RunSpec, node: &Node<Ipc>) -> Result<Vec<Service>> {
+    let mut out = vec![pubsub(&spec.world(node)?)];
+    for i in 0..spec.agents() {
+        out.push(pubsub(&spec.measurement(node, i)?));
+        out.push(pubsub(&spec.setpoint(node, i)?));
+        out.push(pubsub(&spec.agent_state(node, i)?));
+        out.push(pubsub(&spec.obstacles(node, i)?));
+        out.push(event(&spec.agent_wake(node, i)?));
+    }
+    out.extend([
+        pubsub(&spec.plant_status(node)?),
+        pubsub(&spec.plant_live(node)?),
+        pubsub(&spec.swarm_status(node)?),
+        pubsub(&spec.plant_resume(node)?),
+        pubsub(&spec.chaos_requests(node)?),
+        pubsub(&spec.chaos_replies(node)?),
+        pubsub(&spec.chaos_applied(node)?),
+        pubsub(&spec.sense_done(node)?),
+        event(&spec.plant_wake(node)?),
+        event(&spec.sense_wake(node)?),
+    ]);
+    Ok(out)
+}
+
+/// The swarms the services are listed for: limits that depend on the
+/// number of agents or of an agent's followers show at several values.
+pub const SWARMS: [&[usize]; 2] = [&[3, 1, 0, 0, 0], &[0]];
+
+/// The services of each of [`SWARMS`] and the iceoryx2 configuration of
+/// their run, opened for real on a throwaway run (`lay<pid>`) whose files
+/// are removed again.
+pub fn services() -> Result<serde_json::Value> {
+    services::quiet_iceoryx2();
+    let run_id = format!("lay{}", std::process::id());
+    let listed = (|| -> Result<serde_json::Value> {
+        let mut swarms = Vec::new();
+        let mut config = serde_json::Value::Null;
+        for followers in SWARMS {
+            let spec = RunSpec::new(&run_id, followers.to_vec())?;
+            let node = spec.node("layout")?;
+            let list = open_all(&spec, &node).context("open the services")?;
+            swarms.push(serde_json::json!({ "followers": followers, "services": list }));
+            let c = spec.config();
+            config = serde_json::json!({
+                "prefix": String::from_utf8_lossy(c.global.prefix.as_bytes()),
+                "cleanup_dead_nodes_on_creation": c.global.node.cleanup_dead_nodes_on_creation,
+                "cleanup_dead_nodes_on_destruction": c.global.node.cleanup_dead_nodes_on_destruction,
+                "cleanup_dead_nodes_on_open": c.global.service.cleanup_dead_nodes_on_open,
+                "subscriber_expired_connection_buffer":
+                    c.defaults.publish_subscribe.subscriber_expired_connection_buffer,
+            });
+        }
+        Ok(serde_json::json!({ "run_id": run_id, "config": config, "swarms": swarms }))
+    })();
+    // Every port and node is gone; what iceoryx2 keeps of a run on purpose
+    // goes too.
+    crate::hygiene::sweep(Some(&run_id));
+    listed
+}
+
+/// The latency file's links (`formica_node::latency`), in their order.
+pub fn latency_links() -> serde_json::Value {
+    serde_json::json!({
+        "links": Link::ALL.iter().map(|l| l.name()).collect::<Vec<_>>(),
+        "max_ns": latency::MAX_NS,
+    })
+}
+
 /// The whole contract as pretty JSON.
-pub fn json() -> String {
-    let v = serde_json::json!({ "types": types(), "constants": constants() });
-    serde_json::to_string_pretty(&v).expect("layout serialises")
+pub fn json() -> Result<String> {
+    let v = serde_json::json!({
+        "types": types(),
+        "constants": constants(),
+        "services": services()?,
+        "latency": latency_links(),
+    });
+    Ok(serde_json::to_string_pretty(&v).expect("layout serialises"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The services are read back from iceoryx2, limits included, and the
+    /// throwaway run leaves nothing behind.
+    #[test]
+    fn the_services_are_listed_with_their_limits_and_cleaned_up() {
+        let v = services().unwrap();
+        let run = v["run_id"].as_str().unwrap();
+        let swarms = v["swarms"].as_array().unwrap();
+        assert_eq!(swarms.len(), SWARMS.len());
+        let list = swarms[0]["services"].as_array().unwrap();
+        let find = |n: &str| {
+            list.iter()
+                .find(|s| s["name"] == format!("formica/{run}/{n}"))
+                .unwrap_or_else(|| panic!("{n} missing"))
+        };
+        // Agent 0 of [3, 1, 0, 0, 0] has 3 followers: 3 + 2 subscribers
+        // and the restart slack.
+        let state = find("agent/0/state");
+        assert_eq!(state["kind"], "publish_subscribe");
+        assert_eq!(state["max_subscribers"], 3 + 2 + 2);
+        assert_eq!(state["payload"], "formica::wire::AgentState");
+        assert_eq!(find("plant/wake")["event_id_max_value"], 16 + 5);
+        assert_eq!(v["config"]["prefix"], format!("fm_{run}_"));
+        assert!(crate::hygiene::files_of(Some(run)).is_empty());
+    }
 
     /// Every field is listed: the fields tile each type without gaps (every
     /// wire type spells its padding out as `_pad` fields), so a field added

@@ -156,9 +156,11 @@ fn main() -> ExitCode {
         }
         Command::Layout => {
             use std::io::Write;
-            writeln!(std::io::stdout(), "{}", layout::json())
-                .map(|()| ExitCode::SUCCESS)
-                .map_err(|e| anyhow::anyhow!("layout: cannot write to stdout: {e}"))
+            layout::json().and_then(|text| {
+                writeln!(std::io::stdout(), "{text}")
+                    .map(|()| ExitCode::SUCCESS)
+                    .map_err(|e| anyhow::anyhow!("layout: cannot write to stdout: {e}"))
+            })
         }
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),

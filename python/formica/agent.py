@@ -12,10 +12,18 @@ then ``send`` broadcasts this agent's state to its followers, publishes the
 set point and wakes the plant. The first observation of a process carries
 the slot the plant echoes (``obs.measurement.slot``, ``obs.resumed``): a
 restarted agent takes its place back from it.
+
+What the Rust agent does besides, this loop does too: the run's chaos sensor
+faults on this agent (``formica.faults``: noise, dropout, stuck, delay on the
+leader readings, seeded as in Rust) are applied to the observation before
+the law sees it, and its latency book (``formica.latency``: the measurement,
+leader and camera hops) is written to the run directory's ``latency/``, so
+``metrics.json`` counts this agent's links and CPU time.
 """
 
 import ctypes
 import math
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -24,6 +32,8 @@ from typing import Optional, Sequence
 import iceoryx2 as iox2
 
 from . import wire
+from .faults import SensorFaults, plan_for
+from .latency import Checkpoints, LatencyBook, checkpoint_interval_s
 from .services import WAKE_AGENT_BASE, WAKE_HELLO, WAKE_STOP, Bus, Identity, Swarm, load_scenario
 
 
@@ -197,6 +207,16 @@ class Agent:
         self._leader_heard = False
         self._pending: Optional[wire.Measurement] = None
         self._pending_lost = False
+        # The run's sensor faults on this agent ([[chaos]], then --chaos).
+        seed = int(self.scenario.get("seed", 0))
+        self._faults = SensorFaults(plan_for(self.scenario, self.ident.chaos, self.id), seed, self.id)
+        self.process = f"agent-{self.id}"
+        self.book = LatencyBook()
+        self._latency_dir = os.path.join(self.ident.run_dir, "latency")
+        n = self.swarm.agents
+        self._checkpoints = Checkpoints(
+            self._latency_dir, self.process, checkpoint_interval_s(n), self.id / n, monotonic_ns()
+        )
 
     def _on_signal(self, *_):
         self._stop = True
@@ -205,16 +225,19 @@ class Agent:
     def stopped(self) -> bool:
         return self._stop
 
-    def _drain_leader(self):
+    def _drain_leader(self, record: bool = True):
         while (s := self._leader_sub.receive()) is not None:
             st = _copy(s, wire.AgentState)
             if st.is_finite():
                 self._leader.push(st)
+                if record:
+                    self.book.record("leader", st.header.publish_ns, monotonic_ns())
 
     def _poll(self) -> Optional[Observation]:
         newest = None
         while (s := self._measurements.receive()) is not None:
             m = _copy(s, wire.Measurement)
+            self.book.record("measurement", m.header.publish_ns, monotonic_ns())
             # A restarted plant resumes at a tick maybe already answered.
             if self._fresh.is_new(m.header) and m.is_finite():
                 newest = m
@@ -225,6 +248,7 @@ class Agent:
                 o = _copy(s, wire.Obstacles)
                 if o.is_valid():
                     self._seen.push(o)
+                    self.book.record("obstacles", o.header.publish_ns, monotonic_ns())
         if newest is None:
             return None
         k = newest.header.tick
@@ -236,7 +260,7 @@ class Agent:
             until = monotonic_ns() + 100_000_000
             while self._leader.before(k) is None and monotonic_ns() < until and not self._stop:
                 time.sleep(0.001)
-                self._drain_leader()
+                self._drain_leader(record=False)
         leader = self._leader.before(k)
         lost = (
             self.leader_id is not None
@@ -245,15 +269,38 @@ class Agent:
         )
         self._leader_heard |= leader is not None
         self._pending, self._pending_lost = newest, lost
+        seen = None if lost else leader
+        if not self._faults.is_empty():
+            newest, seen = self._apply_faults(k * self.dt_s, newest, seen)
         return Observation(
             tick=k,
             t_s=k * self.dt_s,
             measurement=newest,
-            leader=None if lost else leader,
+            leader=seen,
             leader_lost=lost,
             obstacles=self._seen.before(k),
             resumed=resumed,
         )
+
+    def _apply_faults(self, t_s: float, m: wire.Measurement, leader: Optional[wire.AgentState]):
+        """The sensor faults active at ``t_s`` on copies of the readings
+        (``AgentNode::tick``: after leader loss, before the law). A missing
+        leader reads as zero velocity, as the Rust agent's default view;
+        a faulted velocity of a missing leader has nowhere to go."""
+        n = m.leader()
+        rel = (n.rel_position_m[0], n.rel_position_m[1], n.rel_yaw_rad) if n is not None else None
+        v = (leader.velocity_mps[0], leader.velocity_mps[1]) if leader is not None else (0.0, 0.0)
+        r = self._faults.apply(t_s, rel, v)
+        m = wire.Measurement.from_buffer_copy(m)
+        if r.leader_rel is None:
+            m.flags &= ~wire.MEAS_HAS_LEADER
+        elif n is not None:
+            m.neighbours[0].rel_position_m = r.leader_rel[:2]
+            m.neighbours[0].rel_yaw_rad = r.leader_rel[2]
+        if leader is not None:
+            leader = wire.AgentState.from_buffer_copy(leader)
+            leader.velocity_mps = r.leader_velocity
+        return m, leader
 
     def __iter__(self):
         try:
@@ -286,17 +333,24 @@ class Agent:
             cmd.mode = wire.MODE_HOLD_NO_LEADER
         k = m.header.tick
         self._seq += 1
-        self._state.send_copy(cmd.state(self._header(k)))
+        now = monotonic_ns()
+        self._state.send_copy(cmd.state(self._header(k, now)))
         self._setpoints.send_copy(cmd.setpoint(self._header(k), m.header.publish_ns))
         self._wake_plant.notify_with_custom_event_id(iox2.EventId.new(WAKE_AGENT_BASE + self.id))
         self._fresh.take(k)
         self._pending = None
+        self._checkpoints.maybe_write(self.book, now)
 
-    def _header(self, tick: int) -> wire.Header:
-        return wire.Header(tick=tick, seq=self._seq, publish_ns=monotonic_ns(), publisher=self.id, host=0)
+    def _header(self, tick: int, now_ns: Optional[int] = None) -> wire.Header:
+        stamp = monotonic_ns() if now_ns is None else now_ns
+        return wire.Header(tick=tick, seq=self._seq, publish_ns=stamp, publisher=self.id, host=0)
 
     def close(self):
-        """Release every port and the node (also on garbage collection)."""
+        """Write the latency book, release every port and the node (also on
+        garbage collection)."""
+        if getattr(self, "book", None) is not None:
+            book, self.book = self.book, None
+            book.write(self._latency_dir, self.process)
         for name in ("_wake_me", "_wake_plant", "_obstacle_sub", "_leader_sub", "_state", "_setpoints", "_measurements"):
             p = getattr(self, name, None)
             if p is not None:

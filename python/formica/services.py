@@ -1,8 +1,9 @@
 """The run's identity (environment) and formica's services over iceoryx2.
 
-Names, limits and QoS are those of ``node/src/services.rs``: both ends of a
-service must ask for the same limits, or whichever opens second is refused.
-The environment variable names are ``node/src/identity.rs``'s.
+Names, limits and QoS are those of ``node/src/services.rs``, kept as data in
+``formica.qos`` (checked against ``formica layout``): both ends of a service
+must ask for the same limits, or whichever opens second is refused. The
+environment variable names are ``node/src/identity.rs``'s.
 """
 
 import os
@@ -13,6 +14,7 @@ from typing import Optional
 import iceoryx2 as iox2
 
 from . import wire
+from .qos import CONFIG, RESTART_SLACK, Event, PubSub, Services, Swarm, service_name  # noqa: F401
 
 from .names import (  # noqa: F401  (re-exported)
     ENV_AGENT_ID,
@@ -30,10 +32,6 @@ from .names import (  # noqa: F401  (re-exported)
     WAKE_SENSE_DONE,
     WAKE_STOP,
 )
-
-# A dead port's slot is freed only once its node is cleaned up, so a
-# restarted process briefly needs a second one.
-RESTART_SLACK = 2
 
 
 class IdentityError(RuntimeError):
@@ -79,40 +77,9 @@ class Identity:
         )
 
 
-@dataclass(frozen=True)
-class Swarm:
-    """The swarm's shape, as both ends of every service size it: the number
-    of agents, each one's leader and how many follow each."""
-
-    agents: int
-    leader: list
-    followers: list
-
-    @staticmethod
-    def from_scenario(scenario: dict) -> "Swarm":
-        if "swarm" in scenario:
-            raise ValueError("a [swarm] generator's scenario: Python agents need [[agents]] and edges")
-        ids = sorted(int(a["id"]) for a in scenario.get("agents", []))
-        n = len(ids)
-        leader = [None] * n
-        followers = [0] * n
-        for l, f in scenario.get("edges", []):
-            leader[int(f)] = int(l)
-            followers[int(l)] += 1
-        return Swarm(agents=n, leader=leader, followers=followers)
-
-
 def load_scenario(path: str) -> dict:
     with open(path, "rb") as f:
         return tomllib.load(f)
-
-
-@dataclass(frozen=True)
-class _Qos:
-    publishers: int
-    subscribers: int
-    history: int
-    buffer: int
 
 
 class Bus:
@@ -121,9 +88,16 @@ class Bus:
     def __init__(self, ident: Identity, swarm: Swarm, node_name: str):
         self.ident = ident
         self.swarm = swarm
+        self.services = Services(swarm)
         cfg = iox2.config.default()
         cfg.global_cfg.root_path = iox2.Path.new(ident.ipc_root)
         cfg.global_cfg.prefix = iox2.FileName.new(ident.ipc_prefix)
+        cfg.global_cfg.node.cleanup_dead_nodes_on_creation = CONFIG["cleanup_dead_nodes_on_creation"]
+        cfg.global_cfg.node.cleanup_dead_nodes_on_destruction = CONFIG["cleanup_dead_nodes_on_destruction"]
+        cfg.global_cfg.service.cleanup_dead_nodes_on_open = CONFIG["cleanup_dead_nodes_on_open"]
+        cfg.defaults.publish_subscribe.subscriber_expired_connection_buffer = CONFIG[
+            "subscriber_expired_connection_buffer"
+        ]
         self.config = cfg
         self.node = (
             iox2.NodeBuilder.new()
@@ -135,50 +109,48 @@ class Bus:
         )
 
     def service_name(self, suffix: str) -> str:
-        return f"formica/{self.ident.run_id}/{suffix}"
+        return service_name(self.ident.run_id, suffix)
 
-    def _pubsub(self, suffix: str, t, q: _Qos):
-        name = iox2.ServiceName.new(self.service_name(suffix))
+    def _pubsub(self, q: PubSub):
+        name = iox2.ServiceName.new(self.service_name(q.suffix))
         return (
             self.node.service_builder(name)
-            .publish_subscribe(t)
-            .max_publishers(q.publishers + RESTART_SLACK)
-            .max_subscribers(q.subscribers + RESTART_SLACK)
-            .max_nodes(q.publishers + q.subscribers + 2 * RESTART_SLACK + 1)
+            .publish_subscribe(wire.TYPES[q.payload])
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(q.max_nodes)
             .history_size(q.history)
             .subscriber_max_buffer_size(q.buffer)
-            .enable_safe_overflow(True)
+            .enable_safe_overflow(q.safe_overflow)
             .open_or_create()
         )
 
-    def _event(self, suffix: str, notifiers: int, listeners: int, max_event_id: int):
-        name = iox2.ServiceName.new(self.service_name(suffix))
+    def _event(self, q: Event):
+        name = iox2.ServiceName.new(self.service_name(q.suffix))
         return (
             self.node.service_builder(name)
             .event()
-            .max_notifiers(notifiers + RESTART_SLACK)
-            .max_listeners(listeners + RESTART_SLACK)
-            .max_nodes(notifiers + listeners + 2 * RESTART_SLACK + 1)
-            .event_id_max_value(max_event_id)
+            .max_notifiers(q.max_notifiers)
+            .max_listeners(q.max_listeners)
+            .max_nodes(q.max_nodes)
+            .event_id_max_value(q.max_event_id)
             .open_or_create()
         )
 
     def measurement(self, agent: int):
-        return self._pubsub(f"agent/{agent}/measurement", wire.Measurement, _Qos(1, 2, 1, 4))
+        return self._pubsub(self.services.measurement(agent))
 
     def setpoint(self, agent: int):
-        return self._pubsub(f"agent/{agent}/setpoint", wire.Setpoint, _Qos(1, 2, 0, 8))
+        return self._pubsub(self.services.setpoint(agent))
 
     def agent_state(self, agent: int):
-        f = self.swarm.followers[agent]
-        return self._pubsub(f"agent/{agent}/state", wire.AgentState, _Qos(1, f + 2, 1, 4))
+        return self._pubsub(self.services.agent_state(agent))
 
     def obstacles(self, agent: int):
-        return self._pubsub(f"agent/{agent}/obstacles", wire.Obstacles, _Qos(1, 2, 1, 4))
+        return self._pubsub(self.services.obstacles(agent))
 
     def agent_wake(self, agent: int):
-        return self._event(f"agent/{agent}/wake", 3, 1, 16)
+        return self._event(self.services.agent_wake(agent))
 
     def plant_wake(self):
-        n = self.swarm.agents
-        return self._event("plant/wake", n + 2, 1, WAKE_AGENT_BASE + n)
+        return self._event(self.services.plant_wake())

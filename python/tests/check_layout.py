@@ -5,8 +5,15 @@
 
 Every Rust wire type must exist in ``formica.wire`` with the same iceoryx2
 type name, size, alignment and fields (names, offsets, sizes, in order),
-and every constant must have the same value; anything else is listed and
-the exit status is 1. Needs only the standard library.
+and every constant must have the same value. Every service a Python agent
+opens (``formica.qos``) must exist among the Rust services, which ``formica
+layout`` opened for real and read back from iceoryx2, with the same name,
+payload type and limits (publishers, subscribers, nodes, history, buffer,
+safe overflow; notifiers, listeners, event ids) for each listed swarm shape;
+the iceoryx2 configuration (file prefix, dead-node cleanup, expired
+connection buffer) must be the same, and so must the latency file's links
+(``formica.latency``). Anything else is listed and the exit status is 1.
+Needs only the standard library.
 """
 
 import ctypes
@@ -16,7 +23,40 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from formica import names, wire  # noqa: E402
+from formica import latency, names, qos, wire  # noqa: E402
+
+
+def check_services(rust, problems) -> int:
+    """The Python agent's services against Rust's; returns how many were compared."""
+    run_id = rust["run_id"]
+    config = rust["config"]
+    if qos.file_prefix(run_id) != config["prefix"]:
+        problems.append(f"file prefix {qos.file_prefix(run_id)!r}, Rust {config['prefix']!r}")
+    for k, v in config.items():
+        if k != "prefix" and qos.CONFIG.get(k) != v:
+            problems.append(f"iceoryx2 config {k}: {qos.CONFIG.get(k)!r}, Rust {v!r}")
+    extra = set(qos.CONFIG) - set(config)
+    if extra:
+        problems.append(f"formica.qos sets iceoryx2 config Rust does not list: {sorted(extra)}")
+    compared = 0
+    for swarm in rust["swarms"]:
+        followers = swarm["followers"]
+        shape = qos.Swarm(agents=len(followers), leader=[None] * len(followers), followers=list(followers))
+        by_name = {s["name"]: {k: v for k, v in s.items() if k != "name"} for s in swarm["services"]}
+        for spec in qos.Services(shape).all():
+            name = qos.service_name(run_id, spec.suffix)
+            want = by_name.get(name)
+            if want is None:
+                problems.append(f"swarm {followers}: {name}: no such Rust service")
+                continue
+            have = spec.limits()
+            if "payload" in have:
+                have["payload"] = wire.TYPES[have["payload"]].type_name()
+            if have != want:
+                diff = {k: (have.get(k), want.get(k)) for k in set(have) | set(want) if have.get(k) != want.get(k)}
+                problems.append(f"swarm {followers}: {name}: (python, rust) differ in {diff}")
+            compared += 1
+    return compared
 
 
 def main() -> int:
@@ -45,11 +85,17 @@ def main() -> int:
         have = getattr(wire, k, getattr(names, k, None))
         if have != v:
             problems.append(f"constant {k}: {have!r}, Rust {v!r}")
+    services = check_services(rust["services"], problems)
+    links = rust["latency"]
+    if list(latency.LINKS) != links["links"]:
+        problems.append(f"latency links {list(latency.LINKS)}, Rust {links['links']}")
+    if latency.MAX_NS != links["max_ns"]:
+        problems.append(f"latency MAX_NS {latency.MAX_NS}, Rust {links['max_ns']}")
     for p in problems:
         print(p)
-    print(f"{len(rust['types'])} types, {len(rust['constants'])} constants: "
+    print(f"{len(rust['types'])} types, {len(rust['constants'])} constants, {services} services: "
           f"{'ok' if not problems else str(len(problems)) + ' mismatches'}")
-    return 1 if problems else 0
+    return 1 if problems or services == 0 else 0
 
 
 if __name__ == "__main__":
