@@ -9,7 +9,10 @@
 The wire types (``formica.wire``) are ctypes structures laid out exactly as
 ``protocol/src/wire.rs``'s (``formica layout`` prints those; a test compares).
 The agent speaks the protocol of ``node/src/agent.rs`` over the iceoryx2
-Python package (``pip install iceoryx2==0.10.0``).
+Python package (``pip install iceoryx2==0.10.0``), with the services of
+``formica.qos`` (checked against ``formica layout`` too), and does what the
+Rust agent does besides: the run's chaos sensor faults (``formica.faults``)
+and a latency book in the run directory (``formica.latency``).
 """
 
 from . import wire
