@@ -212,7 +212,7 @@ pub struct LatencyFile {
 }
 
 /// One link's percentiles, in µs.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct LinkSummary {
     pub count: u64,
     pub p50: f64,

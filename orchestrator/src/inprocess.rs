@@ -255,7 +255,12 @@ mod tests {
             let counters = run(&s, s.ticks(), &dir)?;
             let rec = plant_sim::record::Recording::read(&dir.join("trajectory.bin"))?;
             Ok::<_, anyhow::Error>(crate::metrics::compute(
-                &s, &rec, "lockstep", true, false, &counters,
+                &s,
+                &rec,
+                protocol::scenario::Clock::Lockstep,
+                true,
+                false,
+                &counters,
             ))
         })();
         let _ = std::fs::remove_dir_all(&dir);

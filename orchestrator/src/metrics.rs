@@ -6,22 +6,22 @@ use formica_node::run_dir::RunDir;
 use plant_sim::record::Recording;
 use protocol::chaos::{FaultKind, SensorFault};
 use protocol::role::Role;
-use protocol::scenario::{Route, Scenario};
+use protocol::scenario::{Clock, Kind, Route, Scenario};
 use protocol::wire::Mode;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ErrorStats {
     pub max: f64,
     pub rms: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AgentMetrics {
     pub id: usize,
-    pub kind: &'static str,
-    pub role: &'static str,
+    pub kind: Kind,
+    pub role: Rank,
     pub leader: Option<usize>,
     pub restarts: u32,
     /// Slaves only: |y − y_leader − f| over the whole run after
@@ -41,15 +41,15 @@ pub struct AgentMetrics {
     pub distance_m: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Metrics {
     pub scenario: String,
     /// How the run ended: `completed`, `interrupted` (a signal stopped it) or
     /// `failed: <why>`; the numbers below are of what was flown.
-    pub outcome: String,
+    pub outcome: Outcome,
     /// The run's id: its services are `formica/<run_id>/…`, its files `fm_<run_id>_…`.
     pub run_id: Option<String>,
-    pub clock: &'static str,
+    pub clock: Clock,
     pub in_process: bool,
     pub ticks: u64,
     pub dt_s: f64,
@@ -65,7 +65,7 @@ pub struct Metrics {
     pub goal_reached: bool,
     /// `"goal"` or `"path"`: what `goal_reached` means (goal reached, or
     /// every lap done).
-    pub route: &'static str,
+    pub route: RouteKind,
     /// `--duration` ended the run before the scenario's `duration_s`: the
     /// route's completion is then not judged (contacts and overlaps are).
     pub cut_short: bool,
@@ -91,7 +91,7 @@ pub struct Metrics {
     /// Per link (`measurement`, `obstacles`, `leader`, `setpoint`) and the
     /// plant's `loop`: hop latency percentiles in µs, over every process
     /// that exited cleanly (a killed process takes its histograms along).
-    pub latency_us: std::collections::BTreeMap<&'static str, formica_node::latency::LinkSummary>,
+    pub latency_us: std::collections::BTreeMap<String, formica_node::latency::LinkSummary>,
     /// CPU time by process kind (s), and per agent as % of the run's wall time.
     pub cpu: CpuStats,
     /// Wall-clock start-up until tick 0 (multi-process runs whose plant was
@@ -122,7 +122,7 @@ impl Metrics {
             why.push(ticks(self.safety.overlaps, "overlap"));
         }
         if !self.goal_reached && !self.cut_short {
-            why.push(if self.route == "goal" {
+            why.push(if self.route == RouteKind::Goal {
                 "goal not reached".to_string()
             } else {
                 "laps not done".to_string()
@@ -139,12 +139,107 @@ impl Metrics {
     }
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ModeChange {
     pub agent: usize,
     pub tick: u64,
     pub t_s: f64,
-    pub mode: &'static str,
+    /// `None` (JSON `null`): a code no mode has (a user's program sent it).
+    pub mode: Option<Mode>,
+}
+
+/// A robot's place in the formation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rank {
+    Master,
+    Slave,
+}
+
+impl std::fmt::Display for Rank {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Rank::Master => "master",
+            Rank::Slave => "slave",
+        })
+    }
+}
+
+/// What a route's completion means: the goal reached, or every lap done.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RouteKind {
+    Goal,
+    Path,
+}
+
+/// How a run ended, as `metrics.json`'s `outcome` says it: `completed`,
+/// `interrupted`, or `failed: <why>`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    /// Flown to its end.
+    Completed,
+    /// Stopped early by a signal (Ctrl-C, SIGTERM, SIGHUP, SIGUSR1), or
+    /// with its orchestrator gone (`why` says so).
+    Interrupted(Option<String>),
+    /// Stopped by a failure (a restart budget exhausted, a full disk…).
+    Failed(String),
+}
+
+impl Outcome {
+    pub fn of(failure: Option<&anyhow::Error>, terminated: bool) -> Outcome {
+        match (failure, terminated) {
+            (Some(e), _) => Outcome::Failed(format!("{e:#}").replace('\n', " ")),
+            (None, true) => Outcome::Interrupted(None),
+            (None, false) => Outcome::Completed,
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Outcome::Completed => f.write_str("completed"),
+            Outcome::Interrupted(None) => f.write_str("interrupted"),
+            Outcome::Interrupted(Some(why)) => write!(f, "interrupted: {why}"),
+            Outcome::Failed(why) => write!(f, "failed: {why}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Outcome {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "completed" => Ok(Outcome::Completed),
+            "interrupted" => Ok(Outcome::Interrupted(None)),
+            _ => {
+                if let Some(why) = s.strip_prefix("interrupted: ") {
+                    Ok(Outcome::Interrupted(Some(why.to_string())))
+                } else if let Some(why) = s.strip_prefix("failed: ") {
+                    Ok(Outcome::Failed(why.to_string()))
+                } else {
+                    Err(format!(
+                        "{s:?} is not an outcome (completed, interrupted, failed: …)"
+                    ))
+                }
+            }
+        }
+    }
+}
+
+impl Serialize for Outcome {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Outcome {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
 }
 
 /// One fault and what became of it. Times: `*_s` simulated (the plant's
@@ -279,7 +374,7 @@ impl std::fmt::Display for Origin {
 /// plant's clocks (both CLOCK_MONOTONIC). `total` = `setup` +
 /// `plant_connect` + `barrier`; `spawn` runs alongside the last two (the
 /// plant is started first and creates its ports while agents are started).
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 pub struct Startup {
     /// The orchestrator before its first spawn: descriptor limit, its
     /// node and ports.
@@ -309,10 +404,14 @@ impl Startup {
         begin_ns: u64,
         spawn_ns: u64,
         spawned_ns: u64,
-        plant: &serde_json::Value,
+        plant: &plant_sim::node::Startup,
     ) -> Option<Self> {
-        let at = |k: &str| plant[k].as_u64().filter(|t| *t > 0);
-        let (ports, first, ticking) = (at("ports_ns")?, at("first_agent_ns")?, at("ticking_ns")?);
+        let at = |t: u64| (t > 0).then_some(t);
+        let (ports, first, ticking) = (
+            at(plant.ports_ns)?,
+            at(plant.first_agent_ns)?,
+            at(plant.ticking_ns)?,
+        );
         let s = |from: u64, to: u64| to.saturating_sub(from) as f64 * 1e-9;
         Some(Self {
             setup: s(begin_ns, spawn_ns),
@@ -327,12 +426,25 @@ impl Startup {
 }
 
 /// CPU time of the run's processes.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct CpuStats {
     pub plant_s: f64,
     pub sense_s: f64,
     pub agents_s: f64,
     pub per_agent_pct: f64,
+}
+
+/// The plant's counters (`plant.json`); `None` when it wrote none (it
+/// was killed, or never started).
+pub fn plant_stats(dir: &RunDir) -> anyhow::Result<Option<plant_sim::node::PlantStats>> {
+    let path = dir.plant_stats();
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(anyhow::anyhow!("{}: {e}", path.display())),
+    }
 }
 
 /// Merge the latency files the run's processes left in `DIR/latency/`.
@@ -341,7 +453,7 @@ pub fn latency_from_dir(
     agents: usize,
     wall_s: f64,
 ) -> (
-    std::collections::BTreeMap<&'static str, formica_node::latency::LinkSummary>,
+    std::collections::BTreeMap<String, formica_node::latency::LinkSummary>,
     CpuStats,
 ) {
     use formica_node::latency::{LatencyBook, LatencyFile};
@@ -370,16 +482,22 @@ pub fn latency_from_dir(
     if agents > 0 && wall_s > 0.0 {
         cpu.per_agent_pct = 100.0 * cpu.agents_s / agents as f64 / wall_s;
     }
-    (book.summary().into_iter().collect(), cpu)
+    (
+        book.summary()
+            .into_iter()
+            .map(|(link, l)| (link.to_string(), l))
+            .collect(),
+        cpu,
+    )
 }
 
 /// A stretch of ticks in which at least one agent was in an avoidance mode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AvoidanceWindow {
     pub start_s: f64,
     pub end_s: f64,
     /// Every avoidance mode some agent was in.
-    pub modes: Vec<&'static str>,
+    pub modes: Vec<Mode>,
     /// Time from `end_s` until every slave's formation error was back under
     /// the scenario's `formation.tolerance_m` and stayed there (until the
     /// next window or the end of the run); `None`: it never did.
@@ -441,7 +559,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 pub fn compute(
     s: &Scenario,
     rec: &Recording,
-    clock: &'static str,
+    clock: Clock,
     in_process: bool,
     cut_short: bool,
     c: &Counters,
@@ -492,10 +610,9 @@ pub fn compute(
             let w = windows.last_mut().expect("just pushed");
             w.end_s = t_s;
             window_frames.last_mut().expect("just pushed").1 = fi;
-            for m in avoiding {
-                let name = Mode::try_from(m).map_or("unknown", Mode::name);
-                if !w.modes.contains(&name) {
-                    w.modes.push(name);
+            for m in avoiding.filter_map(|m| Mode::try_from(m).ok()) {
+                if !w.modes.contains(&m) {
+                    w.modes.push(m);
                 }
             }
         }
@@ -520,7 +637,7 @@ pub fn compute(
                         agent: i,
                         tick: f.tick,
                         t_s,
-                        mode: Mode::try_from(m).map_or("unknown", Mode::name),
+                        mode: Mode::try_from(m).ok(),
                     });
                 }
                 last_mode[i] = Some(m);
@@ -595,8 +712,12 @@ pub fn compute(
             let a = &s.agents[i];
             AgentMetrics {
                 id: i,
-                kind: a.kind.name(),
-                role: if i == s.master { "master" } else { "slave" },
+                kind: a.kind,
+                role: if i == s.master {
+                    Rank::Master
+                } else {
+                    Rank::Slave
+                },
                 leader: s.leader[i],
                 restarts: c
                     .faults
@@ -617,7 +738,7 @@ pub fn compute(
     let safety = safety.finish();
     let mut m = Metrics {
         scenario: s.name.clone(),
-        outcome: "completed".to_string(),
+        outcome: Outcome::Completed,
         run_id: None,
         clock,
         in_process,
@@ -640,8 +761,8 @@ pub fn compute(
             .flatten(),
         goal_reached: done_s.is_some(),
         route: match s.route {
-            Route::Goal { .. } => "goal",
-            Route::Path { .. } => "path",
+            Route::Goal { .. } => RouteKind::Goal,
+            Route::Path { .. } => RouteKind::Path,
         },
         cut_short,
         task_failures: Vec::new(),

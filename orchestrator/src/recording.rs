@@ -39,6 +39,7 @@
 //!   and each robot's virtual circles. A view of the channels above, so
 //!   thinned to 10 Hz; the data channels hold every tick.
 
+use crate::metrics::{FaultRecord, Metrics};
 use formica_node::run_dir::RunDir;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
@@ -64,7 +65,8 @@ pub struct RunData {
     pub rec: Recording,
     /// Per published tick, each robot's circles (robot frame).
     pub obstacles: Vec<ObstacleFrame>,
-    pub metrics: Value,
+    /// `None`: the run ended before it could write its metrics.
+    pub metrics: Option<Metrics>,
     pub latency: Vec<LatencyFile>,
 }
 
@@ -529,12 +531,12 @@ pub fn write(dir: &Path) -> Result<RunData> {
         Vec::new()
     };
     let path = RunDir::new(dir).metrics();
-    let metrics: Value = match std::fs::read_to_string(&path) {
+    let metrics: Option<Metrics> = match std::fs::read_to_string(&path) {
         Ok(text) => {
-            serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))?
+            Some(serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))?)
         }
         // A run interrupted before its metrics still keeps its samples.
-        Err(_) => Value::Null,
+        Err(_) => None,
     };
     let latency = latency_files(dir);
     let data = RunData {
@@ -604,10 +606,11 @@ fn encode(d: &RunData, path: &Path, sharing: crate::rundir::Sharing) -> Result<(
     meta.insert("scenario".to_string(), s.name.clone());
     meta.insert("agents".to_string(), n.to_string());
     meta.insert("dt_s".to_string(), format!("{}", s.dt_s));
-    for key in ["run_id", "clock"] {
-        if let Some(v) = d.metrics[key].as_str() {
-            meta.insert(key.to_string(), v.to_string());
+    if let Some(m) = &d.metrics {
+        if let Some(id) = &m.run_id {
+            meta.insert("run_id".to_string(), id.clone());
         }
+        meta.insert("clock".to_string(), m.clock.name().to_string());
     }
     out.w.write_metadata(&mcap::records::Metadata {
         name: "formica.run".into(),
@@ -644,11 +647,8 @@ fn encode(d: &RunData, path: &Path, sharing: crate::rundir::Sharing) -> Result<(
     )?;
     let world = World::new(s).context("the scenario's world")?;
     let mut grid = world.proximity();
-    let mut faults: Vec<&Value> = d.metrics["faults"]
-        .as_array()
-        .map(|a| a.iter().collect())
-        .unwrap_or_default();
-    let at_s = |v: &Value| v["at_s"].as_f64().unwrap_or(0.0);
+    let mut faults: Vec<&FaultRecord> = d.metrics.iter().flat_map(|m| &m.faults).collect();
+    let at_s = |f: &FaultRecord| f.at_s;
     faults.sort_by(|a, b| at_s(a).total_cmp(&at_s(b)));
     let mut next_fault = 0;
     let mut next_obstacles = 0;
@@ -782,8 +782,8 @@ fn encode(d: &RunData, path: &Path, sharing: crate::rundir::Sharing) -> Result<(
     for l in &d.latency {
         out.put(latency_ch, end_s, l)?;
     }
-    if !d.metrics.is_null() {
-        out.put(metrics_ch, end_s, &d.metrics)?;
+    if let Some(m) = &d.metrics {
+        out.put(metrics_ch, end_s, m)?;
     }
     out.w.finish()?;
     let mut inner = out.w.into_inner();
@@ -836,7 +836,7 @@ fn agent_of(topic: &str) -> Option<(usize, &str)> {
 
 fn decode(bytes: &[u8]) -> Result<RunData> {
     let mut scenario_toml = None;
-    let mut metrics = Value::Null;
+    let mut metrics = None;
     let mut latency = Vec::new();
     let mut worlds: Vec<WorldMsg> = Vec::new();
     let mut setpoints: BTreeMap<(u64, usize), SetpointMsg> = BTreeMap::new();
@@ -852,7 +852,7 @@ fn decode(bytes: &[u8]) -> Result<RunData> {
                 let s: ScenarioMsg = serde_json::from_slice(&m.data).map_err(bad)?;
                 scenario_toml = Some(s.toml);
             }
-            "/run/metrics" => metrics = serde_json::from_slice(&m.data).map_err(bad)?,
+            "/run/metrics" => metrics = Some(serde_json::from_slice(&m.data).map_err(bad)?),
             "/latency" => latency.push(serde_json::from_slice(&m.data).map_err(bad)?),
             "/world" => worlds.push(serde_json::from_slice(&m.data).map_err(bad)?),
             _ => match agent_of(topic) {
@@ -1062,9 +1062,22 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
             obs.push(&protocol::wire::Obstacles::default());
             obs.end().unwrap();
         }
-        let metrics = json!({"run_id": "rtest", "clock": "lockstep", "ticks": 5,
-            "faults": [{"target": "agent 1", "kind": "kill", "origin": "scheduled", "at_s": 0.2}]});
-        std::fs::write(dir.join("metrics.json"), metrics.to_string()).unwrap();
+        let s = Scenario::parse("t", SCENARIO).unwrap();
+        let rec = Recording::read(&dir.join("trajectory.bin")).unwrap();
+        use crate::metrics::{Counters, Incident, Origin};
+        let counters = Counters {
+            faults: vec![FaultRecord::new(
+                protocol::role::Role::Agent(1),
+                Incident::Kill,
+                Origin::Scheduled,
+                0.2,
+            )],
+            ..Counters::default()
+        };
+        let mut m = crate::metrics::compute(&s, &rec, s.clock, false, false, &counters);
+        m.run_id = Some("rtest".into());
+        let json = serde_json::to_string(&m).unwrap();
+        std::fs::write(dir.join("metrics.json"), json).unwrap();
     }
 
     #[test]
@@ -1083,7 +1096,17 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
         let obstacles = sensing::record::read(&dir.join("obstacles.bin"), 2).unwrap();
         assert_eq!(back.obstacles, obstacles, "every camera frame");
         assert_eq!(back.scenario_toml, SCENARIO);
-        assert_eq!(back.metrics["faults"][0]["target"], "agent 1");
+        let m = back.metrics.expect("metrics");
+        assert_eq!(m.faults[0].target, protocol::role::Role::Agent(1));
+        assert_eq!(m.run_id.as_deref(), Some("rtest"));
+        assert_eq!(
+            serde_json::to_value(&m).unwrap(),
+            serde_json::from_str::<Value>(
+                &std::fs::read_to_string(dir.join("metrics.json")).unwrap()
+            )
+            .unwrap(),
+            "the metrics come back as they were written"
+        );
         assert!(!dir.join("run.mcap.part").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }

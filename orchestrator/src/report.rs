@@ -21,8 +21,9 @@ use anyhow::{Context, Result};
 use glam::DVec2;
 use plant_sim::record::Recording;
 use protocol::scenario::{Route, Scenario};
-use serde_json::Value;
+use protocol::wire::Mode;
 
+use crate::metrics::{ErrorStats, FaultRecord, Metrics, Outcome};
 use crate::recording::{self, RunData};
 use formica_node::exit;
 use svg::{LineChart, Mark, PALETTE, Series, esc};
@@ -103,25 +104,25 @@ fn rebuild_metrics(dir: &Path) -> Result<bool> {
     if rec.frames.is_empty() {
         return Ok(false);
     }
-    let plant: Value = std::fs::read_to_string(RunDir::new(dir).plant_stats())
+    // A plant killed with its orchestrator wrote no counters.
+    let plant = crate::metrics::plant_stats(&RunDir::new(dir))
         .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(Value::Null);
-    let get = |k: &str| plant[k].as_u64().unwrap_or(0);
+        .flatten();
     let sim_s = rec.frames.len() as f64 * s.dt_s;
+    let p = plant.unwrap_or_default();
     let counters = crate::metrics::Counters {
         // The orchestrator's clock died with it; the plant's, if it finished.
-        wall_s: plant["wall_s"].as_f64().unwrap_or(sim_s),
-        deadline_misses: get("deadline_misses"),
-        stale_setpoints: get("stale_setpoints"),
-        rejected_samples: get("rejected_samples"),
+        wall_s: if p.wall_s > 0.0 { p.wall_s } else { sim_s },
+        deadline_misses: p.deadline_misses,
+        stale_setpoints: p.stale_setpoints,
+        rejected_samples: p.rejected_samples,
         restarts: 0,
         faults: Vec::new(),
         // The orchestrator's spawn times died with it.
         startup: None,
     };
-    let mut m = crate::metrics::compute(&s, &rec, s.clock.name(), false, false, &counters);
-    m.outcome = "interrupted: the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string();
+    let mut m = crate::metrics::compute(&s, &rec, s.clock, false, false, &counters);
+    m.outcome = crate::metrics::Outcome::Interrupted(Some("the orchestrator ended without writing its metrics (rebuilt by `formica report` from the recording; its faults and restarts are not known)".to_string()));
     m.run_id = std::fs::read_to_string(RunDir::new(dir).run_id())
         .ok()
         .map(|r| r.trim().to_string());
@@ -179,72 +180,68 @@ impl Verdict {
     }
 }
 
-fn num(v: &Value) -> Option<f64> {
-    v.as_f64()
-}
-
 fn m3(v: f64) -> String {
     format!("{v:.3} m")
 }
 
 /// FAIL on overlap, collision, an unfinished route, an avoidance after
-/// which the formation never came back, or a fault never recovered from.
-fn verdict(s: &Scenario, m: &Value) -> Verdict {
+/// which the formation never came back, or a fault never recovered from;
+/// and on no metrics at all.
+fn verdict(s: &Scenario, m: Option<&Metrics>) -> Verdict {
     let mut failures = Vec::new();
     let mut facts = Vec::new();
-    let sim_s = num(&m["sim_s"]);
-    if let Some(sep) = num(&m["min_separation_m"]) {
+    let Some(m) = m else {
+        return Verdict {
+            pass: false,
+            failures: vec!["no metrics: the run ended before it could write them".to_string()],
+            facts,
+        };
+    };
+    if let Some(sep) = m.min_separation_m {
         facts.push(format!("min separation {}", m3(sep)));
         if sep < 0.0 {
             failures.push(format!("robots overlapped: min separation {}", m3(sep)));
         }
     }
-    if let Some(c) = num(&m["min_clearance_m"]) {
+    if let Some(c) = m.min_clearance_m {
         facts.push(format!("min clearance {}", m3(c)));
         if c < 0.0 {
             failures.push(format!("a robot hit an obstacle: min clearance {}", m3(c)));
         }
     }
-    let (key, what) = match s.route {
-        Route::Path { .. } => ("lap_time_s", "lap"),
-        Route::Goal { .. } => ("goal_time_s", "goal"),
+    let (done, what) = match s.route {
+        Route::Path { .. } => (m.lap_time_s, "lap"),
+        Route::Goal { .. } => (m.goal_time_s, "goal"),
     };
     if !s.route.waypoints().is_empty() {
-        match num(&m[key]) {
+        match done {
             Some(t) => facts.push(format!("{what} at {t:.2} s")),
-            None => failures.push(match sim_s {
-                Some(t) => format!("{what} not reached within {t:.1} s"),
-                None => format!("{what} not reached"),
-            }),
+            None => failures.push(format!("{what} not reached within {:.1} s", m.sim_s)),
         }
     }
-    let errors: Vec<(f64, f64)> = m["agents"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter_map(|a| {
-            let e = &a["formation_error_m"];
-            Some((num(&e["max"])?, num(&e["rms"])?))
-        })
+    let errors: Vec<&ErrorStats> = m
+        .agents
+        .iter()
+        .filter_map(|a| a.formation_error_m.as_ref())
         .collect();
     if !errors.is_empty() {
-        let max = errors.iter().map(|e| e.0).fold(0.0, f64::max);
-        let rms = errors.iter().map(|e| e.1).fold(0.0, f64::max);
+        let max = errors.iter().map(|e| e.max).fold(0.0, f64::max);
+        let rms = errors.iter().map(|e| e.rms).fold(0.0, f64::max);
         facts.push(format!(
             "formation error max {max:.3} m / worst rms {rms:.3} m (tolerance {:.3} m)",
             s.formation_tolerance_m
         ));
     }
-    let avoidances = m["avoidances"].as_array().map_or(&[][..], |v| &v[..]);
-    let unrestored = avoidances
+    let unrestored = m
+        .avoidances
         .iter()
-        .filter(|a| a["restored_after_s"].is_null())
+        .filter(|a| a.restored_after_s.is_none())
         .count();
-    if !avoidances.is_empty() {
+    if !m.avoidances.is_empty() {
         facts.push(format!(
             "{} avoidance(s), {} restored",
-            avoidances.len(),
-            avoidances.len() - unrestored
+            m.avoidances.len(),
+            m.avoidances.len() - unrestored
         ));
     }
     if unrestored > 0 {
@@ -252,32 +249,26 @@ fn verdict(s: &Scenario, m: &Value) -> Verdict {
             "{unrestored} avoidance(s) without the formation restored"
         ));
     }
-    let faults = m["faults"].as_array().map_or(&[][..], |v| &v[..]);
-    let unrecovered: Vec<String> = faults
+    let unrecovered: Vec<String> = m
+        .faults
         .iter()
-        .filter(|f| f["recovered_s"].is_null())
+        .filter(|f| f.recovered_s.is_none())
         .map(fault_label)
         .collect();
-    if !faults.is_empty() {
+    if !m.faults.is_empty() {
         facts.push(format!(
             "{} fault(s), {} recovered",
-            faults.len(),
-            faults.len() - unrecovered.len()
+            m.faults.len(),
+            m.faults.len() - unrecovered.len()
         ));
     }
     if !unrecovered.is_empty() {
         failures.push(format!("not recovered: {}", unrecovered.join(", ")));
     }
     // A run that did not fly to its end never passes, however good its
-    // numbers so far. (Recordings from before `outcome` have none.)
-    match m["outcome"].as_str() {
-        Some("completed") => {}
-        Some(o) => failures.insert(0, format!("run {o}")),
-        None if m.is_null() => failures.insert(
-            0,
-            "no metrics: the run ended before it could write them".to_string(),
-        ),
-        None => {}
+    // numbers so far.
+    if m.outcome != Outcome::Completed {
+        failures.insert(0, format!("run {}", m.outcome));
     }
     Verdict {
         pass: failures.is_empty(),
@@ -286,47 +277,36 @@ fn verdict(s: &Scenario, m: &Value) -> Verdict {
     }
 }
 
-fn fault_label(f: &Value) -> String {
-    let at = num(&f["at_s"]).map_or(String::new(), |t| format!(" at {t:.2} s"));
-    format!(
-        "{} {}{at}",
-        f["target"].as_str().unwrap_or("?"),
-        f["kind"].as_str().unwrap_or("fault")
-    )
+fn fault_label(f: &FaultRecord) -> String {
+    format!("{} {} at {:.2} s", f.target, f.kind, f.at_s)
 }
 
 /// Faults, restarts and mode changes as time marks.
-fn time_marks(m: &Value) -> Vec<Mark> {
+fn time_marks(m: Option<&Metrics>) -> Vec<Mark> {
     let mut marks = Vec::new();
-    for f in m["faults"].as_array().into_iter().flatten() {
-        let target = f["target"].as_str().unwrap_or("?");
-        if let Some(t) = num(&f["at_s"]) {
+    let Some(m) = m else {
+        return marks;
+    };
+    for f in &m.faults {
+        marks.push(Mark {
+            t_s: f.at_s,
+            label: format!("{} {}", f.target, f.kind),
+            color: "#c00000",
+        });
+        if let Some(t) = f.restarted_s {
             marks.push(Mark {
                 t_s: t,
-                label: format!("{target} {}", f["kind"].as_str().unwrap_or("fault")),
-                color: "#c00000",
-            });
-        }
-        if let Some(t) = num(&f["restarted_s"]) {
-            marks.push(Mark {
-                t_s: t,
-                label: format!("restart {target}"),
+                label: format!("restart {}", f.target),
                 color: "#e07000",
             });
         }
     }
-    for c in m["mode_changes"].as_array().into_iter().flatten() {
-        if let Some(t) = num(&c["t_s"]) {
-            marks.push(Mark {
-                t_s: t,
-                label: format!(
-                    "agent {} {}",
-                    c["agent"].as_u64().map_or("?".into(), |a| a.to_string()),
-                    c["mode"].as_str().unwrap_or("?")
-                ),
-                color: "#6a3d9a",
-            });
-        }
+    for c in &m.mode_changes {
+        marks.push(Mark {
+            t_s: c.t_s,
+            label: format!("agent {} {}", c.agent, mode_name(c.mode)),
+            color: "#6a3d9a",
+        });
     }
     marks.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     marks
@@ -425,7 +405,7 @@ fn traces(s: &Scenario, rec: &Recording) -> Traces {
 }
 
 fn render(inp: &Inputs) -> String {
-    let (s, rec, m) = (&inp.scenario, &inp.rec, &inp.metrics);
+    let (s, rec, m) = (&inp.scenario, &inp.rec, inp.metrics.as_ref());
     let v = verdict(s, m);
     let marks = time_marks(m);
     let tr = traces(s, rec);
@@ -445,13 +425,13 @@ fn render(inp: &Inputs) -> String {
         html,
         "<p class=\"meta\">{} · run {} · {} clock · {} robots · {:.2} s simulated ({} ticks of {} s) · trajectory sha256 <code>{}</code></p>",
         esc(&s.description),
-        esc(m["run_id"].as_str().unwrap_or("?")),
-        esc(m["clock"].as_str().unwrap_or("?")),
+        esc(m.and_then(|m| m.run_id.as_deref()).unwrap_or("?")),
+        m.map_or("?", |m| m.clock.name()),
         n,
         rec.frames.len() as f64 * s.dt_s,
         rec.frames.len(),
         s.dt_s,
-        esc(m["trajectory_sha256"].as_str().unwrap_or("?"))
+        esc(m.map_or("?", |m| m.trajectory_sha256.as_str()))
     );
 
     let shown = pick(s, 0..n, MAX_SERIES);
@@ -847,85 +827,77 @@ fn trajectory_svg(
     (out, every_s)
 }
 
-fn cell(v: &Value, digits: usize) -> String {
-    match v {
-        Value::Null => "–".into(),
-        Value::Number(x) => match (x.as_u64(), x.as_f64()) {
-            (Some(u), _) => u.to_string(),
-            (None, Some(f)) => format!("{f:.digits$}"),
-            _ => esc(&x.to_string()),
-        },
-        Value::String(s) => esc(s),
-        other => esc(&other.to_string()),
-    }
+/// A number to `digits` decimals; `–` for none.
+fn cell(v: Option<f64>, digits: usize) -> String {
+    v.map_or("–".into(), |v| format!("{v:.digits$}"))
 }
 
-fn agents_table(m: &Value) -> String {
-    let Some(agents) = m["agents"].as_array() else {
+fn mode_name(m: Option<Mode>) -> &'static str {
+    m.map_or("unknown", Mode::name)
+}
+
+fn agents_table(m: Option<&Metrics>) -> String {
+    let Some(m) = m else {
         return String::new();
     };
     let mut out = String::from(
         "<table><tr><th>id</th><th>kind</th><th>role</th><th>leader</th><th>formation error max (m)</th><th>rms (m)</th><th>tracking rms (m)</th><th>min clearance (m)</th><th>distance (m)</th><th>restarts</th></tr>\n",
     );
-    for a in agents {
+    for a in &m.agents {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            cell(&a["id"], 0),
-            cell(&a["kind"], 0),
-            cell(&a["role"], 0),
-            cell(&a["leader"], 0),
-            cell(&a["formation_error_m"]["max"], 4),
-            cell(&a["formation_error_m"]["rms"], 4),
-            cell(&a["tracking_error_m"]["rms"], 4),
-            cell(&a["min_clearance_m"], 3),
-            cell(&a["distance_m"], 2),
-            cell(&a["restarts"], 0),
+            a.id,
+            a.kind.name(),
+            a.role,
+            a.leader.map_or("–".into(), |l| l.to_string()),
+            cell(a.formation_error_m.as_ref().map(|e| e.max), 4),
+            cell(a.formation_error_m.as_ref().map(|e| e.rms), 4),
+            cell(a.tracking_error_m.as_ref().map(|e| e.rms), 4),
+            cell(a.min_clearance_m, 3),
+            cell(Some(a.distance_m), 2),
+            a.restarts,
         );
     }
     out.push_str("</table>\n");
     out
 }
 
-fn faults_table(m: &Value) -> String {
-    let faults = m["faults"].as_array().map_or(&[][..], |v| &v[..]);
-    let avoid = m["avoidances"].as_array().map_or(&[][..], |v| &v[..]);
+fn faults_table(m: Option<&Metrics>) -> String {
+    let Some(m) = m else {
+        return String::new();
+    };
     let mut out = String::new();
-    if !faults.is_empty() {
+    if !m.faults.is_empty() {
         out.push_str("<h3>Faults</h3>\n<table><tr><th>target</th><th>kind</th><th>origin</th><th>at (s)</th><th>restarted (s)</th><th>recovered (s)</th><th>peak error (m)</th><th>min separation (m)</th></tr>\n");
-        for f in faults {
+        for f in &m.faults {
             let _ = writeln!(
                 out,
                 "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                cell(&f["target"], 0),
-                cell(&f["kind"], 0),
-                cell(&f["origin"], 0),
-                cell(&f["at_s"], 2),
-                cell(&f["restarted_s"], 2),
-                cell(&f["recovered_s"], 2),
-                cell(&f["peak_error_m"], 3),
-                cell(&f["min_separation_m"], 3),
+                f.target,
+                f.kind,
+                f.origin,
+                cell(Some(f.at_s), 2),
+                cell(f.restarted_s, 2),
+                cell(f.recovered_s, 2),
+                cell(f.peak_error_m, 3),
+                cell(f.min_separation_m, 3),
             );
         }
         out.push_str("</table>\n");
     }
-    if !avoid.is_empty() {
+    if !m.avoidances.is_empty() {
         out.push_str("<h3>Avoidances</h3>\n<table><tr><th>start (s)</th><th>end (s)</th><th>modes</th><th>restored after (s)</th><th>off slots after (s)</th></tr>\n");
-        for a in avoid {
-            let modes: Vec<&str> = a["modes"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .filter_map(Value::as_str)
-                .collect();
+        for a in &m.avoidances {
+            let modes: Vec<&str> = a.modes.iter().map(|m| m.name()).collect();
             let _ = writeln!(
                 out,
                 "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                cell(&a["start_s"], 2),
-                cell(&a["end_s"], 2),
+                cell(Some(a.start_s), 2),
+                cell(Some(a.end_s), 2),
                 esc(&modes.join(", ")),
-                cell(&a["restored_after_s"], 2),
-                cell(&a["off_slot_s"], 2),
+                cell(a.restored_after_s, 2),
+                cell(Some(a.off_slot_s), 2),
             );
         }
         out.push_str("</table>\n");
@@ -933,13 +905,12 @@ fn faults_table(m: &Value) -> String {
     out
 }
 
-fn latency(m: &Value) -> String {
-    let Some(links) = m["latency_us"].as_object().filter(|l| !l.is_empty()) else {
+fn latency(m: Option<&Metrics>) -> String {
+    let Some(links) = m.map(|m| &m.latency_us).filter(|l| !l.is_empty()) else {
         return "<p class=\"note\">No latency recorded (an in-process run, or every process was killed).</p>\n".into();
     };
-    let cols = ["count", "p50", "p90", "p99", "p999", "max"];
     let mut out = String::from("<table><tr><th>link</th>");
-    for c in cols {
+    for c in ["count", "p50", "p90", "p99", "p999", "max"] {
         let _ = write!(
             out,
             "<th>{c}{}</th>",
@@ -949,18 +920,12 @@ fn latency(m: &Value) -> String {
     out.push_str("</tr>\n");
     let mut groups = Vec::new();
     for (name, l) in links {
-        let _ = write!(out, "<tr><td>{}</td>", esc(name));
-        for c in cols {
-            let _ = write!(out, "<td>{}</td>", cell(&l[c], 1));
+        let _ = write!(out, "<tr><td>{}</td><td>{}</td>", esc(name), l.count);
+        for v in [l.p50, l.p90, l.p99, l.p999, l.max] {
+            let _ = write!(out, "<td>{}</td>", cell(Some(v), 1));
         }
         out.push_str("</tr>\n");
-        groups.push((
-            name.clone(),
-            vec![
-                num(&l["p50"]).unwrap_or(f64::NAN),
-                num(&l["p99"]).unwrap_or(f64::NAN),
-            ],
-        ));
+        groups.push((name.clone(), vec![l.p50, l.p99]));
     }
     out.push_str("</table>\n");
     out.push_str(&svg::bar_chart(
@@ -1276,39 +1241,60 @@ circle = { center_m = [3.0, -2.5], radius_m = 0.3 }
 motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
 "#;
 
-    pub(super) fn metrics() -> Value {
-        serde_json::json!({
+    /// A run's metrics as `metrics.json` holds them (every field: the
+    /// fixture is read back as the typed [`Metrics`]).
+    pub(super) fn metrics() -> Metrics {
+        let stats = |max: f64, rms: f64| serde_json::json!({"max": max, "rms": rms});
+        let link = |p50: f64| {
+            serde_json::json!({"count": 300, "p50": p50, "p90": 1.5 * p50, "p99": 3.5 * p50,
+                               "p999": 5.5 * p50, "max": 10.0 * p50})
+        };
+        serde_json::from_value(serde_json::json!({
             "scenario": "synthetic", "outcome": "completed", "run_id": "rtest", "clock": "lockstep",
-            "sim_s": 30.0, "trajectory_sha256": "00",
+            "in_process": false, "ticks": 300, "dt_s": 0.1, "sim_s": 30.0, "wall_s": 1.0,
+            "realtime_factor": 30.0, "trajectory_sha256": "00",
             "agents": [
-                {"id": 0, "kind": "ugv", "role": "master", "leader": null,
-                 "formation_error_m": null, "min_clearance_m": 1.2, "distance_m": 3.0, "restarts": 0},
-                {"id": 1, "kind": "uav", "role": "slave", "leader": 0,
-                 "formation_error_m": {"max": 0.05, "rms": 0.02}, "min_clearance_m": 1.0,
-                 "distance_m": 3.1, "restarts": 1}
+                {"id": 0, "kind": "ugv", "role": "master", "leader": null, "restarts": 0,
+                 "formation_error_m": null, "formation_error_outside_avoidance_m": null,
+                 "tracking_error_m": null, "min_clearance_m": 1.2, "distance_m": 3.0},
+                {"id": 1, "kind": "uav", "role": "slave", "leader": 0, "restarts": 1,
+                 "formation_error_m": stats(0.05, 0.02),
+                 "formation_error_outside_avoidance_m": stats(0.04, 0.02),
+                 "tracking_error_m": stats(0.01, 0.005), "min_clearance_m": 1.0, "distance_m": 3.1}
             ],
-            "lap_time_s": 25.0, "goal_time_s": null,
+            "lap_time_s": 25.0, "goal_time_s": null, "goal_reached": true, "route": "path",
+            "cut_short": false, "task_failures": [],
             "min_separation_m": 0.9, "min_clearance_m": 1.0,
-            "avoidances": [{"start_s": 8.0, "end_s": 10.0, "modes": ["avoid-slave"], "restored_after_s": 1.5}],
+            "safety": {"contacts": 0, "overlaps": 0, "min_clearance_m": 1.0, "min_separation_m": 0.9,
+                       "filter_active_fraction": 0.0, "max_filter_correction_mps": 0.0},
+            "avoidances": [{"start_s": 8.0, "end_s": 10.0, "modes": ["avoid-slave"],
+                            "restored_after_s": 1.5, "off_slot_s": 0.5}],
             "faults": [{"target": "agent 1", "kind": "kill", "origin": "scheduled", "at_s": 5.0,
-                        "restarted_s": 5.2, "recovered_s": 7.0, "peak_error_m": 0.3, "min_separation_m": 0.9}],
-            "latency_us": {
-                "loop": {"count": 300, "p50": 70.0, "p90": 100.0, "p99": 250.0, "p999": 400.0, "max": 700.0},
-                "setpoint": {"count": 300, "p50": 25.0, "p90": 40.0, "p99": 130.0, "p999": 280.0, "max": 350.0}
-            },
+                        "detected_s": 5.1, "restarted_s": 5.2, "rejoined_s": 5.3,
+                        "detection_ms": 3.0, "rejoin_ms": 40.0,
+                        "recovered_s": 7.0, "peak_error_m": 0.3, "min_separation_m": 0.9}],
+            "restarts": 1, "unrecovered": 0, "shm_leftovers": 0,
+            "latency_us": {"loop": link(70.0), "setpoint": link(25.0)},
+            "cpu": {"plant_s": 0.1, "sense_s": 0.0, "agents_s": 0.2, "per_agent_pct": 3.3},
+            "startup_s": null, "deadline_misses": 0, "stale_setpoints": 0, "rejected_samples": 0,
             "mode_changes": [{"agent": 1, "tick": 80, "t_s": 8.0, "mode": "avoid-slave"},
                              {"agent": 1, "tick": 100, "t_s": 10.0, "mode": "formation"},
-                             // Markup in a label must come out escaped inside the SVG.
-                             {"agent": 2, "tick": 120, "t_s": 12.0, "mode": "odd<&>\"'"}]
-        })
+                             // A code no mode has (a user's program sent it).
+                             {"agent": 2, "tick": 120, "t_s": 12.0, "mode": null}]
+        }))
+        .expect("the fixture is a complete metrics.json")
     }
 
-    pub(super) fn fixture(tag: &str, metrics: &Value) -> Fixture {
+    pub(super) fn fixture(tag: &str, metrics: &Metrics) -> Fixture {
         let dir = std::env::temp_dir().join(format!("formica-report-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("scenario.toml"), SCENARIO).unwrap();
-        std::fs::write(dir.join("metrics.json"), metrics.to_string()).unwrap();
+        std::fs::write(
+            dir.join("metrics.json"),
+            serde_json::to_string(metrics).unwrap(),
+        )
+        .unwrap();
         let mut rec = Recorder::create(&dir.join("trajectory.bin"), 3, 0.1).unwrap();
         let offsets = [[0.0, 0.0], [-1.0, -1.0], [-1.0, 1.0]];
         for k in 0..300u64 {
@@ -1409,7 +1395,7 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
     #[test]
     fn overlap_fails_the_report() {
         let mut m = metrics();
-        m["min_separation_m"] = serde_json::json!(-0.1);
+        m.min_separation_m = Some(-0.1);
         let f = fixture("overlap", &m);
         let html = build(&f);
         assert!(html.contains(
@@ -1420,35 +1406,37 @@ motion = { waypoints_m = [[0.0, 1.0]], speed_mps = 0.05 }
     #[test]
     fn the_verdict_follows_the_rules() {
         let s = Scenario::parse("synthetic.toml", SCENARIO).unwrap();
-        assert!(verdict(&s, &metrics()).pass);
-        let fails = |edit: &dyn Fn(&mut Value), why: &str| {
+        assert!(verdict(&s, Some(&metrics())).pass);
+        let fails = |edit: &dyn Fn(&mut Metrics), why: &str| {
             let mut m = metrics();
             edit(&mut m);
-            let v = verdict(&s, &m);
+            let v = verdict(&s, Some(&m));
             assert!(!v.pass, "passed with {why}");
             assert!(v.line().contains(why), "{} lacks {why}", v.line());
         };
-        fails(&|m| m["outcome"] = "interrupted".into(), "run interrupted");
         fails(
-            &|m| m["outcome"] = "failed: restart budget exhausted".into(),
+            &|m| m.outcome = Outcome::Interrupted(None),
+            "run interrupted",
+        );
+        fails(
+            &|m| m.outcome = Outcome::Failed("restart budget exhausted".into()),
             "run failed: restart budget exhausted",
         );
-        fails(&|m| *m = Value::Null, "no metrics");
-        fails(&|m| m["min_separation_m"] = (-0.01).into(), "overlapped");
-        fails(
-            &|m| m["min_clearance_m"] = (-0.02).into(),
-            "hit an obstacle",
+        let none = verdict(&s, None);
+        assert!(
+            !none.pass && none.line().contains("no metrics"),
+            "{}",
+            none.line()
         );
+        fails(&|m| m.min_separation_m = Some(-0.01), "overlapped");
+        fails(&|m| m.min_clearance_m = Some(-0.02), "hit an obstacle");
+        fails(&|m| m.lap_time_s = None, "lap not reached within 30.0 s");
         fails(
-            &|m| m["lap_time_s"] = Value::Null,
-            "lap not reached within 30.0 s",
-        );
-        fails(
-            &|m| m["avoidances"][0]["restored_after_s"] = Value::Null,
+            &|m| m.avoidances[0].restored_after_s = None,
             "1 avoidance(s) without the formation restored",
         );
         fails(
-            &|m| m["faults"][0]["recovered_s"] = Value::Null,
+            &|m| m.faults[0].recovered_s = None,
             "not recovered: agent 1 kill at 5.00 s",
         );
     }

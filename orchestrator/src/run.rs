@@ -17,6 +17,7 @@ use protocol::chaos::ChaosPlan;
 use protocol::scenario::{Clock, Scenario};
 
 use crate::hygiene;
+use crate::metrics::Outcome;
 use crate::metrics::{self, Counters, Metrics};
 use crate::rundir::{self, Sharing};
 use crate::spawn;
@@ -207,12 +208,12 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let mut m = metrics::compute(
         &scenario,
         &rec,
-        clock.name(),
+        clock,
         args.in_process,
         cut_short,
         &counters,
     );
-    m.outcome = outcome.to_string();
+    m.outcome = outcome.clone();
     m.run_id = (!args.in_process).then(|| run_id.clone());
     m.shm_leftovers = hygiene::files_of(Some(&run_id)).len();
     m.startup_s = counters.startup;
@@ -246,42 +247,11 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
         // (`Metrics::task_failures`, exit 4): `bench` flies swarms that are
         // measurements, not tasks.
         Outcome::Completed => Ok(m),
-        Outcome::Interrupted => bail!(
+        Outcome::Interrupted(_) => bail!(
             "interrupted: the run was stopped early; {} holds what was recorded",
             out.display()
         ),
         Outcome::Failed(why) => bail!("{why}; {} holds what was recorded", out.display()),
-    }
-}
-
-/// How a run ended, as `metrics.json`'s `outcome` says it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Outcome {
-    /// Flown to its end.
-    Completed,
-    /// Stopped early by a signal (Ctrl-C, SIGTERM, SIGHUP, SIGUSR1).
-    Interrupted,
-    /// Stopped by a failure (a restart budget exhausted, a full disk…).
-    Failed(String),
-}
-
-impl Outcome {
-    pub fn of(failure: Option<&anyhow::Error>, terminated: bool) -> Outcome {
-        match (failure, terminated) {
-            (Some(e), _) => Outcome::Failed(format!("{e:#}").replace('\n', " ")),
-            (None, true) => Outcome::Interrupted,
-            (None, false) => Outcome::Completed,
-        }
-    }
-}
-
-impl std::fmt::Display for Outcome {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Outcome::Completed => f.write_str("completed"),
-            Outcome::Interrupted => f.write_str("interrupted"),
-            Outcome::Failed(why) => write!(f, "failed: {why}"),
-        }
     }
 }
 
@@ -409,16 +379,14 @@ fn run_processes(
         let supervised = swarm.into_outcome();
         // A failed run is still measured: the plant's counters when it
         // wrote them, what the dead plants reported otherwise.
-        let stats: serde_json::Value = match std::fs::read_to_string(RunDir::new(out).plant_stats())
-        {
-            Ok(text) => serde_json::from_str(&text).context("parse plant.json")?,
-            Err(e) if outcome.is_ok() => return Err(e).context("read plant.json"),
-            Err(_) => serde_json::Value::Null,
+        let stats = match metrics::plant_stats(&RunDir::new(out))? {
+            Some(stats) => Some(stats),
+            None if outcome.is_ok() => bail!("the plant ended without writing plant.json"),
+            None => None,
         };
-        let get = |k: &str| stats[k].as_u64().unwrap_or(0);
         let dead = supervised.dead_plant_counters;
         // The plant's own ticking time; across a plant restart, the whole run.
-        let ticking = stats["wall_s"].as_f64().filter(|_| {
+        let ticking = stats.as_ref().map(|p| p.wall_s).filter(|_| {
             supervised.dead_plant_counters == [0; 4]
                 && !supervised
                     .faults
@@ -427,13 +395,15 @@ fn run_processes(
         });
         // The plant's start-up, unless a restarted plant wrote plant.json.
         let startup = ticking
-            .and_then(|_| metrics::Startup::of(begin_ns, spawn_ns, spawned_ns, &stats["startup"]));
+            .and(stats.as_ref())
+            .and_then(|p| metrics::Startup::of(begin_ns, spawn_ns, spawned_ns, &p.startup));
+        let p = stats.unwrap_or_default();
         let counters = Counters {
             startup,
             wall_s: ticking.unwrap_or_else(|| started_at.elapsed().as_secs_f64()),
-            deadline_misses: get("deadline_misses") + dead[0],
-            stale_setpoints: get("stale_setpoints") + dead[1],
-            rejected_samples: get("rejected_samples") + dead[2],
+            deadline_misses: p.deadline_misses + dead[0],
+            stale_setpoints: p.stale_setpoints + dead[1],
+            rejected_samples: p.rejected_samples + dead[2],
             restarts: supervised.restarts,
             faults: supervised.faults,
         };
@@ -514,7 +484,7 @@ fn print_summary(m: &Metrics, out: &Path) {
         m.sim_s,
         m.wall_s,
         m.realtime_factor,
-        m.clock,
+        m.clock.name(),
         if m.in_process { ", in-process" } else { "" }
     );
     // A swarm's agents summarised beyond the first few.
@@ -537,13 +507,13 @@ fn print_summary(m: &Metrics, out: &Path) {
             say!(
                 "  agent {} ({}, {}): formation error max {:.4} m, rms {:.4} m",
                 a.id,
-                a.kind,
+                a.kind.name(),
                 a.role,
                 e.max,
                 e.rms
             );
         } else {
-            say!("  agent {} ({}, {})", a.id, a.kind, a.role);
+            say!("  agent {} ({}, {})", a.id, a.kind.name(), a.role);
         }
     }
     let fmt = |v: Option<f64>| v.map_or("not reached".to_string(), |t| format!("{t:.2} s"));
@@ -621,7 +591,11 @@ fn print_summary(m: &Metrics, out: &Path) {
             "  avoidance {:.2}–{:.2} s ({}): {restored}, slaves off their slots {:.2} s after it",
             w.start_s,
             w.end_s,
-            w.modes.join(", "),
+            w.modes
+                .iter()
+                .map(|m| m.name())
+                .collect::<Vec<_>>()
+                .join(", "),
             w.off_slot_s
         );
     }
@@ -631,7 +605,7 @@ fn print_summary(m: &Metrics, out: &Path) {
             "  task done: no contact, no overlap{}",
             if m.cut_short {
                 ", route not judged (--duration cut the run short)"
-            } else if m.route == "goal" {
+            } else if m.route == metrics::RouteKind::Goal {
                 ", goal reached"
             } else {
                 ", laps done"

@@ -22,7 +22,7 @@ use sensing::footprint::PreparedFootprint;
 use serde::Serialize;
 
 /// The `safety` object of `metrics.json`.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Safety {
     /// Ticks on which any robot's circle overlapped a true obstacle footprint.
     pub contacts: u64,

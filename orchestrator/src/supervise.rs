@@ -34,7 +34,7 @@ use crate::spawn::{self, Proc, Role};
 
 /// What a supervised run reports.
 #[derive(Debug, Clone, Default)]
-pub struct Outcome {
+pub struct Supervised {
     pub faults: Vec<FaultRecord>,
     pub restarts: u32,
     /// Counter totals of plant processes that died (the last one writes
@@ -118,7 +118,7 @@ pub struct Swarm<'a> {
     /// answers when it ticks, which refreshes them.)
     plant_back: Instant,
     sense_tick: Option<u64>,
-    outcome: Outcome,
+    outcome: Supervised,
     /// SIGCONTs due: child index and when.
     resumes: Vec<(usize, Instant)>,
     progress: Progress,
@@ -333,7 +333,7 @@ impl<'a> Swarm<'a> {
             stepped: None,
             plant_back: now,
             sense_tick: None,
-            outcome: Outcome::default(),
+            outcome: Supervised::default(),
             resumes: Vec::new(),
             progress,
             live_in,
@@ -1008,7 +1008,7 @@ impl<'a> Swarm<'a> {
         spawn::stop_all(&mut procs, grace)
     }
 
-    pub fn into_outcome(self) -> Outcome {
+    pub fn into_outcome(self) -> Supervised {
         let mut o = self.outcome;
         for f in &mut o.faults {
             f.open = false;

@@ -720,6 +720,23 @@ impl Mode {
 #[error("unknown mode code {0}")]
 pub struct UnknownMode(pub u32);
 
+/// A mode is written by its name (`avoid-slave`), in metrics and recordings.
+impl serde::Serialize for Mode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Mode {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Mode::ALL
+            .into_iter()
+            .find(|m| m.name() == name)
+            .ok_or_else(|| serde::de::Error::custom(format!("unknown mode {name:?}")))
+    }
+}
+
 impl TryFrom<u32> for Mode {
     type Error = UnknownMode;
     fn try_from(code: u32) -> Result<Self, Self::Error> {
