@@ -9,6 +9,7 @@ mod bounds;
 mod cli_check;
 mod hardening;
 mod obstacles;
+mod programs;
 mod python;
 mod readme;
 mod recording;

@@ -319,7 +319,7 @@ fn run_processes(
                 a.program
                     .as_ref()
                     .map(|argv| {
-                        crate::validate::AgentProgram::resolve(&args.scenario, argv).map_err(|e| {
+                        crate::validate::UserProgram::resolve(&args.scenario, argv).map_err(|e| {
                             formica_node::exit::bad_input(format!(
                                 "{}: agents[{}].program: {e}",
                                 args.scenario.display(),
@@ -330,6 +330,20 @@ fn run_processes(
                     .transpose()
             })
             .collect::<Result<Vec<_>>>()?;
+        let role_program = |field: &str, argv: &Option<Vec<String>>| {
+            argv.as_ref()
+                .map(|argv| {
+                    crate::validate::UserProgram::resolve(&args.scenario, argv).map_err(|e| {
+                        formica_node::exit::bad_input(format!(
+                            "{}: {field}: {e}",
+                            args.scenario.display()
+                        ))
+                    })
+                })
+                .transpose()
+        };
+        let plant_program = role_program("programs.plant", &s.programs.plant)?;
+        let sense_program = role_program("programs.sense", &s.programs.sense)?;
         let identity = identity_env(run_id, &spec, scenario_path, out, args.chaos.as_deref())?;
         let launch = Launch {
             exe: exe.clone(),
@@ -358,6 +372,8 @@ fn run_processes(
                 a
             }),
             agent_programs,
+            plant_program,
+            sense_program,
             agent_env: Box::new(move |i| {
                 let mut env = identity.clone();
                 env.push((identity::AGENT_ID, i.to_string()));

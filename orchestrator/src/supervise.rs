@@ -75,7 +75,12 @@ pub struct Launch {
     pub agent_args: Box<dyn Fn(usize) -> Vec<String>>,
     /// Per agent: the user's own program (`agents[].program`) started
     /// instead of `agent_exe agent_args`.
-    pub agent_programs: Vec<Option<crate::validate::AgentProgram>>,
+    pub agent_programs: Vec<Option<crate::validate::UserProgram>>,
+    /// The user's own plant and detector (`programs.plant`, `.sense`),
+    /// started instead of `exe plant_args` / `exe sense_args`, with those
+    /// arguments (less the subcommand) appended to their own.
+    pub plant_program: Option<crate::validate::UserProgram>,
+    pub sense_program: Option<crate::validate::UserProgram>,
     /// The run's identity for agent `i` (`formica_node::identity`), set for
     /// every agent process.
     pub agent_env: Box<dyn Fn(usize) -> Vec<(&'static str, String)>>,
@@ -367,16 +372,32 @@ impl<'a> Swarm<'a> {
             args,
             ..Default::default()
         };
+        // A user's plant or detector gets the role's arguments after its own.
+        let role = |program: &Option<crate::validate::UserProgram>, args: Vec<String>| match program
+        {
+            Some(p) => spawn::Exec {
+                exe: p.exe.clone(),
+                args: p
+                    .args
+                    .iter()
+                    .cloned()
+                    .chain(args.into_iter().skip(1))
+                    .collect(),
+                env: Vec::new(),
+                cwd: Some(p.cwd.clone()),
+            },
+            None => own(&self.launch.exe, args),
+        };
         match self.children[idx].role {
             Role::Plant => {
                 let mut a = self.launch.plant_args.clone();
                 if resume {
                     a.push("--resume".into());
                 }
-                own(&self.launch.exe, a)
+                role(&self.launch.plant_program, a)
             }
-            Role::Sense => own(
-                &self.launch.exe,
+            Role::Sense => role(
+                &self.launch.sense_program,
                 self.launch.sense_args.clone().unwrap_or_default(),
             ),
             Role::Agent(i) => {
@@ -400,12 +421,14 @@ impl<'a> Swarm<'a> {
     /// `agent 2`, or `agent 2 (program ["python3", "a.py"])` for a user's
     /// program: what messages about a child call it.
     fn name_of(&self, role: Role) -> String {
-        match role {
-            Role::Agent(i) => match self.launch.agent_programs.get(i).and_then(Option::as_ref) {
-                Some(p) => format!("{role} (program {:?})", p.written),
-                None => role.to_string(),
-            },
-            _ => role.to_string(),
+        let program = match role {
+            Role::Agent(i) => self.launch.agent_programs.get(i).and_then(Option::as_ref),
+            Role::Plant => self.launch.plant_program.as_ref(),
+            Role::Sense => self.launch.sense_program.as_ref(),
+        };
+        match program {
+            Some(p) => format!("{role} (program {:?})", p.written),
+            None => role.to_string(),
         }
     }
 

@@ -66,13 +66,21 @@ pub fn parse(file: &str, text: &str) -> Result<Scenario, String> {
 /// usable, and nobody starts, is sent or ends up in or too near an obstacle.
 fn check(s: &Scenario, file: &str, programs: Programs) -> Result<(), String> {
     validate_models(s, Path::new(file))?;
-    for a in &s.agents {
-        if let Some(argv) = &a.program {
-            let resolved = AgentProgram::resolve(Path::new(file), argv);
+    let fields = s
+        .agents
+        .iter()
+        .map(|a| (format!("agents[{}].program", a.id), &a.program))
+        .chain([
+            ("programs.plant".to_string(), &s.programs.plant),
+            ("programs.sense".to_string(), &s.programs.sense),
+        ]);
+    for (field, argv) in fields {
+        if let Some(argv) = argv {
+            let resolved = UserProgram::resolve(Path::new(file), argv);
             let unbuilt = programs == Programs::MayBeUnbuilt
                 && matches!(&resolved, Err(e) if e.ends_with(NOT_EXECUTABLE));
             if !unbuilt {
-                resolved.map_err(|e| format!("{file}: agents[{}].program: {e}", a.id))?;
+                resolved.map_err(|e| format!("{file}: {field}: {e}"))?;
             }
         }
     }
@@ -96,13 +104,14 @@ pub fn validate_models(s: &Scenario, file: &std::path::Path) -> Result<(), Strin
     Ok(())
 }
 
-/// A user's agent program (`agents[].program`), resolved: what to exec and
+/// A user's own program (`agents[].program`, `programs.plant`,
+/// `programs.sense`), resolved: what to exec and
 /// where. A program path with a `/` is relative to the scenario file's
 /// directory (a bare name is looked up on `PATH`), and the program runs in
 /// that directory, so a relative script argument resolves there too — the
 /// scenario is portable with its programs beside it.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct AgentProgram {
+pub struct UserProgram {
     pub exe: std::path::PathBuf,
     pub args: Vec<String>,
     /// The scenario file's directory (absolute).
@@ -111,7 +120,7 @@ pub struct AgentProgram {
     pub written: Vec<String>,
 }
 
-impl AgentProgram {
+impl UserProgram {
     pub fn resolve(scenario: &Path, argv: &[String]) -> Result<Self, String> {
         let Some((name, args)) = argv.split_first() else {
             return Err(

@@ -255,6 +255,13 @@ pub const KEYS: &[KeyDoc] = &[
     key("obstacles[].motion.repeat", BOOL, "", Value("false"),
         "go back to [0, 0] and round again (false: stop at the last point)"),
 
+    key("programs", TABLE, "", Optional,
+        "users' own programs for the plant and the detector (an agent's is `agents[].program`)"),
+    key("programs.plant", "array of string", "", Optional,
+        "`[\"path/or/name\", \"arg\", …]`: run this program as the plant instead of `formica plant`; it gets `formica plant`'s arguments appended (`--run`, `--scenario`, `--out`, `--clock`, …, `--resume` after a restart) and must speak the plant's side of the contract (README *Your own plant*). Resolved, run and refused as `agents[].program` is"),
+    key("programs.sense", "array of string", "", Optional,
+        "the same for the detector, instead of `formica sense` (its arguments appended: `--run`, `--scenario`, `--out`); used only with obstacles"),
+
     key("supervision", TABLE, "", Optional,
         "when the orchestrator restarts a dead or hung process"),
     key("supervision.agents", TABLE, "", Optional,

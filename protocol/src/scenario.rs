@@ -129,8 +129,16 @@ pub mod raw {
         #[serde(default)]
         pub obstacles: Vec<Spanned<crate::obstacles::raw::Obstacle>>,
         pub supervision: Option<Spanned<Supervision>>,
+        pub programs: Option<Programs>,
         #[serde(default)]
         pub chaos: Vec<Spanned<crate::chaos::RawFault>>,
+    }
+
+    #[derive(Debug, Default, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Programs {
+        pub plant: Option<Vec<String>>,
+        pub sense: Option<Vec<String>>,
     }
 
     #[derive(Debug, Deserialize)]
@@ -439,6 +447,17 @@ pub struct Scenario {
     pub supervision: Supervision,
     /// Faults on purpose from `[[chaos]]` (`--chaos` adds to them).
     pub chaos: crate::chaos::ChaosPlan,
+    /// `[programs]`: users' own plant and detector programs (argv, as
+    /// written; the orchestrator resolves them) run instead of `formica
+    /// plant` / `formica sense`.
+    pub programs: Programs,
+}
+
+/// `[programs]`, as written.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Programs {
+    pub plant: Option<Vec<String>>,
+    pub sense: Option<Vec<String>>,
 }
 
 /// When the orchestrator restarts a dead process.
@@ -1427,6 +1446,14 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
         obstacles,
         supervision,
         chaos,
+        programs: raw
+            .programs
+            .as_ref()
+            .map(|p| Programs {
+                plant: p.plant.clone(),
+                sense: p.sense.clone(),
+            })
+            .unwrap_or_default(),
     };
 
     // Geometry: no phase may ask two robots to stand inside each other, and
