@@ -204,6 +204,58 @@ fn children_do_not_inherit_descriptors() {
 }
 
 #[test]
+fn formicas_own_children_hold_nothing_of_the_orchestrators() {
+    // The plant and the agents are started with posix_spawn and do their
+    // hygiene themselves (spawn::child_hygiene): none of them may hold a
+    // descriptor of the orchestrator's, e.g. its iceoryx2 node's monitor
+    // files (opened without close-on-exec), whose lock would keep its node
+    // "alive" after it died.
+    let dir = TempDir::new("ownfds");
+    let out = dir.join("run");
+    let mut child = util::spawn_realtime("scenarios/paper-test1.toml", &out, &["--duration", "30"]);
+    util::wait_for_frames(&out, 3, 2);
+    let run = util::run_id(&out);
+    let links = |pid: &str| -> Vec<String> {
+        std::fs::read_dir(format!("/proc/{pid}/fd"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| std::fs::read_link(e.path()).ok())
+            .map(|p| p.display().to_string())
+            .collect()
+    };
+    let mine: Vec<String> = links(&child.id().to_string())
+        .into_iter()
+        .filter(|l| l.contains(".node_monitor"))
+        .collect();
+    assert!(!mine.is_empty(), "the orchestrator's node is open");
+    let children: Vec<String> = util::processes_with(&run)
+        .into_iter()
+        .filter(|p| p.contains(" plant ") || p.contains(" agent "))
+        .collect();
+    let held: Vec<(String, Vec<String>)> = children
+        .iter()
+        .map(|p| {
+            let pid = p.split(':').next().unwrap();
+            let fds = links(pid);
+            assert!(!fds.is_empty(), "{p}: its descriptors are readable");
+            (
+                p.clone(),
+                fds.into_iter().filter(|l| mine.contains(l)).collect(),
+            )
+        })
+        .collect();
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let _ = child.wait();
+    assert_eq!(children.len(), 4, "the plant and 3 agents: {children:?}");
+    for (p, fds) in &held {
+        assert!(fds.is_empty(), "{p} holds {fds:?}");
+    }
+    util::assert_clean(&out);
+}
+
+#[test]
 fn bench_quick_reports_every_figure() {
     let o = util::formica_run(&["bench", "--quick", "--json"], WATCHDOG);
     assert!(o.status.success(), "{}", util::stderr(&o));

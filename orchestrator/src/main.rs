@@ -100,6 +100,17 @@ fn main() -> ExitCode {
     // Stop signals end a run cleanly; SIGPIPE is ignored (see signals).
     formica_node::signals::install();
     let cli = Cli::parse();
+    let role = matches!(
+        cli.command,
+        Command::Plant(_)
+            | Command::Agent(_)
+            | Command::Sense(roles::SenseArgs { command: None, .. })
+    );
+    if role {
+        // Before anything opens a file: what `formica run` leaves to the
+        // children it starts with posix_spawn (see spawn).
+        spawn::child_hygiene();
+    }
     if matches!(
         cli.command,
         Command::Check(_)
@@ -123,12 +134,6 @@ fn main() -> ExitCode {
     // SAFETY: still single-threaded here; the processes this one spawns
     // inherit the filter, so `-v` reaches the whole swarm.
     unsafe { std::env::set_var("RUST_LOG", filter) };
-    let role = matches!(
-        cli.command,
-        Command::Plant(_)
-            | Command::Agent(_)
-            | Command::Sense(roles::SenseArgs { command: None, .. })
-    );
     if !role && !matches!(cli.command, Command::Run(_) | Command::Bench(_)) {
         // A listing cut short (`formica ps | head`) ends quietly instead of
         // panicking in println!; a swarm ignores SIGPIPE, its writes may fail.

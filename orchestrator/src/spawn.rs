@@ -1,14 +1,27 @@
 //! Starting and stopping the processes of a run.
 //!
 //! Every child is started from `current_exe()` (or the `--agent-exe`
-//! override) with a role subcommand, and before exec:
-//! - every descriptor ≥ 3 is marked close-on-exec (iceoryx2 opens its own
-//!   without it, and a child holding the orchestrator's shared-memory
+//! override, or a user's `agents[].program`) with a role subcommand, and
+//! whatever it is:
+//! - it inherits no descriptor ≥ 3 (iceoryx2 opens its own without
+//!   close-on-exec, and a child holding the orchestrator's shared-memory
 //!   descriptors would keep them alive after the orchestrator is gone);
-//! - it asks for SIGKILL when the orchestrator dies (`PR_SET_PDEATHSIG`), so a
+//! - it gets SIGKILL when the orchestrator dies (`PR_SET_PDEATHSIG`), so a
 //!   SIGKILLed orchestrator leaves no agent behind;
 //! - it gets its own process group, so a Ctrl-C at the terminal reaches only
 //!   the orchestrator, which then stops the run in order.
+//!
+//! This executable's own roles are started with `posix_spawn` (a vfork:
+//! nothing of the orchestrator is copied, whatever its size) and do the
+//! hygiene themselves, first thing in `main` ([`child_hygiene`]): the
+//! orchestrator marks its descriptors close-on-exec right before each spawn,
+//! and the child closes any ≥ 3 that got through, asks for `PR_SET_PDEATHSIG`
+//! and checks that its parent is still the orchestrator that started it
+//! ([`PARENT_PID`]). A fork with a `pre_exec` hook, as before, cost ~11 ms
+//! per child at swarm sizes (copying the page tables of a large process,
+//! then copy-on-write faults in it), one child after the other. Other
+//! programs (a user's agent, `--agent-exe`), which cannot run that code,
+//! are still forked with the hook, which does the same between fork and exec.
 
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::PathBuf;
@@ -170,6 +183,17 @@ pub struct Exec {
     pub cwd: Option<PathBuf>,
 }
 
+/// Set by the orchestrator for a child started from this executable: the
+/// orchestrator's pid, which [`child_hygiene`] compares with its parent.
+pub const PARENT_PID: &str = "FORMICA_PARENT_PID";
+
+/// Whether `exe` is this executable, which applies [`child_hygiene`] itself.
+fn is_self(exe: &std::path::Path) -> bool {
+    static SELF: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+    let me = SELF.get_or_init(|| std::env::current_exe().ok());
+    me.as_deref() == Some(exe)
+}
+
 /// Start `exe args...` as a child of this process.
 pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     let parent = std::process::id() as i32;
@@ -189,41 +213,36 @@ pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     }
     cmd.stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::inherit());
-    // SAFETY: only async-signal-safe calls (syscall, fcntl, prctl, setpgid, getppid)
-    // between fork and exec; no allocation.
-    unsafe {
-        cmd.pre_exec(move || {
-            mark_fds_cloexec();
-            libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGKILL as libc::c_ulong,
-                0,
-                0,
-                0,
-            );
-            if libc::getppid() != parent {
-                // The orchestrator died between fork and prctl.
-                libc::_exit(1);
-            }
-            libc::setpgid(0, 0);
-            if let Some(cpu) = placing.cpu {
-                // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET and
-                // sched_setaffinity only touch it and this process.
-                let mut set: libc::cpu_set_t = std::mem::zeroed();
-                libc::CPU_SET(cpu, &mut set);
-                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-            }
-            if let Some(prio) = placing.rt_priority {
-                // Where not permitted this fails and the child runs as usual;
-                // `formica bench` reports what it got.
-                let param = libc::sched_param {
-                    sched_priority: prio,
-                };
-                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
-            }
-            Ok(())
-        });
+        .stderr(Stdio::inherit())
+        .process_group(0);
+    let own = is_self(exe);
+    if own {
+        // No hook: std starts it with posix_spawn. The descriptors this
+        // process has now are not inherited; the child closes whatever
+        // another thread opened meanwhile, and asks for PDEATHSIG itself.
+        mark_fds_cloexec();
+        cmd.env(PARENT_PID, parent.to_string());
+    } else {
+        cmd.env_remove(PARENT_PID);
+        // SAFETY: only async-signal-safe calls (syscall, fcntl, prctl,
+        // getppid, _exit) between fork and exec; no allocation.
+        unsafe {
+            cmd.pre_exec(move || {
+                mark_fds_cloexec();
+                libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGKILL as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                );
+                if libc::getppid() != parent {
+                    // The orchestrator died between fork and prctl.
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
     }
     let child = cmd.spawn().with_context(|| {
         format!(
@@ -231,11 +250,15 @@ pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
             exe.display()
         )
     })?;
+    // Placed from here (the child has just exec'd; it has done nothing of
+    // its run yet).
+    place(child.id() as i32, placing);
     tracing::debug!(
-        "spawned {role}: pid {} (cpu {:?}, rt {:?})",
+        "spawned {role}: pid {} (cpu {:?}, rt {:?}, {})",
         child.id(),
         placing.cpu,
-        placing.rt_priority
+        placing.rt_priority,
+        if own { "posix_spawn" } else { "fork" }
     );
     Ok(Proc {
         role,
@@ -244,8 +267,69 @@ pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     })
 }
 
-/// Mark every descriptor ≥ 3 close-on-exec (the exec-error pipe of
-/// `Command` is already close-on-exec, so error reporting keeps working).
+/// Pin process `pid` to a CPU and give it a real-time priority, as asked.
+fn place(pid: i32, placing: Placing) {
+    if let Some(cpu) = placing.cpu {
+        // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET and
+        // sched_setaffinity only touch it and that process.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+    if let Some(prio) = placing.rt_priority {
+        // Where not permitted this fails and the child runs as usual;
+        // `formica bench` reports what it got.
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
+        // SAFETY: sched_setscheduler reads the struct given.
+        unsafe { libc::sched_setscheduler(pid, libc::SCHED_FIFO, &param) };
+    }
+}
+
+/// The hygiene of a child started from this executable by [`spawn`], first
+/// thing in its `main` (before anything opens a file): close every
+/// descriptor ≥ 3, die with the orchestrator (`PR_SET_PDEATHSIG`), and end
+/// at once if it is already gone (its parent is no longer the pid in
+/// [`PARENT_PID`]). Nothing when this process was not started that way.
+pub fn child_hygiene() {
+    let Some(parent) = std::env::var(PARENT_PID)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return;
+    };
+    // SAFETY: close_range only closes descriptors, none of which this
+    // process has opened yet; prctl and getppid have no preconditions.
+    unsafe {
+        if libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, 0u32) != 0 {
+            // Kernels before 5.11: a bounded range.
+            for fd in 3..4096 {
+                libc::close(fd);
+            }
+        }
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGKILL as libc::c_ulong,
+            0,
+            0,
+            0,
+        );
+        if libc::getppid() != parent {
+            // The orchestrator died before the prctl.
+            libc::_exit(1);
+        }
+        // SAFETY: still single-threaded; nothing this process starts needs it.
+        std::env::remove_var(PARENT_PID);
+    }
+}
+
+/// Mark every descriptor ≥ 3 of this process close-on-exec (the exec-error
+/// pipe of `Command` is already close-on-exec, so error reporting keeps
+/// working). One system call; called in a forked child, or in the
+/// orchestrator itself before a `posix_spawn` (it never execs itself).
 fn mark_fds_cloexec() {
     const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
     // SAFETY: close_range only changes descriptor flags.
