@@ -51,6 +51,8 @@ impl Link {
 
 /// Longest latency a histogram holds (longer ones are recorded as this).
 const MAX_NS: u64 = 60_000_000_000;
+/// What a new histogram has room for before it grows.
+const INITIAL_MAX_NS: u64 = 1_000_000;
 
 /// One process's histograms, one per link.
 #[derive(Debug, Clone)]
@@ -66,8 +68,16 @@ impl Default for LatencyBook {
 
 impl LatencyBook {
     pub fn new() -> Self {
-        // 1 ns to 60 s at 3 significant digits: ~0.1 % resolution.
-        let h = || Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid bounds");
+        // 1 ns to 60 s at 3 significant digits: ~0.1 % resolution. Sized
+        // for 1 ms and grown (auto-resize) as longer latencies come, up to
+        // MAX_NS: the same buckets, but a process no longer writes 1.1 MB of
+        // zeros before it can fly (its largest single start-up cost, and
+        // the orchestrator's for every file it reads back).
+        let h = || {
+            let mut h = Histogram::new_with_bounds(1, INITIAL_MAX_NS, 3).expect("valid bounds");
+            h.auto(true);
+            h
+        };
         Self {
             hists: [h(), h(), h(), h(), h()],
         }
@@ -80,8 +90,12 @@ impl LatencyBook {
     /// Record the latency from `published_ns` to `now_ns` (0 if the clock
     /// readings are out of order).
     pub fn record(&mut self, link: Link, published_ns: u64, now_ns: u64) {
-        let ns = now_ns.saturating_sub(published_ns).max(1);
-        self.hists[Self::index(link)].saturating_record(ns);
+        let ns = now_ns.saturating_sub(published_ns).clamp(1, MAX_NS);
+        let h = &mut self.hists[Self::index(link)];
+        // Grows the histogram if need be (saturating_record would clamp).
+        if h.record(ns).is_err() {
+            h.saturating_record(ns);
+        }
     }
 
     pub fn histogram(&self, link: Link) -> &Histogram<u64> {
@@ -91,7 +105,7 @@ impl LatencyBook {
     /// Add another book's counts to this one.
     pub fn merge(&mut self, other: &LatencyBook) {
         for (a, b) in self.hists.iter_mut().zip(&other.hists) {
-            a.add(b).expect("same bounds");
+            a.add(b).expect("same precision; grown as needed");
         }
     }
 
@@ -130,7 +144,10 @@ impl LatencyBook {
             if let Some(l) = Link::ALL.iter().find(|l| l.name() == name) {
                 let h = &mut book.hists[Self::index(*l)];
                 for &(v, n) in values {
-                    h.saturating_record_n(v.clamp(1, MAX_NS), n);
+                    let v = v.clamp(1, MAX_NS);
+                    if h.record_n(v, n).is_err() {
+                        h.saturating_record_n(v, n);
+                    }
                 }
             }
         }
@@ -262,6 +279,33 @@ mod tests {
         assert!((s.p50 - 500.0).abs() <= 0.6, "{s:?}");
         assert!((s.p99 - 990.0).abs() <= 1.0, "{s:?}");
         assert!((s.max - 1000.0).abs() <= 1.0, "{s:?}");
+    }
+
+    #[test]
+    fn a_book_grows_to_what_it_records_with_the_buckets_of_a_full_sized_one() {
+        let mut b = LatencyBook::new();
+        let mut full = Histogram::<u64>::new_with_bounds(1, MAX_NS, 3).unwrap();
+        for ns in [
+            1,
+            900,
+            12_345,
+            999_999,
+            7_000_000,
+            30_000_000_000,
+            90_000_000_000,
+        ] {
+            b.record(Link::Leader, 0, ns);
+            full.saturating_record(ns);
+        }
+        let h = b.histogram(Link::Leader);
+        let buckets = |h: &Histogram<u64>| -> Vec<(u64, u64)> {
+            h.iter_recorded()
+                .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                .collect()
+        };
+        assert_eq!(buckets(h), buckets(&full));
+        assert_eq!(h.max(), full.max(), "clamped at 60 s like the full one");
+        assert!(LatencyBook::new().histogram(Link::Loop).high() < MAX_NS);
     }
 
     #[test]
