@@ -1,6 +1,8 @@
 //! Leaving nothing behind: a run's iceoryx2 resources are found by their file
 //! prefix (`fm_<run>_`, see `formica_node::services::FILE_PREFIX`) in `/dev/shm`
-//! and under this user's iceoryx2 root (`/dev/shm/formica-<uid>/iceoryx2`).
+//! and under this user's iceoryx2 root (`/dev/shm/formica-<uid>/iceoryx2`),
+//! and under the root earlier versions used (`/tmp/formica-<uid>/iceoryx2`),
+//! where their dead runs left files too.
 //!
 //! A run is alive while its orchestrator holds the `flock` on its live
 //! marker (`/tmp/formica-<uid>/live/<run>`): the kernel drops the lock when
@@ -24,6 +26,17 @@ pub const SHM_ROOT: &str = "/dev/shm";
 /// directory is not safe to use (every command that needs it says why).
 pub fn iox_root() -> Option<PathBuf> {
     formica_node::services::iceoryx2_root().ok()
+}
+
+/// The iceoryx2 roots whose files may be this user's runs': the current
+/// one and, if it exists, the one earlier versions used (on `/tmp`, in this
+/// user's private directory), where their dead runs' files stay otherwise.
+fn iox_roots() -> Vec<PathBuf> {
+    let old = formica_node::services::user_dir()
+        .ok()
+        .map(|d| d.join("iceoryx2"))
+        .filter(|d| d.symlink_metadata().is_ok_and(|m| m.is_dir()));
+    iox_root().into_iter().chain(old).collect()
 }
 
 /// Where live runs register, so the next formica command can tell a dead
@@ -67,7 +80,7 @@ pub fn files_of(run_id: Option<&str>) -> Vec<PathBuf> {
     };
     let mut out = Vec::new();
     walk(Path::new(SHM_ROOT), &prefix, &mut out);
-    if let Some(root) = iox_root() {
+    for root in iox_roots() {
         walk(&root, &prefix, &mut out);
     }
     out.sort();
@@ -194,7 +207,7 @@ pub fn dead_runs() -> Vec<String> {
     // /dev/shm may be another formica's (another user, or another version
     // beside this one), whose liveness this marker directory cannot tell.
     let mut mine = Vec::new();
-    if let Some(root) = iox_root() {
+    for root in iox_roots() {
         walk(&root, FILE_PREFIX, &mut mine);
     }
     let mut runs: Vec<String> = mine
@@ -272,9 +285,13 @@ impl Drop for LiveMarker {
 /// empty for a while (a node that is being created has one for an
 /// instant): dead nodes leave them behind, hundreds after a big swarm.
 pub fn remove_empty_node_dirs() -> Vec<PathBuf> {
-    let Some(root) = iox_root() else {
-        return Vec::new();
-    };
+    iox_roots()
+        .iter()
+        .flat_map(|root| remove_empty_node_dirs_in(root))
+        .collect()
+}
+
+fn remove_empty_node_dirs_in(root: &Path) -> Vec<PathBuf> {
     let old_enough = |m: &std::fs::Metadata| {
         m.modified()
             .ok()
@@ -345,6 +362,31 @@ mod tests {
         assert!(path.exists(), "a live one stays");
         drop(marker);
         assert!(!path.exists());
+    }
+
+    #[test]
+    fn a_dead_runs_files_under_the_old_root_on_tmp_are_swept_too() {
+        let old = formica_node::services::user_dir()
+            .unwrap()
+            .join("iceoryx2")
+            .join("services");
+        std::fs::create_dir_all(&old).unwrap();
+        let run = format!("rold{}", std::process::id());
+        let file = old.join(format!("{FILE_PREFIX}{run}_x.service"));
+        std::fs::write(&file, "").unwrap();
+        assert!(dead_runs().contains(&run), "{:?}", dead_runs());
+        assert!(files_of(Some(&run)).contains(&file));
+        clean_dead_runs();
+        assert!(!file.exists(), "swept");
+        // A live run's file there stays.
+        let live = format!("rlold{}", std::process::id());
+        let marker = LiveMarker::register(&live).unwrap();
+        let kept = old.join(format!("{FILE_PREFIX}{live}_x.service"));
+        std::fs::write(&kept, "").unwrap();
+        clean_dead_runs();
+        assert!(kept.exists(), "a live run's file stays");
+        drop(marker);
+        std::fs::remove_file(&kept).unwrap();
     }
 
     #[test]
