@@ -14,9 +14,9 @@
 
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
-    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
@@ -209,7 +209,10 @@ pub fn iceoryx2_root() -> Result<std::path::PathBuf, ServiceError> {
 /// How long an opener waits for a service another process is still
 /// creating. At swarm sizes the plant creates thousands of services while
 /// hundreds of agents open theirs; iceoryx2 reports "hangs in creation" to
-/// an opener that comes too early, which is a reason to wait, not to fail.
+/// an opener that comes too early, which is a reason to wait, not to fail —
+/// and, when its own open-or-create loop gives up after a second of a
+/// creator that is not scheduled (agents started many at a time on a busy
+/// machine), "does not exist", "already exists" or "in flux": the same.
 const CREATION_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
 
 fn retry_in_creation<T, E: core::fmt::Debug>(
@@ -353,7 +356,11 @@ impl RunSpec {
                 PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
                     PublishSubscribeOpenError::HangsInCreation
                         | PublishSubscribeOpenError::InternalFailure
-                )
+                        | PublishSubscribeOpenError::DoesNotExist
+                ) | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                    PublishSubscribeCreateError::AlreadyExists
+                        | PublishSubscribeCreateError::IsBeingCreatedByAnotherInstance
+                ) | PublishSubscribeOpenOrCreateError::SystemInFlux
             )
         })
     }
@@ -381,8 +388,13 @@ impl RunSpec {
             matches!(
                 e,
                 EventOpenOrCreateError::EventOpenError(
-                    EventOpenError::HangsInCreation | EventOpenError::InternalFailure
-                )
+                    EventOpenError::HangsInCreation
+                        | EventOpenError::InternalFailure
+                        | EventOpenError::DoesNotExist
+                ) | EventOpenOrCreateError::EventCreateError(
+                    EventCreateError::AlreadyExists
+                        | EventCreateError::IsBeingCreatedByAnotherInstance
+                ) | EventOpenOrCreateError::SystemInFlux
             )
         })
     }
