@@ -267,6 +267,83 @@ pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     })
 }
 
+/// Threads [`spawn_many`] starts children from.
+const SPAWNERS: usize = 8;
+
+type Job = Box<dyn FnOnce() + Send>;
+
+/// The spawner threads: started once, they live as long as this process.
+/// They must: a child's `PR_SET_PDEATHSIG` fires when the *thread* that
+/// started it ends, not only when the process does.
+fn spawners() -> &'static std::sync::Mutex<std::sync::mpsc::Sender<Job>> {
+    static POOL: std::sync::OnceLock<std::sync::Mutex<std::sync::mpsc::Sender<Job>>> =
+        std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        let (tx, rx) = std::sync::mpsc::channel::<Job>();
+        let rx = std::sync::Arc::new(std::sync::Mutex::new(rx));
+        for k in 0..SPAWNERS {
+            let rx = rx.clone();
+            let started = std::thread::Builder::new()
+                .name(format!("spawner-{k}"))
+                .spawn(move || {
+                    loop {
+                        // The lock is held only while taking a job.
+                        let job = rx
+                            .lock()
+                            .map_err(|_| ())
+                            .and_then(|r| r.recv().map_err(|_| ()));
+                        match job {
+                            Ok(job) => job(),
+                            Err(()) => return,
+                        }
+                    }
+                });
+            if started.is_err() {
+                // Fewer spawners (or none: spawn_many then starts them
+                // from this thread).
+                break;
+            }
+        }
+        std::sync::Mutex::new(tx)
+    })
+}
+
+/// Start many children at once, from [`SPAWNERS`] threads: each spawn
+/// waits until its child has exec'd, which on a busy machine is mostly
+/// waiting to be scheduled (one after the other, ~11–17 ms per child at
+/// 1024 agents here, the whole start-up's critical path). Results in the
+/// order given.
+pub fn spawn_many(jobs: Vec<(Role, Exec, Placing)>) -> Vec<Result<Proc>> {
+    let n = jobs.len();
+    let (rtx, rrx) = std::sync::mpsc::channel::<(usize, Result<Proc>)>();
+    {
+        let pool = spawners().lock().ok();
+        for (k, (role, exec, placing)) in jobs.into_iter().enumerate() {
+            let rtx = rtx.clone();
+            let job: Job = Box::new(move || {
+                let _ = rtx.send((k, spawn(role, &exec, placing)));
+            });
+            // Without spawner threads, from this one.
+            match &pool {
+                Some(p) => {
+                    if let Err(std::sync::mpsc::SendError(job)) = p.send(job) {
+                        job();
+                    }
+                }
+                None => job(),
+            }
+        }
+    }
+    drop(rtx);
+    let mut out: Vec<Option<Result<Proc>>> = (0..n).map(|_| None).collect();
+    for (k, r) in rrx {
+        out[k] = Some(r);
+    }
+    out.into_iter()
+        .map(|r| r.unwrap_or_else(|| Err(anyhow::anyhow!("a spawner thread was lost"))))
+        .collect()
+}
+
 /// Pin process `pid` to a CPU and give it a real-time priority, as asked.
 fn place(pid: i32, placing: Placing) {
     if let Some(cpu) = placing.cpu {

@@ -437,7 +437,8 @@ impl<'a> Swarm<'a> {
         }
     }
 
-    fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
+    /// What child `idx` is started as: its role, command and placing.
+    fn job_of(&self, idx: usize, resume: bool) -> (Role, spawn::Exec, spawn::Placing) {
         let exec = self.exec_of(idx, resume);
         let role = self.children[idx].role;
         let placing = spawn::Placing {
@@ -447,7 +448,18 @@ impl<'a> Swarm<'a> {
                 Role::Agent(_) => None,
             },
         };
+        (role, exec, placing)
+    }
+
+    fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
+        let (role, exec, placing) = self.job_of(idx, resume);
         let p = spawn::spawn(role, &exec, placing)?;
+        self.started(idx, p);
+        Ok(())
+    }
+
+    fn started(&mut self, idx: usize, p: Proc) {
+        let role = self.children[idx].role;
         if role == Role::Plant {
             self.plant_back = Instant::now();
         }
@@ -459,19 +471,27 @@ impl<'a> Swarm<'a> {
         c.doomed = false;
         c.killed_on_purpose = false;
         c.restart_at = None;
-        Ok(())
     }
 
-    /// Spawn everything: plant, detector, agents.
+    /// Spawn everything: plant, detector, then the agents several at a time
+    /// (`spawn::spawn_many`); the first error, if any, once all were tried.
     pub fn start_all(&mut self) -> Result<()> {
         self.start(0, false)?;
         if self.has_sense() {
             self.start(1, false)?;
         }
-        for i in 0..self.s.n_agents() {
-            self.start(2 + i, false)?;
+        let n = self.s.n_agents();
+        let jobs = (0..n).map(|i| self.job_of(2 + i, false)).collect();
+        let mut first_error = None;
+        for (i, p) in spawn::spawn_many(jobs).into_iter().enumerate() {
+            match p {
+                Ok(p) => self.started(2 + i, p),
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
         }
-        Ok(())
+        first_error.map_or(Ok(()), Err)
     }
 
     fn sim_s(&self) -> f64 {
