@@ -21,7 +21,7 @@ pub const SCENARIO: &str = "FORMICA_SCENARIO";
 pub const RUN_DIR: &str = "FORMICA_RUN_DIR";
 /// The run's extra `--chaos` spec; unset when there is none.
 pub const CHAOS: &str = "FORMICA_CHAOS";
-/// iceoryx2's root directory for formica's runs (`/tmp/formica-<uid>/iceoryx2/`).
+/// iceoryx2's root directory for formica's runs (`/dev/shm/formica-<uid>/iceoryx2/`).
 pub const IPC_ROOT: &str = "FORMICA_IPC_ROOT";
 /// The run's iceoryx2 file prefix (`fm_<run>_`).
 pub const IPC_PREFIX: &str = "FORMICA_IPC_PREFIX";
