@@ -60,6 +60,11 @@ pub struct BenchArgs {
     /// Only the start-up table.
     #[arg(long)]
     pub startup_only: bool,
+    /// Only the floor, formica's hop and the realtime swarms: no lockstep
+    /// rows, no start-up table (what the peer benchmark's `bench.py` reads,
+    /// in a fraction of the time).
+    #[arg(long, conflicts_with = "startup_only")]
+    pub swarms_only: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -463,14 +468,17 @@ fn measure(b: &BenchArgs, dir: &Path) -> Result<Report> {
     }
 
     let mut lock = Vec::new();
-    for sc in ["scenarios/paper-test1.toml", "scenarios/swarm-64.toml"] {
-        progress(&format!("lockstep {sc}"));
-        lock.push(lockstep(sc, b, dir)?);
+    let mut startup_rows = Vec::new();
+    if !b.swarms_only {
+        for sc in ["scenarios/paper-test1.toml", "scenarios/swarm-64.toml"] {
+            progress(&format!("lockstep {sc}"));
+            lock.push(lockstep(sc, b, dir)?);
+        }
+        startup_rows = startup(b, dir, &progress)?;
     }
-    let startup = startup(b, dir, &progress)?;
     Ok(Report {
         machine: machine(),
-        startup,
+        startup: startup_rows,
         uds_round_trip_us: floor.uds_round_trip_us,
         floor,
         formica,
