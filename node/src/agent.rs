@@ -1,7 +1,8 @@
 //! The `formica agent --id I` process, and a user's own agent binary
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
-//! Transport only. Wait on the WaitSet for the plant's wake-up; drain the
+//! Transport only. Wait (one `poll`, see [`crate::wake`]) for the plant's
+//! wake-up; drain the
 //! measurement, the leader's broadcast and the camera's obstacles into the
 //! [`AgentNode`], which decides what counts and steps the control law (see
 //! `agents::node`: one-tick-late peers, resume from the plant's slot echo,
@@ -14,7 +15,6 @@ use agents::faults::SensorFaults;
 use agents::node::News;
 use agents::{AgentNode, Controller};
 use anyhow::{Context, Result};
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -26,6 +26,7 @@ use crate::clock::monotonic_ns;
 use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::services::{self, Ipc, RunSpec};
 use crate::signals;
+use crate::wake::Doorbell;
 
 /// What one agent process is asked to do.
 #[derive(Debug, Clone)]
@@ -75,11 +76,12 @@ impl std::str::FromStr for Fixture {
 struct Ports {
     measurements: Subscriber<Ipc, Measurement, ()>,
     setpoints: Publisher<Ipc, Setpoint, ()>,
-    state: Publisher<Ipc, AgentState, ()>,
+    /// The broadcast to followers; none for an agent nobody follows.
+    state: Option<Publisher<Ipc, AgentState, ()>>,
     leader: Option<Subscriber<Ipc, AgentState, ()>>,
     obstacles: Option<Subscriber<Ipc, Obstacles, ()>>,
     wake_plant: Notifier<Ipc>,
-    wake_me: Listener<Ipc>,
+    wake_me: Doorbell,
 }
 
 impl Ports {
@@ -93,6 +95,19 @@ impl Ports {
                     .with_context(|| ctx("leader state subscriber"))?,
             ),
             None => None,
+        };
+        // Only followers read an agent's broadcast (a restarted agent
+        // resumes from the plant's slot echo, not from its own): an agent
+        // nobody follows publishes none, which saves it a loan, a copy
+        // and a send per tick.
+        let state = match s.follower_counts()[id] {
+            0 => None,
+            _ => Some(
+                spec.agent_state(node, id)?
+                    .publisher_builder()
+                    .create()
+                    .with_context(|| ctx("state publisher"))?,
+            ),
         };
         let obstacles = match s.obstacles.is_empty() {
             true => None,
@@ -114,11 +129,7 @@ impl Ports {
                 .publisher_builder()
                 .create()
                 .with_context(|| ctx("setpoint publisher"))?,
-            state: spec
-                .agent_state(node, id)?
-                .publisher_builder()
-                .create()
-                .with_context(|| ctx("state publisher"))?,
+            state,
             leader,
             obstacles,
             wake_plant: spec
@@ -126,11 +137,12 @@ impl Ports {
                 .notifier_builder()
                 .create()
                 .with_context(|| ctx("plant/wake notifier"))?,
-            wake_me: spec
-                .agent_wake(node, id)?
-                .listener_builder()
-                .create()
-                .with_context(|| ctx("wake listener"))?,
+            wake_me: Doorbell::new(
+                spec.agent_wake(node, id)?
+                    .listener_builder()
+                    .create()
+                    .with_context(|| ctx("wake listener"))?,
+            ),
         })
     }
 
@@ -195,10 +207,6 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
     let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
     let bus = spec.node(&format!("agent-{id}"))?;
     let ports = Ports::open(&spec, &bus, s, id)?;
-    let waitset = services::waitset()?;
-    let _guard = waitset
-        .attach_notification(&ports.wake_me)
-        .with_context(|| format!("agent {id}: attach wake listener"))?;
     // Every port exists now: tell the plant, whose start-up barrier waits
     // for each agent's wake-up listener before it publishes tick 0.
     let _ = ports
@@ -235,11 +243,12 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
                 tell(id, news);
             }
             let now = monotonic_ns();
-            answer.state.header.publish_ns = now;
-            ports
-                .state
-                .send_copy(answer.state)
-                .with_context(|| format!("agent {id}: publish state"))?;
+            if let Some(state) = &ports.state {
+                answer.state.header.publish_ns = now;
+                state
+                    .send_copy(answer.state)
+                    .with_context(|| format!("agent {id}: publish state"))?;
+            }
             answer.setpoint.header.publish_ns = monotonic_ns();
             ports
                 .setpoints
@@ -252,14 +261,10 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
                     .with_context(|| format!("agent {id}: checkpoint latency histograms"))?;
             }
         }
-        // Wait for the next wake-up; the timeout only bounds how long a
-        // termination request can go unnoticed if no signal interrupts us.
-        let _ = waitset.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            Duration::from_millis(200),
-        );
-        // Consume the notifications, or the WaitSet would wake at once again.
-        let _ = ports.wake_me.try_wait(|_| {});
+        // Wait for the next wake-up (and consume it); the timeout only
+        // bounds how long a termination request can go unnoticed if no
+        // signal interrupts us.
+        ports.wake_me.wait(Duration::from_millis(200), |_| {});
     }
     if let Some(dir) = &cfg.out_dir {
         book.write(&dir.join("latency"), &format!("agent-{id}"))

@@ -5,7 +5,8 @@
 //!   both ends agree on limits and QoS; [`signals`]: termination requests;
 //!   [`clock`]: CLOCK_MONOTONIC stamps; [`latency`]: each process's latency
 //!   histograms and their checkpoints; [`log`]: logging set-up; [`exit`]:
-//!   the exit codes every formica process shares;
+//!   the exit codes every formica process shares; [`wake`]: waiting on a
+//!   wake-up listener with one `poll`;
 //! - [`identity`]: the environment variables a spawned agent finds its run
 //!   in, and [`run_agent`]: a user's own Rust agent program joins that run;
 //! - [`agent`], [`plant`], [`sense`]: the `formica agent`, `formica plant` and
@@ -22,6 +23,7 @@ pub mod plant;
 pub mod sense;
 pub mod services;
 pub mod signals;
+pub mod wake;
 
 use std::process::ExitCode;
 
