@@ -143,6 +143,11 @@ impl LatencyBook {
     /// writing leaves its previous checkpoint whole, never half a file.
     pub fn write(&self, dir: &Path, process: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
+        self.write_into(dir, process)
+    }
+
+    /// [`Self::write`] into a directory that exists.
+    fn write_into(&self, dir: &Path, process: &str) -> std::io::Result<()> {
         let f = self.to_file(process, cpu_time_s());
         let name = format!("{process}-{}.json", std::process::id());
         let tmp = dir.join(format!("{name}.tmp"));
@@ -165,6 +170,8 @@ pub struct Checkpoints {
     process: String,
     every_ns: u64,
     next_ns: u64,
+    /// The directory exists (made by the first checkpoint).
+    made_dir: bool,
 }
 
 impl Checkpoints {
@@ -179,6 +186,7 @@ impl Checkpoints {
             process: process.to_string(),
             every_ns,
             next_ns: now_ns + ((1.0 + phase.clamp(0.0, 1.0)) * every_ns as f64) as u64,
+            made_dir: false,
         }
     }
 
@@ -197,7 +205,11 @@ impl Checkpoints {
             return Ok(());
         }
         self.next_ns = now_ns + self.every_ns;
-        book.write(&self.dir, &self.process)
+        if !self.made_dir {
+            std::fs::create_dir_all(&self.dir)?;
+            self.made_dir = true;
+        }
+        book.write_into(&self.dir, &self.process)
     }
 }
 
