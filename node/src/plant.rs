@@ -67,6 +67,8 @@ struct Ports {
     live: Publisher<Ipc, LiveStatus, ()>,
     /// Agents whose set point service to drain on the next pass.
     ready: Vec<bool>,
+    /// This tick's measurements, computed before any is sent.
+    outbox: Vec<Measurement>,
 }
 
 struct SensePorts {
@@ -217,7 +219,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             Clock::Lockstep => monotonic_ns() + deadline.as_nanos() as u64,
         };
         plant.begin(k);
-        publish_tick(&ports, &plant, k, &mut seq)?;
+        publish_tick(&mut ports, &plant, k, &mut seq)?;
         let complete = collect(&mut ports, &mut plant, k, until, cfg.clock, &mut meters);
         let (states, applied) = plant.end(complete);
         recorder
@@ -391,6 +393,7 @@ fn open_ports(
         .context("plant: plant/live publisher")?;
     Ok(Ports {
         ready: vec![true; n],
+        outbox: Vec::with_capacity(n),
         status,
         live,
         world,
@@ -537,12 +540,20 @@ fn publish_status(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Re
     Ok(())
 }
 
-fn publish_tick(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
-    for (i, publisher) in ports.measurements.iter().enumerate() {
+fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
+    // Every measurement first, then send them back to back: what an agent
+    // waits for between its wake-up and the plant's collection of its
+    // answer is the sending of the others, so that loop does nothing else.
+    ports.outbox.clear();
+    for i in 0..ports.measurements.len() {
         *seq += 1;
-        let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
+        let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, 0));
+        ports.outbox.push(m);
+    }
+    for (i, (publisher, m)) in ports.measurements.iter().zip(&mut ports.outbox).enumerate() {
+        m.header.publish_ns = monotonic_ns();
         publisher
-            .send_copy(m)
+            .send_copy(*m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
         // A wake-up lost to a dead agent is not an error: it is restarted.
         let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
