@@ -190,13 +190,17 @@ impl Checkpoints {
         }
     }
 
-    /// The interval for one of `processes` processes writing at once: a
-    /// second, longer for big swarms so that all of them together write at
-    /// most ~26 files a second. A checkpoint costs ~0.5 ms of CPU (walking
-    /// five histograms); 256 agents writing every second missed 10 % of
-    /// their deadlines in the bench, every 10 s 0.36 % (as without).
+    /// An agent's interval, one of `processes` writing at once: 5 s, longer
+    /// for big swarms so that all of them together write at most ~26 files
+    /// a second. A checkpoint costs ~1 ms of CPU on a loaded 2-vCPU VM
+    /// (walking the histograms, then a file written and renamed): every
+    /// second it was 14 % of an 8-agent swarm's agent CPU (perf), every 5 s
+    /// it is under 3 %. 256 agents writing every second missed 10 % of
+    /// their deadlines in the bench, every 10 s 0.36 % (as without). What a
+    /// SIGKILL costs is the samples since the last checkpoint (a stop by
+    /// SIGTERM writes the whole file).
     pub fn interval_s(processes: usize) -> f64 {
-        (processes as f64 / 25.6).max(1.0)
+        (processes as f64 / 25.6).max(5.0)
     }
 
     /// Write the file if a checkpoint is due.
@@ -319,7 +323,7 @@ mod tests {
             "the checkpoint at 1 s"
         );
         assert!(!is_latency_file(&dir.join("agent-3-1.json.tmp")));
-        assert_eq!(Checkpoints::interval_s(8), 1.0);
+        assert_eq!(Checkpoints::interval_s(8), 5.0);
         assert_eq!(Checkpoints::interval_s(256), 10.0);
         std::fs::remove_dir_all(&dir).unwrap();
     }
