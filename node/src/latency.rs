@@ -160,6 +160,11 @@ impl LatencyBook {
     /// writing leaves its previous checkpoint whole, never half a file.
     pub fn write(&self, dir: &Path, process: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
+        self.write_into(dir, process)
+    }
+
+    /// [`Self::write`] into a directory that exists.
+    fn write_into(&self, dir: &Path, process: &str) -> std::io::Result<()> {
         let f = self.to_file(process, cpu_time_s());
         let name = format!("{process}-{}.json", std::process::id());
         let tmp = dir.join(format!("{name}.tmp"));
@@ -182,6 +187,8 @@ pub struct Checkpoints {
     process: String,
     every_ns: u64,
     next_ns: u64,
+    /// The directory exists (made by the first checkpoint).
+    made_dir: bool,
 }
 
 impl Checkpoints {
@@ -196,16 +203,21 @@ impl Checkpoints {
             process: process.to_string(),
             every_ns,
             next_ns: now_ns + ((1.0 + phase.clamp(0.0, 1.0)) * every_ns as f64) as u64,
+            made_dir: false,
         }
     }
 
-    /// The interval for one of `processes` processes writing at once: a
-    /// second, longer for big swarms so that all of them together write at
-    /// most ~26 files a second. A checkpoint costs ~0.5 ms of CPU (walking
-    /// five histograms); 256 agents writing every second missed 10 % of
-    /// their deadlines in the bench, every 10 s 0.36 % (as without).
+    /// An agent's interval, one of `processes` writing at once: 5 s, longer
+    /// for big swarms so that all of them together write at most ~26 files
+    /// a second. A checkpoint costs ~1 ms of CPU on a loaded 2-vCPU VM
+    /// (walking the histograms, then a file written and renamed): every
+    /// second it was 14 % of an 8-agent swarm's agent CPU (perf), every 5 s
+    /// it is under 3 %. 256 agents writing every second missed 10 % of
+    /// their deadlines in the bench, every 10 s 0.36 % (as without). What a
+    /// SIGKILL costs is the samples since the last checkpoint (a stop by
+    /// SIGTERM writes the whole file).
     pub fn interval_s(processes: usize) -> f64 {
-        (processes as f64 / 25.6).max(1.0)
+        (processes as f64 / 25.6).max(5.0)
     }
 
     /// Write the file if a checkpoint is due.
@@ -214,7 +226,11 @@ impl Checkpoints {
             return Ok(());
         }
         self.next_ns = now_ns + self.every_ns;
-        book.write(&self.dir, &self.process)
+        if !self.made_dir {
+            std::fs::create_dir_all(&self.dir)?;
+            self.made_dir = true;
+        }
+        book.write_into(&self.dir, &self.process)
     }
 }
 
@@ -351,7 +367,7 @@ mod tests {
             "the checkpoint at 1 s"
         );
         assert!(!is_latency_file(&dir.join("agent-3-1.json.tmp")));
-        assert_eq!(Checkpoints::interval_s(8), 1.0);
+        assert_eq!(Checkpoints::interval_s(8), 5.0);
         assert_eq!(Checkpoints::interval_s(256), 10.0);
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -15,8 +15,8 @@ use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::run_dir::RunDir;
 use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use crate::signals;
+use crate::wake::Doorbell;
 use anyhow::{Context, Result};
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -62,11 +62,13 @@ struct Ports {
     wake_sense: Notifier<Ipc>,
     /// Present when the scenario has obstacles (a detector runs).
     sense: Option<SensePorts>,
-    wake_me: Listener<Ipc>,
+    wake_me: Doorbell,
     status: Publisher<Ipc, PlantStatus, ()>,
     live: Publisher<Ipc, LiveStatus, ()>,
     /// Agents whose set point service to drain on the next pass.
     ready: Vec<bool>,
+    /// This tick's measurements, computed before any is sent.
+    outbox: Vec<Measurement>,
 }
 
 struct SensePorts {
@@ -217,7 +219,7 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             Clock::Lockstep => monotonic_ns() + deadline.as_nanos() as u64,
         };
         plant.begin(k);
-        publish_tick(&ports, &plant, k, &mut seq)?;
+        publish_tick(&mut ports, &plant, k, &mut seq)?;
         let complete = collect(&mut ports, &mut plant, k, until, cfg.clock, &mut meters);
         let (states, applied) = plant.end(complete);
         recorder
@@ -373,11 +375,12 @@ fn open_ports(
     } else {
         None
     };
-    let wake_me = spec
-        .plant_wake(node)?
-        .listener_builder()
-        .create()
-        .context("plant: plant/wake listener")?;
+    let wake_me = Doorbell::new(
+        spec.plant_wake(node)?
+            .listener_builder()
+            .create()
+            .context("plant: plant/wake listener")?,
+    );
     let status = spec
         .plant_status(node)?
         .publisher_builder()
@@ -390,6 +393,7 @@ fn open_ports(
         .context("plant: plant/live publisher")?;
     Ok(Ports {
         ready: vec![true; n],
+        outbox: Vec::with_capacity(n),
         status,
         live,
         world,
@@ -458,7 +462,7 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<Option<u64>> {
         }
         // Woken by each agent's hello; the bound only covers a lost one.
         let wait = Duration::from_nanos(until - now).min(Duration::from_millis(50));
-        let _ = ports.wake_me.timed_wait(|_| {}, wait);
+        ports.wake_me.wait(wait, |_| {});
     }
 }
 
@@ -536,12 +540,20 @@ fn publish_status(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Re
     Ok(())
 }
 
-fn publish_tick(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
-    for (i, publisher) in ports.measurements.iter().enumerate() {
+fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
+    // Every measurement first, then send them back to back: what an agent
+    // waits for between its wake-up and the plant's collection of its
+    // answer is the sending of the others, so that loop does nothing else.
+    ports.outbox.clear();
+    for i in 0..ports.measurements.len() {
         *seq += 1;
-        let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()));
+        let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, 0));
+        ports.outbox.push(m);
+    }
+    for (i, (publisher, m)) in ports.measurements.iter().zip(&mut ports.outbox).enumerate() {
+        m.header.publish_ns = monotonic_ns();
         publisher
-            .send_copy(m)
+            .send_copy(*m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
         // A wake-up lost to a dead agent is not an error: it is restarted.
         let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
@@ -606,9 +618,10 @@ fn collect(
         // Sleep until an agent wakes us (or the deadline); drain the events.
         let mut hello = false;
         let ready = &mut ports.ready;
-        let _ = ports.wake_me.timed_wait(
-            |e| {
-                let id = e.id.as_value();
+        ports
+            .wake_me
+            .wait(Duration::from_nanos(until_ns - now), |e| {
+                let id = e.as_value();
                 hello |= id == WAKE_HELLO;
                 if let Some(r) = id
                     .checked_sub(WAKE_AGENT_BASE)
@@ -616,9 +629,7 @@ fn collect(
                 {
                     *r = true;
                 }
-            },
-            Duration::from_nanos(until_ns - now),
-        );
+            });
         if hello {
             reconnect(ports);
         }
