@@ -1,7 +1,7 @@
 //! The `formica agent --id I` process, and a user's own agent binary
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
-//! Transport only. Wait (one `poll`, see [`crate::wake`]) for the plant's
+//! Transport only. Wait (one `ppoll`, see [`crate::wake`]) for the plant's
 //! wake-up; drain the
 //! measurement, the leader's broadcast and the camera's obstacles into the
 //! [`AgentNode`], which decides what counts and steps the control law (see

@@ -6,7 +6,7 @@
 //!   [`clock`]: CLOCK_MONOTONIC stamps; [`latency`]: each process's latency
 //!   histograms and their checkpoints; [`log`]: logging set-up; [`exit`]:
 //!   the exit codes every formica process shares; [`wake`]: waiting on a
-//!   wake-up listener with one `poll`;
+//!   wake-up listener with one `ppoll`;
 //! - [`identity`]: the environment variables a spawned agent finds its run
 //!   in, and [`run_agent`]: a user's own Rust agent program joins that run;
 //! - [`agent`], [`plant`], [`sense`]: the `formica agent`, `formica plant` and

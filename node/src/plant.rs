@@ -15,8 +15,8 @@ use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use crate::signals;
-use crate::wake::Doorbell;
 use anyhow::{Context, Result};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -62,7 +62,10 @@ struct Ports {
     wake_sense: Notifier<Ipc>,
     /// Present when the scenario has obstacles (a detector runs).
     sense: Option<SensePorts>,
-    wake_me: Doorbell,
+    /// Waited on with its own `timed_wait`, not a `poll` of its socket:
+    /// with N notifiers its state can say "notified" with no datagram left
+    /// (see `crate::wake`), which only the listener's own wait sees.
+    wake_me: Listener<Ipc>,
     status: Publisher<Ipc, PlantStatus, ()>,
     live: Publisher<Ipc, LiveStatus, ()>,
     /// Agents whose set point service to drain on the next pass.
@@ -375,12 +378,11 @@ fn open_ports(
     } else {
         None
     };
-    let wake_me = Doorbell::new(
-        spec.plant_wake(node)?
-            .listener_builder()
-            .create()
-            .context("plant: plant/wake listener")?,
-    );
+    let wake_me = spec
+        .plant_wake(node)?
+        .listener_builder()
+        .create()
+        .context("plant: plant/wake listener")?;
     let status = spec
         .plant_status(node)?
         .publisher_builder()
@@ -462,7 +464,7 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<Option<u64>> {
         }
         // Woken by each agent's hello; the bound only covers a lost one.
         let wait = Duration::from_nanos(until - now).min(Duration::from_millis(50));
-        ports.wake_me.wait(wait, |_| {});
+        let _ = ports.wake_me.timed_wait(|_| {}, wait);
     }
 }
 
@@ -618,10 +620,9 @@ fn collect(
         // Sleep until an agent wakes us (or the deadline); drain the events.
         let mut hello = false;
         let ready = &mut ports.ready;
-        ports
-            .wake_me
-            .wait(Duration::from_nanos(until_ns - now), |e| {
-                let id = e.as_value();
+        let _ = ports.wake_me.timed_wait(
+            |e| {
+                let id = e.id.as_value();
                 hello |= id == WAKE_HELLO;
                 if let Some(r) = id
                     .checked_sub(WAKE_AGENT_BASE)
@@ -629,7 +630,9 @@ fn collect(
                 {
                     *r = true;
                 }
-            });
+            },
+            Duration::from_nanos(until_ns - now),
+        );
         if hello {
             reconnect(ports);
         }

@@ -1,4 +1,4 @@
-//! A process's wake-up listener, waited on with one `poll(2)`.
+//! A process's wake-up listener, waited on with one `ppoll(2)`.
 //!
 //! iceoryx2's event is a Unix datagram socket (the doorbell) beside a bit
 //! set in shared memory (which ids rang). Its own ways to wait cost more
@@ -7,9 +7,18 @@
 //! `Listener::timed_wait` switches the socket to blocking and back (four
 //! `fcntl`s) and sets `SO_RCVTIMEO` each time. Profiled at 64 agents, that
 //! bookkeeping was a fifth of an agent's CPU per tick. Here a wait is one
-//! `poll` on the socket, then the listener's non-blocking `try_wait`
+//! `ppoll` on the socket, then the listener's non-blocking `try_wait`
 //! consumes the datagram and hands over the ids (one `recvfrom`): the same
 //! two syscalls a plain Unix-socket loop makes.
+//!
+//! It waits on the socket, as a WaitSet does, so it shares the WaitSet's
+//! blind spot: a notifier that finds the listener already "notified" sends
+//! no datagram, and a drain racing two notifiers can consume the second's
+//! datagram before that one marks the state notified — the next wake-up
+//! then waits for the timeout. `Listener::timed_wait` checks the state
+//! first and never misses one. So only an agent waits here (its wake-ups
+//! come from the plant, one per tick, and bounded by a 200 ms timeout);
+//! the plant, woken by N agents at once, keeps the listener's own wait.
 
 use std::time::Duration;
 
@@ -42,15 +51,16 @@ impl Doorbell {
             events: libc::POLLIN,
             revents: 0,
         };
-        let ms = timeout.as_millis().min(i32::MAX as u128) as libc::c_int;
-        // Round up, or a sub-millisecond wait would spin.
-        let ms = if Duration::from_millis(ms as u64) < timeout {
-            ms + 1
-        } else {
-            ms
+        // ppoll, not poll: a deadline in nanoseconds (the plant waits for
+        // set points until the next tick is due, not to the millisecond
+        // after it); no signal mask, so it is poll otherwise.
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
         };
-        // SAFETY: one valid pollfd; poll writes only its revents.
-        let ready = unsafe { libc::poll(&mut pfd, 1, ms) };
+        // SAFETY: one valid pollfd (ppoll writes only its revents), a valid
+        // timespec, and a null signal mask (the process's own is kept).
+        let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
         if ready <= 0 {
             return false;
         }
