@@ -218,7 +218,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
     if cfg.fixture == Some(Fixture::IgnoreSigterm) {
         signals::ignore_termination();
     }
-    let mut book = LatencyBook::new();
+    let mut book = LatencyBook::for_flight();
     let mut checkpoints = cfg.out_dir.as_ref().map(|dir| {
         let share = id as f64 / s.n_agents() as f64;
         let every = Checkpoints::interval_s(s.n_agents());

@@ -83,6 +83,25 @@ impl LatencyBook {
         }
     }
 
+    /// A book for a process that records while it flies: sized for the
+    /// whole 60 s range from the start. A compact book grows while it
+    /// records, and in a realtime swarm every agent's books grew in the same
+    /// first ticks (fresh pages for each longer latency): followers of 64-
+    /// and 256-agent swarms then missed their leader's broadcast for more
+    /// than the stale limit around tick 7 (2–11 "leader silent" holds per
+    /// start-up bench, none with books sized up front). The cost stays in
+    /// the process's start-up, before the barrier, where it does no harm.
+    pub fn for_flight() -> Self {
+        let h = || {
+            let mut h = Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid bounds");
+            h.auto(true);
+            h
+        };
+        Self {
+            hists: [h(), h(), h(), h(), h()],
+        }
+    }
+
     fn index(link: Link) -> usize {
         Link::ALL.iter().position(|l| *l == link).expect("listed")
     }
@@ -322,6 +341,13 @@ mod tests {
         assert_eq!(buckets(h), buckets(&full));
         assert_eq!(h.max(), full.max(), "clamped at 60 s like the full one");
         assert!(LatencyBook::new().histogram(Link::Loop).high() < MAX_NS);
+        // A flying book has its whole range from the start: nothing grows
+        // inside a control loop.
+        let mut flying = LatencyBook::for_flight();
+        assert_eq!(flying.histogram(Link::Loop).high(), MAX_NS);
+        let before = flying.histogram(Link::Loop).distinct_values();
+        flying.record(Link::Loop, 0, 30_000_000_000);
+        assert_eq!(flying.histogram(Link::Loop).distinct_values(), before);
     }
 
     #[test]

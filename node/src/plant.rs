@@ -291,7 +291,7 @@ impl Meters {
     fn new(out_dir: &RunDir, n: usize) -> Self {
         let dir = out_dir.latency_dir();
         Self {
-            book: LatencyBook::new(),
+            book: LatencyBook::for_flight(),
             live: LiveWindow::new(n),
             checkpoints: Checkpoints::new(&dir, "plant", 1.0, 0.5, monotonic_ns()),
         }
