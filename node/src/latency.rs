@@ -73,14 +73,7 @@ impl LatencyBook {
         // MAX_NS: the same buckets, but a process no longer writes 1.1 MB of
         // zeros before it can fly (its largest single start-up cost, and
         // the orchestrator's for every file it reads back).
-        let h = || {
-            let mut h = Histogram::new_with_bounds(1, INITIAL_MAX_NS, 3).expect("valid bounds");
-            h.auto(true);
-            h
-        };
-        Self {
-            hists: [h(), h(), h(), h(), h()],
-        }
+        Self::sized_for(INITIAL_MAX_NS)
     }
 
     /// A book for a process that records while it flies: sized for the
@@ -92,8 +85,13 @@ impl LatencyBook {
     /// start-up bench, none with books sized up front). The cost stays in
     /// the process's start-up, before the barrier, where it does no harm.
     pub fn for_flight() -> Self {
+        Self::sized_for(MAX_NS)
+    }
+
+    /// Every link's histogram with room for `high_ns` before it grows.
+    fn sized_for(high_ns: u64) -> Self {
         let h = || {
-            let mut h = Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid bounds");
+            let mut h = Histogram::new_with_bounds(1, high_ns, 3).expect("valid bounds");
             h.auto(true);
             h
         };

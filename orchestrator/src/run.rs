@@ -310,26 +310,8 @@ fn run_processes(
         agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();
         let fixture = parse_fixture(args.agent_fixture.as_deref(), s.n_agents())?;
-        // Users' own agent programs, resolved against the scenario file as
+        // Users' own programs (agents, plant, detector), resolved against the scenario file as
         // given (its copy in the run directory has no programs beside it).
-        let agent_programs = s
-            .agents
-            .iter()
-            .map(|a| {
-                a.program
-                    .as_ref()
-                    .map(|argv| {
-                        crate::validate::UserProgram::resolve(&args.scenario, argv).map_err(|e| {
-                            formica_node::exit::bad_input(format!(
-                                "{}: agents[{}].program: {e}",
-                                args.scenario.display(),
-                                a.id
-                            ))
-                        })
-                    })
-                    .transpose()
-            })
-            .collect::<Result<Vec<_>>>()?;
         let role_program = |field: &str, argv: &Option<Vec<String>>| {
             argv.as_ref()
                 .map(|argv| {
@@ -342,6 +324,11 @@ fn run_processes(
                 })
                 .transpose()
         };
+        let agent_programs = s
+            .agents
+            .iter()
+            .map(|a| role_program(&format!("agents[{}].program", a.id), &a.program))
+            .collect::<Result<Vec<_>>>()?;
         let plant_program = role_program("programs.plant", &s.programs.plant)?;
         let sense_program = role_program("programs.sense", &s.programs.sense)?;
         let identity = identity_env(run_id, &spec, scenario_path, out, args.chaos.as_deref())?;
