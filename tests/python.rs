@@ -180,10 +180,9 @@ fn a_python_agent_flies_paper_test1_as_the_rust_one_does() {
     assert_eq!(m["rejected_samples"], 0);
     assert!(m["lap_time_s"].is_f64(), "the lap is done: {m}");
     // The Python agent's latency book is merged like the Rust agent's: its
-    // measurement hops count as many samples (one a tick for each agent),
-    // its leader hops as many give or take one a follower (the last tick's
-    // broadcast may arrive after a follower's last answer; a first one taken
-    // while waiting for it is no hop, in Rust as in Python).
+    // measurement hops count as many samples (one a tick for each agent;
+    // the leader's broadcast comes inside the measurement, no hop of its
+    // own, in Rust as in Python).
     let r = util::metrics(rust.path());
     let count =
         |m: &serde_json::Value, link: &str| m["latency_us"][link]["count"].as_u64().unwrap();
@@ -194,7 +193,7 @@ fn a_python_agent_flies_paper_test1_as_the_rust_one_does() {
         m["latency_us"]
     );
     assert!(
-        count(&m, "leader").abs_diff(count(&r, "leader")) <= 2,
+        m["latency_us"].get("leader").is_none() && r["latency_us"].get("leader").is_none(),
         "{} vs {}",
         m["latency_us"],
         r["latency_us"]
@@ -215,7 +214,6 @@ fn a_python_agent_flies_paper_test1_as_the_rust_one_does() {
     };
     let ticks = m["ticks"].as_u64().unwrap();
     assert_eq!(counted(f, "measurement"), ticks, "one measurement a tick");
-    assert!(counted(f, "leader") > 0, "{f}");
 }
 
 /// The latency files of `process` in a run directory, parsed.

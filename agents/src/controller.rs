@@ -183,9 +183,11 @@ impl Command {
                 _pad: 0,
             },
             filter_correction_mps: self.filter_correction_mps,
+            broadcast: self.state(header),
         }
     }
 
+    /// What the set point tells this agent's followers.
     pub fn state(&self, header: Header) -> AgentState {
         AgentState {
             header,

@@ -7,8 +7,9 @@
 //!
 //! - **which samples count**: a measurement of a tick already answered (a
 //!   restarted plant resumes at one) or with a non-finite number is
-//!   refused; so are a non-finite leader broadcast and an obstacle sample
-//!   with an invalid circle;
+//!   refused; so are a non-finite leader broadcast (which the plant relays
+//!   inside the measurement, from the leader's set point) and an obstacle
+//!   sample with an invalid circle;
 //! - **one tick late**: tick k uses the leader's broadcast and the camera's
 //!   frame of the newest tick *before* k ([`EarlierBuffer`]) — the one-tick
 //!   delay of a radio link and a camera, and what makes lockstep runs
@@ -184,10 +185,10 @@ pub enum News {
     },
 }
 
-/// One tick's answer: the broadcast to followers, then the set point.
+/// One tick's answer: the set point (with the broadcast the plant relays
+/// to this agent's followers inside it).
 #[derive(Debug, Clone, Copy)]
 pub struct Answer {
-    pub state: AgentState,
     pub setpoint: Setpoint,
     pub news: Option<News>,
 }
@@ -241,8 +242,9 @@ impl<C: Controller> AgentNode<C> {
         self.fresh.is_new(&m.header) && m.is_finite()
     }
 
-    /// The leader's broadcast arrived; false (and dropped) if not finite.
-    pub fn offer_leader(&mut self, s: &AgentState) -> bool {
+    /// The leader's broadcast (relayed in a measurement); false (and
+    /// dropped) if not finite.
+    fn offer_leader(&mut self, s: &AgentState) -> bool {
         let ok = s.is_finite();
         if ok {
             self.leader.push(*s);
@@ -260,19 +262,15 @@ impl<C: Controller> AgentNode<C> {
         ok
     }
 
-    /// A follower that has not heard its leader yet (just started or
-    /// restarted) should wait, bounded, for the leader's broadcast before it
-    /// answers tick `k`: the leader published it before the plant sent this
-    /// tick. Answering without it would hold the formation for a tick and
-    /// make the run depend on how fast this process came up.
-    pub fn wants_leader(&self, k: u64) -> bool {
-        self.has_leader && !self.leader_heard && k > 0 && self.leader.before(k).is_none()
-    }
-
     /// Answer measurement `m` (one that [`Self::accepts`]).
     pub fn tick(&mut self, m: &Measurement) -> Answer {
         let k = m.header.tick;
         let t_s = k as f64 * self.dt_s;
+        if self.has_leader
+            && let Some(b) = m.leader_state()
+        {
+            self.offer_leader(b);
+        }
         let mut news = None;
         if self.fresh.last_tick().is_none() {
             // A (re)started agent: the plant still holds the slot of its
@@ -321,7 +319,6 @@ impl<C: Controller> AgentNode<C> {
         let header = Header::new(k, self.seq, self.id as u32, 0);
         self.fresh.take(k);
         Answer {
-            state: cmd.state(header),
             setpoint: cmd.setpoint(header, m.header.publish_ns),
             news,
         }
@@ -331,7 +328,7 @@ impl<C: Controller> AgentNode<C> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::wire::{MEAS_HAS_LEADER, Neighbour};
+    use protocol::wire::{MEAS_HAS_LEADER, MEAS_HAS_LEADER_STATE, Neighbour};
 
     /// A law that remembers what it was shown.
     #[derive(Debug, Default)]
@@ -385,20 +382,56 @@ mod tests {
         }
     }
 
+    /// `m` carrying the leader's broadcast `b`, as the plant relays it.
+    fn relaying(mut m: Measurement, b: AgentState) -> Measurement {
+        m.leader_state = b;
+        m.flags |= MEAS_HAS_LEADER_STATE;
+        m
+    }
+
     #[test]
     fn tick_k_sees_the_leader_broadcast_of_an_earlier_tick_only() {
         let s = scenario();
         let mut a = node(&s, 1);
-        a.offer_leader(&broadcast(4, [1.0, 0.0]));
-        a.offer_leader(&broadcast(5, [2.0, 0.0]));
-        let out = a.tick(&measurement(5, Some([1.0, 0.0])));
+        a.tick(&relaying(
+            measurement(4, Some([1.0, 0.0])),
+            broadcast(3, [1.0, 0.0]),
+        ));
+        // A plant that relayed the leader's answer to this very tick (ours
+        // never does) is not believed: tick 5 uses the newest before it.
+        let out = a.tick(&relaying(
+            measurement(5, Some([1.0, 0.0])),
+            broadcast(5, [2.0, 0.0]),
+        ));
         assert_eq!(
-            a.controller().seen[0].leader.velocity_mps,
+            a.controller().seen[1].leader.velocity_mps,
             DVec2::new(1.0, 0.0)
         );
         assert_eq!(out.setpoint.header.tick, 5);
         assert_eq!(out.setpoint.answers_ns, 1005);
-        assert_eq!(out.state.header.seq, out.setpoint.header.seq);
+        assert_eq!(out.setpoint.broadcast.header, out.setpoint.header);
+    }
+
+    #[test]
+    fn the_relayed_broadcast_reaches_the_law_and_a_master_has_none() {
+        let s = scenario();
+        let mut f = node(&s, 1);
+        f.tick(&relaying(
+            measurement(7, Some([1.0, 0.0])),
+            broadcast(6, [0.3, 0.1]),
+        ));
+        assert_eq!(
+            f.controller().seen[0].leader.velocity_mps,
+            DVec2::new(0.3, 0.1)
+        );
+        // No broadcast relayed: the follower sees none (zero velocity).
+        let mut g = node(&s, 1);
+        g.tick(&measurement(7, Some([1.0, 0.0])));
+        assert_eq!(g.controller().seen[0].leader.velocity_mps, DVec2::ZERO);
+        // A master ignores one.
+        let mut master = node(&s, 0);
+        master.tick(&relaying(measurement(7, None), broadcast(6, [0.3, 0.1])));
+        assert_eq!(master.controller().seen[0].leader.velocity_mps, DVec2::ZERO);
     }
 
     #[test]
@@ -457,18 +490,6 @@ mod tests {
         a.offer_leader(&broadcast(k, [1.0, 0.0]));
         let back = a.tick(&measurement(k + 1, Some([1.0, 0.0])));
         assert_eq!(back.news, Some(News::LeaderBack { tick: k + 1 }));
-    }
-
-    #[test]
-    fn a_follower_waits_for_its_first_leader_broadcast_but_a_master_never() {
-        let s = scenario();
-        let master = node(&s, 0);
-        assert!(!master.wants_leader(7));
-        let mut f = node(&s, 1);
-        assert!(!f.wants_leader(0), "tick 0 has no earlier broadcast");
-        assert!(f.wants_leader(7));
-        f.offer_leader(&broadcast(6, [0.0, 0.0]));
-        assert!(!f.wants_leader(7));
     }
 
     #[test]

@@ -2,12 +2,12 @@
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
 //! Transport only. Wait (one `ppoll`, see [`crate::wake`]) for the plant's
-//! wake-up; drain the
-//! measurement, the leader's broadcast and the camera's obstacles into the
-//! [`AgentNode`], which decides what counts and steps the control law (see
-//! `agents::node`: one-tick-late peers, resume from the plant's slot echo,
-//! leader loss, sensor faults); stamp and send the broadcast, then the set
-//! point, and wake the plant.
+//! wake-up; drain the measurement (which carries the leader's broadcast,
+//! relayed by the plant) and the camera's obstacles into the [`AgentNode`],
+//! which decides what counts and steps the control law (see `agents::node`:
+//! one-tick-late peers, resume from the plant's slot echo, leader loss,
+//! sensor faults); stamp and send the set point (with this agent's own
+//! broadcast inside), and wake the plant.
 
 use std::time::Duration;
 
@@ -22,7 +22,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::scenario::Scenario;
-use protocol::wire::{AgentState, Measurement, Mode, Obstacles, Setpoint};
+use protocol::wire::{Measurement, Mode, Obstacles, Setpoint};
 
 use crate::clock::monotonic_ns;
 use crate::latency::{Checkpoints, LatencyBook, Link};
@@ -74,13 +74,12 @@ impl std::str::FromStr for Fixture {
 }
 
 /// An agent's ports, opened in the order the plant's start-up barrier
-/// relies on: the wake-up listener last.
+/// relies on: the wake-up listener last. Its leader's broadcast arrives
+/// inside the measurement (the plant relays it from the leader's set
+/// point), so an agent holds no port to another agent.
 struct Ports {
     measurements: Subscriber<Ipc, Measurement, ()>,
     setpoints: Publisher<Ipc, Setpoint, ()>,
-    /// The broadcast to followers; none for an agent nobody follows.
-    state: Option<Publisher<Ipc, AgentState, ()>>,
-    leader: Option<Subscriber<Ipc, AgentState, ()>>,
     obstacles: Option<Subscriber<Ipc, Obstacles, ()>>,
     wake_plant: Notifier<Ipc>,
     wake_me: Doorbell,
@@ -89,28 +88,6 @@ struct Ports {
 impl Ports {
     fn open(spec: &RunSpec, node: &Node<Ipc>, s: &Scenario, id: usize) -> Result<Self> {
         let ctx = |what: &str| format!("agent {id}: {what}");
-        let leader = match s.leader[id] {
-            Some(l) => Some(
-                spec.agent_state(node, l)?
-                    .subscriber_builder()
-                    .create()
-                    .with_context(|| ctx("leader state subscriber"))?,
-            ),
-            None => None,
-        };
-        // Only followers read an agent's broadcast (a restarted agent
-        // resumes from the plant's slot echo, not from its own): an agent
-        // nobody follows publishes none, which saves it a loan, a copy
-        // and a send per tick.
-        let state = match s.follower_counts()[id] {
-            0 => None,
-            _ => Some(
-                spec.agent_state(node, id)?
-                    .publisher_builder()
-                    .create()
-                    .with_context(|| ctx("state publisher"))?,
-            ),
-        };
         let obstacles = match s.obstacles.is_empty() {
             true => None,
             false => Some(
@@ -120,25 +97,26 @@ impl Ports {
                     .with_context(|| ctx("obstacles subscriber"))?,
             ),
         };
+        let measurements = spec
+            .measurement(node, id)?
+            .subscriber_builder()
+            .create()
+            .with_context(|| ctx("measurement subscriber"))?;
+        let setpoints = spec
+            .setpoint(node, id)?
+            .publisher_builder()
+            .create()
+            .with_context(|| ctx("setpoint publisher"))?;
+        let wake_plant = spec
+            .plant_wake(node)?
+            .notifier_builder()
+            .create()
+            .with_context(|| ctx("plant/wake notifier"))?;
         Ok(Self {
-            measurements: spec
-                .measurement(node, id)?
-                .subscriber_builder()
-                .create()
-                .with_context(|| ctx("measurement subscriber"))?,
-            setpoints: spec
-                .setpoint(node, id)?
-                .publisher_builder()
-                .create()
-                .with_context(|| ctx("setpoint publisher"))?,
-            state,
-            leader,
+            measurements,
+            setpoints,
             obstacles,
-            wake_plant: spec
-                .plant_wake(node)?
-                .notifier_builder()
-                .create()
-                .with_context(|| ctx("plant/wake notifier"))?,
+            wake_plant,
             wake_me: Doorbell::new(
                 spec.agent_wake(node, id)?
                     .listener_builder()
@@ -148,9 +126,17 @@ impl Ports {
         })
     }
 
-    /// Everything that arrived since the last pass into `node` (leader and
-    /// camera samples are kept for later ticks); the newest measurement
-    /// worth answering.
+    /// The links this agent records: the measurement always, the camera's
+    /// obstacles if it has a camera.
+    fn links(&self) -> Vec<Link> {
+        let mut links = vec![Link::Measurement];
+        links.extend(self.obstacles.as_ref().map(|_| Link::Obstacles));
+        links
+    }
+
+    /// Everything that arrived since the last pass into `node` (camera
+    /// frames are kept for later ticks); the newest measurement worth
+    /// answering.
     fn drain<C: Controller>(
         &self,
         node: &mut AgentNode<C>,
@@ -164,13 +150,6 @@ impl Ports {
                 newest = Some(*sample.payload());
             }
         }
-        if let Some(ls) = &self.leader {
-            while let Some(sample) = ls.receive().context("receive leader state")? {
-                if node.offer_leader(sample.payload()) {
-                    book.record(Link::Leader, sample.header.publish_ns, monotonic_ns());
-                }
-            }
-        }
         if let Some(os) = &self.obstacles {
             while let Some(sample) = os.receive().context("receive obstacles")? {
                 if node.offer_obstacles(sample.payload()) {
@@ -179,22 +158,6 @@ impl Ports {
             }
         }
         Ok(newest)
-    }
-
-    /// A follower just (re)started waits, at most 100 ms, for its leader's
-    /// broadcast of an earlier tick: it lies in the service's history (see
-    /// `AgentNode::wants_leader`).
-    fn await_leader<C: Controller>(&self, node: &mut AgentNode<C>, k: u64) -> Result<()> {
-        let (Some(ls), until) = (&self.leader, monotonic_ns() + 100_000_000) else {
-            return Ok(());
-        };
-        while node.wants_leader(k) && monotonic_ns() < until && !signals::terminated() {
-            std::thread::sleep(Duration::from_millis(1));
-            while let Some(sample) = ls.receive().context("receive leader state")? {
-                node.offer_leader(sample.payload());
-            }
-        }
-        Ok(())
     }
 }
 
@@ -206,7 +169,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         "agent {id}: no such agent (the scenario has {})",
         s.n_agents()
     );
-    let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
+    let spec = RunSpec::new(&cfg.run_id, s.n_agents())?;
     let bus = spec.node(&format!("agent-{id}"))?;
     let ports = Ports::open(&spec, &bus, s, id)?;
     // Every port exists now: tell the plant, whose start-up barrier waits
@@ -218,7 +181,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
     if cfg.fixture == Some(Fixture::IgnoreSigterm) {
         signals::ignore_termination();
     }
-    let mut book = LatencyBook::for_flight();
+    let mut book = LatencyBook::for_flight(&ports.links());
     let mut checkpoints = cfg.out_dir.as_ref().map(|dir| {
         let share = id as f64 / s.n_agents() as f64;
         let every = Checkpoints::interval_s(s.n_agents());
@@ -237,21 +200,12 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         if let Some(m) = newest {
             let k = m.header.tick;
             misbehave(cfg.fixture, k);
-            ports
-                .await_leader(&mut node, k)
-                .with_context(|| format!("agent {id}"))?;
             let mut answer = node.tick(&m);
             if let Some(news) = answer.news {
                 tell(id, news);
             }
             let now = monotonic_ns();
-            if let Some(state) = &ports.state {
-                answer.state.header.publish_ns = now;
-                state
-                    .send_copy(answer.state)
-                    .with_context(|| format!("agent {id}: publish state"))?;
-            }
-            answer.setpoint.header.publish_ns = monotonic_ns();
+            answer.setpoint.header.publish_ns = now;
             ports
                 .setpoints
                 .send_copy(answer.setpoint)

@@ -21,8 +21,6 @@ pub enum Link {
     Measurement,
     /// Detector → agent: its obstacles.
     Obstacles,
-    /// Leader → follower: the leader's broadcast.
-    Leader,
     /// Agent → plant: the set point.
     Setpoint,
     /// Plant: measurement published → the set point answering it received.
@@ -30,10 +28,9 @@ pub enum Link {
 }
 
 impl Link {
-    pub const ALL: [Link; 5] = [
+    pub const ALL: [Link; 4] = [
         Link::Measurement,
         Link::Obstacles,
-        Link::Leader,
         Link::Setpoint,
         Link::Loop,
     ];
@@ -42,7 +39,6 @@ impl Link {
         match self {
             Link::Measurement => "measurement",
             Link::Obstacles => "obstacles",
-            Link::Leader => "leader",
             Link::Setpoint => "setpoint",
             Link::Loop => "loop",
         }
@@ -57,7 +53,7 @@ const INITIAL_MAX_NS: u64 = 1_000_000;
 /// One process's histograms, one per link.
 #[derive(Debug, Clone)]
 pub struct LatencyBook {
-    hists: [Histogram<u64>; 5],
+    hists: [Histogram<u64>; Link::ALL.len()],
 }
 
 impl Default for LatencyBook {
@@ -76,28 +72,36 @@ impl LatencyBook {
         Self::sized_for(INITIAL_MAX_NS)
     }
 
-    /// A book for a process that records while it flies: sized for the
-    /// whole 60 s range from the start. A compact book grows while it
-    /// records, and in a realtime swarm every agent's books grew in the same
-    /// first ticks (fresh pages for each longer latency): followers of 64-
-    /// and 256-agent swarms then missed their leader's broadcast for more
-    /// than the stale limit around tick 7 (2–11 "leader silent" holds per
+    /// A book for a process that records `links` while it flies: those
+    /// sized for the whole 60 s range from the start (the others compact,
+    /// as nothing records them). A compact book grows while it records, and
+    /// in a realtime swarm every agent's books grew in the same first ticks
+    /// (fresh pages for each longer latency): followers of 64- and
+    /// 256-agent swarms then missed their leader's broadcast for more than
+    /// the stale limit around tick 7 (2–11 "leader silent" holds per
     /// start-up bench, none with books sized up front). The cost stays in
-    /// the process's start-up, before the barrier, where it does no harm.
-    pub fn for_flight() -> Self {
-        Self::sized_for(MAX_NS)
+    /// the process's start-up, before the barrier, where it does no harm —
+    /// and only for the links it records: 220 kB of zeros each, a tenth of
+    /// an agent's start-up CPU when every link was sized.
+    pub fn for_flight(links: &[Link]) -> Self {
+        let mut book = Self::new();
+        for &link in links {
+            book.hists[Self::index(link)] = Self::histogram_for(MAX_NS);
+        }
+        book
     }
 
     /// Every link's histogram with room for `high_ns` before it grows.
     fn sized_for(high_ns: u64) -> Self {
-        let h = || {
-            let mut h = Histogram::new_with_bounds(1, high_ns, 3).expect("valid bounds");
-            h.auto(true);
-            h
-        };
         Self {
-            hists: [h(), h(), h(), h(), h()],
+            hists: std::array::from_fn(|_| Self::histogram_for(high_ns)),
         }
+    }
+
+    fn histogram_for(high_ns: u64) -> Histogram<u64> {
+        let mut h = Histogram::new_with_bounds(1, high_ns, 3).expect("valid bounds");
+        h.auto(true);
+        h
     }
 
     fn index(link: Link) -> usize {
@@ -327,10 +331,10 @@ mod tests {
             30_000_000_000,
             90_000_000_000,
         ] {
-            b.record(Link::Leader, 0, ns);
+            b.record(Link::Obstacles, 0, ns);
             full.saturating_record(ns);
         }
-        let h = b.histogram(Link::Leader);
+        let h = b.histogram(Link::Obstacles);
         let buckets = |h: &Histogram<u64>| -> Vec<(u64, u64)> {
             h.iter_recorded()
                 .map(|v| (v.value_iterated_to(), v.count_at_value()))
@@ -341,8 +345,10 @@ mod tests {
         assert!(LatencyBook::new().histogram(Link::Loop).high() < MAX_NS);
         // A flying book has its whole range from the start: nothing grows
         // inside a control loop.
-        let mut flying = LatencyBook::for_flight();
+        let mut flying = LatencyBook::for_flight(&[Link::Setpoint, Link::Loop]);
         assert_eq!(flying.histogram(Link::Loop).high(), MAX_NS);
+        assert_eq!(flying.histogram(Link::Setpoint).high(), MAX_NS);
+        assert!(flying.histogram(Link::Obstacles).high() < MAX_NS);
         let before = flying.histogram(Link::Loop).distinct_values();
         flying.record(Link::Loop, 0, 30_000_000_000);
         assert_eq!(flying.histogram(Link::Loop).distinct_values(), before);
@@ -409,7 +415,7 @@ mod tests {
             LinkSummary::of(a.histogram(Link::Setpoint))
         );
         // Out of order clocks record the floor, not a wrapped huge value.
-        a.record(Link::Leader, 10, 5);
-        assert_eq!(a.histogram(Link::Leader).max(), 1);
+        a.record(Link::Obstacles, 10, 5);
+        assert_eq!(a.histogram(Link::Obstacles).max(), 1);
     }
 }

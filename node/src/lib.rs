@@ -60,7 +60,8 @@ pub fn run_agent<C: Controller>(make: impl FnOnce(AgentContext<'_>) -> C) -> Exi
     log::init(0);
     let joined = (|| {
         let who = identity::Identity::from_env().map_err(exit::bad_input)?;
-        let scenario = Scenario::load(&who.scenario)
+        // The run directory's copy, checked whole by `formica run`.
+        let scenario = Scenario::load_as_run(&who.scenario)
             .map_err(|e| exit::bad_input(format!("{}: {e}", identity::SCENARIO)))?;
         if who.agent_id >= scenario.n_agents() {
             return Err(exit::bad_input(format!(

@@ -173,7 +173,7 @@ fn publish_live(
 pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
     let begin_ns = monotonic_ns();
     let s = &cfg.scenario;
-    let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
+    let spec = RunSpec::new(&cfg.run_id, s.n_agents())?;
     let node = spec.node("plant")?;
     let mut ports = open_ports(&spec, &node, s.n_agents(), !s.obstacles.is_empty())?;
     let ports_ns = monotonic_ns();
@@ -291,7 +291,7 @@ impl Meters {
     fn new(out_dir: &RunDir, n: usize) -> Self {
         let dir = out_dir.latency_dir();
         Self {
-            book: LatencyBook::for_flight(),
+            book: LatencyBook::for_flight(&[Link::Setpoint, Link::Loop]),
             live: LiveWindow::new(n),
             checkpoints: Checkpoints::new(&dir, "plant", 1.0, 0.5, monotonic_ns()),
         }

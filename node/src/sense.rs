@@ -35,7 +35,7 @@ pub struct SenseConfig {
 pub fn run(cfg: SenseConfig) -> Result<()> {
     let s = &cfg.scenario;
     let n = s.n_agents();
-    let spec = RunSpec::new(&cfg.run_id, s.follower_counts())?;
+    let spec = RunSpec::new(&cfg.run_id, s.n_agents())?;
     let node = spec.node("sense")?;
     let mut sense = SenseNode::new(s).context("sense")?;
     let path = cfg.out_dir.obstacles();

@@ -21,8 +21,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use protocol::wire::{
-    AgentState, ChaosApplied, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles,
-    PlantStatus, SenseDone, Setpoint, WorldState,
+    ChaosApplied, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus,
+    SenseDone, Setpoint, WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -239,20 +239,18 @@ fn retry_in_creation<T, E: core::fmt::Debug>(
 }
 
 /// What both ends of every service need to agree on: the run id and the
-/// swarm's shape.
+/// swarm's size.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
     run_id: String,
     /// Number of agents.
     agents: usize,
-    /// Followers of each agent (the subscribers of its broadcast).
-    followers: Vec<usize>,
     config: Config,
 }
 
 impl RunSpec {
-    /// `followers[i]` is how many agents follow agent `i`.
-    pub fn new(run_id: &str, followers: Vec<usize>) -> Result<Self, ServiceError> {
+    /// The services of run `run_id`, a swarm of `agents`.
+    pub fn new(run_id: &str, agents: usize) -> Result<Self, ServiceError> {
         let valid = !run_id.is_empty()
             && run_id.len() <= 24
             && run_id
@@ -296,8 +294,7 @@ impl RunSpec {
             .subscriber_expired_connection_buffer = 4;
         Ok(Self {
             run_id: run_id.to_string(),
-            agents: followers.len(),
-            followers,
+            agents,
             config,
         })
     }
@@ -446,27 +443,6 @@ impl RunSpec {
                 subscribers: 2,
                 history: 0,
                 buffer: 8,
-            },
-        )
-    }
-
-    /// Agent `i` → its followers (and itself after a restart): its commanded
-    /// velocity, waypoint, phase and mode. History 1 is the latest value a
-    /// restarted agent recovers its slot from.
-    pub fn agent_state(
-        &self,
-        node: &Node<Ipc>,
-        agent: usize,
-    ) -> Result<PubSub<AgentState>, ServiceError> {
-        let followers = self.followers.get(agent).copied().unwrap_or(0);
-        self.pubsub(
-            node,
-            &format!("agent/{agent}/state"),
-            Qos {
-                publishers: 1,
-                subscribers: followers + 2,
-                history: 1,
-                buffer: 4,
             },
         )
     }
@@ -666,15 +642,15 @@ mod tests {
 
     #[test]
     fn run_ids_are_validated() {
-        assert!(RunSpec::new("r1234abcd", vec![0, 0]).is_ok());
-        assert!(RunSpec::new("", vec![]).is_err());
-        assert!(RunSpec::new("bad/id", vec![]).is_err());
-        assert!(RunSpec::new(&"x".repeat(25), vec![]).is_err());
+        assert!(RunSpec::new("r1234abcd", 2).is_ok());
+        assert!(RunSpec::new("", 0).is_err());
+        assert!(RunSpec::new("bad/id", 0).is_err());
+        assert!(RunSpec::new(&"x".repeat(25), 0).is_err());
     }
 
     #[test]
     fn names_are_scoped_by_run() {
-        let spec = RunSpec::new("rtest", vec![1, 0]).unwrap();
+        let spec = RunSpec::new("rtest", 2).unwrap();
         assert_eq!(
             spec.service_name("agent/1/setpoint"),
             "formica/rtest/agent/1/setpoint"
@@ -722,7 +698,7 @@ mod tests {
     fn headers_survive_a_round_trip_through_shared_memory() {
         quiet_iceoryx2();
         let id = format!("u{}", std::process::id());
-        let spec = RunSpec::new(&id, vec![0]).unwrap();
+        let spec = RunSpec::new(&id, 1).unwrap();
         {
             let node = spec.node("header-test").unwrap();
             let service = spec.setpoint(&node, 0).unwrap();
@@ -766,7 +742,7 @@ mod tests {
     fn new_run_ids_are_valid_and_differ() {
         let a = new_run_id();
         let b = new_run_id();
-        assert!(RunSpec::new(&a, vec![]).is_ok());
+        assert!(RunSpec::new(&a, 0).is_ok());
         assert_ne!(a, b);
     }
 }

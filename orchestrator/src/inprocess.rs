@@ -19,7 +19,7 @@ use formica_node::clock::monotonic_ns;
 use plant_sim::node::PlantNode;
 use plant_sim::record::{Applied, Recorder};
 use protocol::scenario::{Clock, Scenario};
-use protocol::wire::{AgentState, Header, Mode, Obstacles, PUBLISHER_PLANT, RobotState};
+use protocol::wire::{Header, Mode, Obstacles, PUBLISHER_PLANT, RobotState};
 use sensing::footprint::PreparedFootprint;
 use sensing::node::SenseNode;
 
@@ -61,18 +61,14 @@ pub fn fly(
     // publishes them and agents read them.
     let mut sense = SenseNode::new(s)?;
     let mut seen: Vec<Option<Obstacles>> = vec![None; n];
-    // Each agent's broadcast of the previous tick: what its followers read.
-    let mut broadcast: Vec<Option<AgentState>> = vec![None; n];
-    let mut next: Vec<Option<AgentState>> = vec![None; n];
     for k in 0..ticks {
         if formica_node::signals::terminated() {
             break;
         }
         plant.begin(k);
+        // The plant relays each leader's broadcast of the previous tick
+        // inside its followers' measurements, as it does between processes.
         for (i, agent) in agents.iter_mut().enumerate() {
-            if let Some(b) = s.leader[i].and_then(|l| broadcast[l].as_ref()) {
-                agent.offer_leader(b);
-            }
             if let Some(o) = &seen[i] {
                 agent.offer_obstacles(o);
             }
@@ -82,7 +78,6 @@ pub fn fly(
                 "agent {i}: tick {k}'s measurement is not finite"
             );
             let answer = agent.tick(&m);
-            next[i] = Some(answer.state);
             plant.offer(i, &answer.setpoint, None);
         }
         let (states, applied) = plant.end(true);
@@ -106,7 +101,6 @@ pub fn fly(
             break;
         }
         plant.step(0);
-        std::mem::swap(&mut broadcast, &mut next);
     }
     Ok(())
 }

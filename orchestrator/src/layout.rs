@@ -163,6 +163,7 @@ pub fn types() -> Vec<Type> {
             nearby_len,
             _pad2,
             nearby,
+            leader_state,
         }),
         layout!(Slot {
             tracked_offset_m,
@@ -183,6 +184,7 @@ pub fn types() -> Vec<Type> {
             formation_offset_m,
             slot,
             filter_correction_mps,
+            broadcast,
         }),
         layout!(AgentState {
             header,
@@ -326,7 +328,6 @@ fn open_all(spec: &RunSpec, node: &Node<Ipc>) -> Result<Vec<Service>> {
     for i in 0..spec.agents() {
         out.push(pubsub(&spec.measurement(node, i)?));
         out.push(pubsub(&spec.setpoint(node, i)?));
-        out.push(pubsub(&spec.agent_state(node, i)?));
         out.push(pubsub(&spec.obstacles(node, i)?));
         out.push(event(&spec.agent_wake(node, i)?));
     }
@@ -346,8 +347,8 @@ fn open_all(spec: &RunSpec, node: &Node<Ipc>) -> Result<Vec<Service>> {
 }
 
 /// The swarms the services are listed for: limits that depend on the
-/// number of agents or of an agent's followers show at several values.
-pub const SWARMS: [&[usize]; 2] = [&[3, 1, 0, 0, 0], &[0]];
+/// number of agents show at several values.
+pub const SWARMS: [usize; 2] = [5, 1];
 
 /// The services of each of [`SWARMS`] and the iceoryx2 configuration of
 /// their run, opened for real on a throwaway run (`lay<pid>`) whose files
@@ -358,11 +359,11 @@ pub fn services() -> Result<serde_json::Value> {
     let listed = (|| -> Result<serde_json::Value> {
         let mut swarms = Vec::new();
         let mut config = serde_json::Value::Null;
-        for followers in SWARMS {
-            let spec = RunSpec::new(&run_id, followers.to_vec())?;
+        for agents in SWARMS {
+            let spec = RunSpec::new(&run_id, agents)?;
             let node = spec.node("layout")?;
             let list = open_all(&spec, &node).context("open the services")?;
-            swarms.push(serde_json::json!({ "followers": followers, "services": list }));
+            swarms.push(serde_json::json!({ "agents": agents, "services": list }));
             let c = spec.config();
             config = serde_json::json!({
                 "prefix": String::from_utf8_lossy(c.global.prefix.as_bytes()),
@@ -418,12 +419,18 @@ mod tests {
                 .find(|s| s["name"] == format!("formica/{run}/{n}"))
                 .unwrap_or_else(|| panic!("{n} missing"))
         };
-        // Agent 0 of [3, 1, 0, 0, 0] has 3 followers: 3 + 2 subscribers
-        // and the restart slack.
-        let state = find("agent/0/state");
-        assert_eq!(state["kind"], "publish_subscribe");
-        assert_eq!(state["max_subscribers"], 3 + 2 + 2);
-        assert_eq!(state["payload"], "formica::wire::AgentState");
+        // The plant and the orchestrator subscribe to a set point, and the
+        // restart slack.
+        let setpoint = find("agent/4/setpoint");
+        assert_eq!(setpoint["kind"], "publish_subscribe");
+        assert_eq!(setpoint["max_subscribers"], 2 + 2);
+        assert_eq!(setpoint["payload"], "formica::wire::Setpoint");
+        assert!(
+            list.iter()
+                .all(|s| !s["name"].as_str().unwrap().ends_with("/state")),
+            "no agent publishes to another"
+        );
+        // One wake-up id per agent on the plant's event.
         assert_eq!(find("plant/wake")["event_id_max_value"], 16 + 5);
         assert_eq!(v["config"]["prefix"], format!("fm_{run}_"));
         assert!(crate::hygiene::files_of(Some(run)).is_empty());

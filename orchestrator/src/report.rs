@@ -1156,7 +1156,7 @@ mod tests {
         let file = |process: &str, loops: Vec<(u64, u64)>| LatencyFile {
             process: process.into(),
             cpu_s: 0.0,
-            links: vec![("loop".into(), loops), ("leader".into(), vec![])],
+            links: vec![("loop".into(), loops), ("obstacles".into(), vec![])],
         };
         let svg = latency_cdf(&[
             file("plant", vec![(10_000, 3), (100_000, 1)]),
@@ -1171,7 +1171,7 @@ mod tests {
             .points;
         // Merged: 7 of the 10 loop samples at 10 µs, 8 by 100 µs, all by 2 ms.
         assert_eq!(points, &[(10.0, 0.7), (100.0, 0.8), (2000.0, 1.0)]);
-        assert!(!svg.contains("leader"), "an empty link is left out");
+        assert!(!svg.contains("obstacles"), "an empty link is left out");
         // Decade ticks from 10 µs to 10 ms.
         for t in [">10<", ">100<", ">1000<", ">10000<"] {
             assert!(svg.contains(t), "tick {t}");

@@ -55,8 +55,11 @@ pub struct AgentArgs {
     pub out: Option<PathBuf>,
 }
 
+/// The scenario a role flies: the run directory's copy, which `formica
+/// run` checked whole before it started anyone (see
+/// [`Scenario::load_as_run`]).
 fn load(path: &std::path::Path) -> Result<Scenario> {
-    Scenario::load(path).map_err(|e| exit::bad_input(e.to_string()))
+    Scenario::load_as_run(path).map_err(|e| exit::bad_input(e.to_string()))
 }
 
 pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
@@ -219,7 +222,7 @@ pub fn chaos(run: &str, spec: &str) -> Result<ExitCode> {
     protocol::chaos::parse(spec, protocol::wire::MAX_AGENTS)
         .map_err(|e| exit::bad_input(e.to_string()))?;
     live_pid(run)?;
-    let rs = formica_node::services::RunSpec::new(run, vec![])
+    let rs = formica_node::services::RunSpec::new(run, 0)
         .map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     let node = rs.node(&format!("chaos-{}", std::process::id()))?;
     let busy = |e: &dyn std::fmt::Debug| {

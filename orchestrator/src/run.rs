@@ -268,7 +268,7 @@ fn run_processes(
     let begin_ns = formica_node::clock::monotonic_ns();
     // Before the first process: a run that cannot open its ports hangs.
     crate::fds::ensure(s.n_agents())?;
-    let spec = RunSpec::new(run_id, s.follower_counts())?;
+    let spec = RunSpec::new(run_id, s.n_agents())?;
     // The orchestrator's own node: it registers the run with iceoryx2 and
     // holds descriptors without close-on-exec — the reason children mark
     // every inherited descriptor close-on-exec before they exec.

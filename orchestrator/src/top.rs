@@ -31,7 +31,7 @@ const FIRST_WAIT: Duration = Duration::from_secs(3);
 
 pub fn run(a: &TopArgs) -> Result<ExitCode> {
     let pid = crate::roles::live_pid(&a.run)?;
-    let rs = RunSpec::new(&a.run, vec![]).map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
+    let rs = RunSpec::new(&a.run, 0).map_err(|e| exit::bad_input(format!("RUN: {e}")))?;
     // A viewer killed earlier still holds a subscriber slot of the status
     // service until its dead node is cleaned up.
     crate::hygiene::cleanup_dead_nodes(&rs);

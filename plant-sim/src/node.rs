@@ -13,7 +13,9 @@
 //! Pure: no IPC, no clock (receive times arrive as arguments).
 
 use protocol::scenario::{Clock, Scenario};
-use protocol::wire::{Header, Measurement, RobotState, Setpoint, WorldState};
+use protocol::wire::{
+    AgentState, Header, MEAS_HAS_LEADER_STATE, Measurement, RobotState, Setpoint, WorldState,
+};
 use serde::Serialize;
 
 use crate::record::{Applied, FLAG_BRAKED, FLAG_NO_ECHO, FLAG_STALE};
@@ -105,6 +107,13 @@ pub struct PlantNode {
     commands: Vec<[f64; 3]>,
     /// Whether tick k's measurement echoed a slot (for the recording).
     echoed: Vec<bool>,
+    /// Each agent's leader (`None`: the master).
+    leader: Vec<Option<usize>>,
+    /// Each agent's broadcast as tick k began (from its newest set point):
+    /// what its followers' tick-k measurements relay. Taken once at
+    /// [`Self::begin`], so an answer to tick k that arrives while tick k's
+    /// measurements go out is never relayed early.
+    relayed: Vec<Option<AgentState>>,
     answered: usize,
     k: u64,
     pub stats: PlantStats,
@@ -122,6 +131,8 @@ impl PlantNode {
             applied: vec![Applied::default(); n],
             commands: vec![[0.0; 3]; n],
             echoed: vec![false; n],
+            leader: s.leader.clone(),
+            relayed: vec![None; n],
             answered: 0,
             k: 0,
             stats: PlantStats::default(),
@@ -151,8 +162,14 @@ impl PlantNode {
         for (i, st) in self.states.iter_mut().enumerate() {
             *st = self.world.state(i);
         }
-        for (e, l) in self.echoed.iter_mut().zip(&self.latest) {
+        for ((e, r), l) in self
+            .echoed
+            .iter_mut()
+            .zip(&mut self.relayed)
+            .zip(&self.latest)
+        {
             *e = l.setpoint.is_some();
+            *r = l.setpoint.map(|sp| sp.broadcast);
         }
         self.answered = self
             .latest
@@ -162,13 +179,19 @@ impl PlantNode {
         &self.states
     }
 
-    /// Agent `i`'s measurement of this tick, echoing its last slot.
+    /// Agent `i`'s measurement of this tick, echoing its last slot and
+    /// relaying its leader's newest broadcast (of an earlier tick: the
+    /// one-tick delay of a radio link).
     pub fn measurement(&self, i: usize, header: Header) -> Measurement {
         let mut m = self.world.measurement(i, header);
         m.slot = self.latest[i]
             .setpoint
             .map(|sp| sp.slot)
             .unwrap_or_default();
+        if let Some(b) = self.leader[i].and_then(|l| self.relayed[l]) {
+            m.leader_state = b;
+            m.flags |= MEAS_HAS_LEADER_STATE;
+        }
         m
     }
 
@@ -361,6 +384,50 @@ mod tests {
         assert_eq!(
             (p.stats.deadline_misses, p.stats.stale_setpoints),
             (1, n as u64 - 1)
+        );
+    }
+
+    /// A follower's tick-k measurement carries its leader's broadcast of
+    /// the newest tick before k — never one answered during tick k, even
+    /// when the leader's answer comes first.
+    #[test]
+    fn a_follower_hears_its_leader_through_the_plant_one_tick_late() {
+        let s = scenario();
+        let (master, follower) = (
+            s.master,
+            (0..s.n_agents())
+                .find(|&i| s.leader[i] == Some(s.master))
+                .unwrap(),
+        );
+        let mut p = PlantNode::new(&s, Clock::Lockstep).unwrap();
+        let said = |tick: u64, v: f64| {
+            let mut sp = sp(tick, v);
+            sp.broadcast.header = Header::new(tick, tick, master as u32, 0);
+            sp.broadcast.velocity_mps = [v, 0.0];
+            sp
+        };
+        p.begin(0);
+        assert_eq!(
+            p.measurement(follower, Header::default()).leader_state(),
+            None
+        );
+        p.offer(master, &said(0, 0.4), None);
+        assert_eq!(
+            p.measurement(follower, Header::default()).leader_state(),
+            None,
+            "the leader's answer to tick 0 is not for tick 0"
+        );
+        p.end(false);
+        p.step(0);
+        p.begin(1);
+        p.offer(master, &said(1, 0.5), None);
+        let m = p.measurement(follower, Header::default());
+        let b = m.leader_state().expect("relayed");
+        assert_eq!((b.header.tick, b.velocity_mps[0]), (0, 0.4));
+        assert_eq!(
+            p.measurement(master, Header::default()).leader_state(),
+            None,
+            "the master has no leader"
         );
     }
 }

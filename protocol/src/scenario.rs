@@ -527,6 +527,9 @@ pub mod defaults {
 struct Ctx<'a> {
     file: &'a str,
     text: &'a str,
+    /// Whether to check that no phase or start puts two robots inside each
+    /// other (see [`Scenario::load_as_run`]).
+    geometry: bool,
 }
 
 impl Ctx<'_> {
@@ -704,6 +707,22 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 impl Scenario {
     /// Load and validate a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        Self::load_with(path, true)
+    }
+
+    /// Load the scenario a run's processes fly: the copy `formica run`
+    /// wrote into the run directory after checking all of it. Everything is
+    /// parsed and checked as by [`Scenario::load`] except the robots'
+    /// geometry (no formation phase and no start puts two robots inside
+    /// each other): a sort and sweep over the whole swarm for every phase,
+    /// which in every one of N processes made the swarm's start-up
+    /// O(N² log N) — a sixth of an agent's start-up at 1024 agents — for an
+    /// answer the orchestrator already has.
+    pub fn load_as_run(path: &Path) -> Result<Self, ScenarioError> {
+        Self::load_with(path, false)
+    }
+
+    fn load_with(path: &Path, geometry: bool) -> Result<Self, ScenarioError> {
         let file = path.display().to_string();
         let fail = |message: String| ScenarioError {
             file: file.clone(),
@@ -714,12 +733,20 @@ impl Scenario {
         };
         let text = read_bounded(path, limits::MAX_SCENARIO_BYTES)
             .map_err(|e| fail(format!("cannot read the scenario: {e}")))?;
-        Self::parse(&file, &text)
+        Self::parse_with(&file, &text, geometry)
     }
 
     /// Parse and validate scenario text; `file` names it in errors.
     pub fn parse(file: &str, text: &str) -> Result<Self, ScenarioError> {
-        let cx = Ctx { file, text };
+        Self::parse_with(file, text, true)
+    }
+
+    fn parse_with(file: &str, text: &str, geometry: bool) -> Result<Self, ScenarioError> {
+        let cx = Ctx {
+            file,
+            text,
+            geometry,
+        };
         let raw: raw::File = toml::from_str(text).map_err(|e| {
             let msg = e.message().trim().replace('\n', " ");
             cx.at(e.span(), "", msg)
@@ -1458,6 +1485,9 @@ fn resolve(cx: &Ctx, raw: raw::File) -> Result<Scenario, ScenarioError> {
 
     // Geometry: no phase may ask two robots to stand inside each other, and
     // nobody may start inside another.
+    if !cx.geometry {
+        return Ok(scenario);
+    }
     for (k, phase) in scenario.phases.iter().enumerate() {
         let pos = scenario.formation_positions(phase);
         if let Some((i, j, d)) = first_overlap(&scenario.agents, &pos) {
@@ -1923,6 +1953,34 @@ waypoints_m = [[1.0, 0.0], [1.0, 1.0]]
     fn overlapping_offsets_are_rejected() {
         let e = err(&GOOD.replace("offset_m = [-1.0, -1.0]", "offset_m = [-1.0, 0.9]"));
         assert!(e.message.contains("inside each other"), "{e}");
+    }
+
+    /// A run's processes read back what `formica run` checked: the same
+    /// scenario, without the whole-swarm geometry pass (and so they do not
+    /// refuse a file only that pass would).
+    #[test]
+    fn the_run_copy_is_read_without_the_geometry_pass() {
+        let dir = std::env::temp_dir().join(format!("formica-as-run-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.toml");
+        std::fs::write(&good, GOOD).unwrap();
+        assert_eq!(
+            format!("{:?}", Scenario::load_as_run(&good).unwrap()),
+            format!("{:?}", Scenario::load(&good).unwrap())
+        );
+        let overlapping = dir.join("overlapping.toml");
+        std::fs::write(
+            &overlapping,
+            GOOD.replace("offset_m = [-1.0, -1.0]", "offset_m = [-1.0, 0.9]"),
+        )
+        .unwrap();
+        assert!(Scenario::load(&overlapping).is_err());
+        let s = Scenario::load_as_run(&overlapping).unwrap();
+        assert_eq!(s.phases[0].offsets_m[2], [-1.0, 0.9]);
+        // Everything else is still checked.
+        std::fs::write(&overlapping, GOOD.replace("dt_s = 0.01", "dt_s = -1.0")).unwrap();
+        assert!(Scenario::load_as_run(&overlapping).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -195,6 +195,9 @@ const _: () = assert!(core::mem::size_of::<Nearby>() == 48);
 pub const MEAS_HAS_ABSOLUTE: u32 = 1 << 0;
 /// Measurement flag: `neighbours[0]` is this agent's leader.
 pub const MEAS_HAS_LEADER: u32 = 1 << 1;
+/// Measurement flag: `leader_state` holds the leader's broadcast (of the
+/// tick in its header), relayed by the plant.
+pub const MEAS_HAS_LEADER_STATE: u32 = 1 << 2;
 
 /// The plant's report after each tick, for the orchestrator's supervision
 /// (who answered when) and live status. Counters are this plant process's
@@ -439,10 +442,27 @@ pub struct Measurement {
     pub _pad2: u32,
     /// The nearest robots within sensing range, nearest first.
     pub nearby: [Nearby; MAX_NEARBY],
+    /// Valid only with [`MEAS_HAS_LEADER_STATE`]: the leader's newest
+    /// broadcast the plant holds at this tick — the one in the leader's set
+    /// point of an earlier tick (its header's). The plant relays it so that
+    /// one inbound sample carries everything an agent reads from the bus
+    /// each tick; the agent checks it on its own ([`AgentState::is_finite`]),
+    /// so a leader's bad broadcast costs the follower only that broadcast.
+    pub leader_state: AgentState,
 }
 const _: () = assert!(
     core::mem::size_of::<Measurement>()
-        == 32 + 8 + 16 + 16 + 16 + 8 + 32 * 8 + 48 + 8 + 48 * MAX_NEARBY
+        == 32
+            + 8
+            + 16
+            + 16
+            + 16
+            + 8
+            + 32 * 8
+            + 48
+            + 8
+            + 48 * MAX_NEARBY
+            + core::mem::size_of::<AgentState>()
 );
 
 impl Measurement {
@@ -458,11 +478,18 @@ impl Measurement {
         (self.flags & MEAS_HAS_ABSOLUTE != 0).then_some(self.absolute_position_m)
     }
 
+    /// The leader's relayed broadcast, if the plant had one.
+    pub fn leader_state(&self) -> Option<&AgentState> {
+        (self.flags & MEAS_HAS_LEADER_STATE != 0).then_some(&self.leader_state)
+    }
+
     pub fn leader(&self) -> Option<&Neighbour> {
         (self.flags & MEAS_HAS_LEADER != 0 && self.neighbours_len > 0).then(|| &self.neighbours[0])
     }
 
-    /// Every float finite: a receiver rejects (and counts) anything else.
+    /// Every float the plant measured finite: a receiver rejects (and
+    /// counts) anything else. The relayed `leader_state` is the leader's
+    /// word, not the plant's, and is checked apart.
     pub fn is_finite(&self) -> bool {
         self.velocity_mps.iter().all(|v| v.is_finite())
             && self.yaw_rad.is_finite()
@@ -530,8 +557,15 @@ pub struct Setpoint {
     /// How far the safety filter moved the planner's velocity, |u − u_nominal|
     /// (0 when it left the command alone).
     pub filter_correction_mps: f64,
+    /// What this agent tells its followers (its header: this tick). The
+    /// plant relays it inside each follower's next measurement, so no agent
+    /// publishes or subscribes to anything but its own two samples.
+    pub broadcast: AgentState,
 }
-const _: () = assert!(core::mem::size_of::<Setpoint>() == 32 + 8 + 16 + 8 + 16 + 48 + 8);
+const _: () = assert!(
+    core::mem::size_of::<Setpoint>()
+        == 32 + 8 + 16 + 8 + 16 + 48 + 8 + core::mem::size_of::<AgentState>()
+);
 
 impl Setpoint {
     pub fn is_finite(&self) -> bool {
@@ -543,8 +577,8 @@ impl Setpoint {
     }
 }
 
-/// What an agent broadcasts to its followers every tick (and what a restarted
-/// agent reads back from its own service's history to recover its slot).
+/// What an agent tells its followers every tick: inside its set point, and
+/// relayed by the plant in each follower's next measurement.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
 #[cfg_attr(feature = "ipc", type_name("formica::wire::AgentState"))]

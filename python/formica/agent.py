@@ -6,18 +6,19 @@
 
 Each tick: the newest measurement the plant sent (a restarted plant may
 resend a tick already answered: it is answered again), the leader's
-broadcast and the camera's obstacles of an *earlier* tick (in lockstep both
+broadcast (the plant relays it inside the measurement, from the leader's
+set point) and the camera's obstacles of an *earlier* tick (in lockstep both
 of tick k−1 are always there when tick k starts, so this is deterministic),
-then ``send`` broadcasts this agent's state to its followers, publishes the
-set point and wakes the plant. The first observation of a process carries
+then ``send`` publishes the set point, with this agent's own broadcast to
+its followers inside, and wakes the plant. The first observation of a process carries
 the slot the plant echoes (``obs.measurement.slot``, ``obs.resumed``): a
 restarted agent takes its place back from it.
 
 What the Rust agent does besides, this loop does too: the run's chaos sensor
 faults on this agent (``formica.faults``: noise, dropout, stuck, delay on the
 leader readings, seeded as in Rust) are applied to the observation before
-the law sees it, and its latency book (``formica.latency``: the measurement,
-leader and camera hops) is written to the run directory's ``latency/``, so
+the law sees it, and its latency book (``formica.latency``: the measurement
+and camera hops) is written to the run directory's ``latency/``, so
 ``metrics.json`` counts this agent's links and CPU time.
 """
 
@@ -135,6 +136,7 @@ class Command:
             formation_offset_m=tuple(self.offset_m),
             slot=self._slot(),
             filter_correction_mps=self.filter_correction_mps,
+            broadcast=self.state(header),
         )
 
     def state(self, header: wire.Header) -> wire.AgentState:
@@ -189,10 +191,6 @@ class Agent:
         # start-up barrier counts it, so every other port must exist by then.
         self._measurements = bus.measurement(i).subscriber_builder().create()
         self._setpoints = bus.setpoint(i).publisher_builder().create()
-        self._state = bus.agent_state(i).publisher_builder().create()
-        self._leader_sub = None
-        if self.leader_id is not None:
-            self._leader_sub = bus.agent_state(self.leader_id).subscriber_builder().create()
         self._obstacle_sub = None
         if self.scenario.get("obstacles"):
             self._obstacle_sub = bus.obstacles(i).subscriber_builder().create()
@@ -204,7 +202,6 @@ class Agent:
         self._leader = EarlierBuffer()
         self._seen = EarlierBuffer()
         self._seq = 0
-        self._leader_heard = False
         self._pending: Optional[wire.Measurement] = None
         self._pending_lost = False
         # The run's sensor faults on this agent ([[chaos]], then --chaos).
@@ -225,14 +222,6 @@ class Agent:
     def stopped(self) -> bool:
         return self._stop
 
-    def _drain_leader(self, record: bool = True):
-        while (s := self._leader_sub.receive()) is not None:
-            st = _copy(s, wire.AgentState)
-            if st.is_finite():
-                self._leader.push(st)
-                if record:
-                    self.book.record("leader", st.header.publish_ns, monotonic_ns())
-
     def _poll(self) -> Optional[Observation]:
         newest = None
         while (s := self._measurements.receive()) is not None:
@@ -241,8 +230,6 @@ class Agent:
             # A restarted plant resumes at a tick maybe already answered.
             if self._fresh.is_new(m.header) and m.is_finite():
                 newest = m
-        if self._leader_sub is not None:
-            self._drain_leader()
         if self._obstacle_sub is not None:
             while (s := self._obstacle_sub.receive()) is not None:
                 o = _copy(s, wire.Obstacles)
@@ -253,21 +240,15 @@ class Agent:
             return None
         k = newest.header.tick
         resumed = self._fresh.last_tick is None
-        # A follower that has not heard its leader yet waits, bounded, for its
-        # broadcast (it lies in the service's history): answering without it
-        # would make a lockstep run depend on how fast this process came up.
-        if self._leader_sub is not None and not self._leader_heard and k > 0 and self._leader.before(k) is None:
-            until = monotonic_ns() + 100_000_000
-            while self._leader.before(k) is None and monotonic_ns() < until and not self._stop:
-                time.sleep(0.001)
-                self._drain_leader(record=False)
+        relayed = newest.leader_state_or_none()
+        if self.leader_id is not None and relayed is not None and relayed.is_finite():
+            self._leader.push(wire.AgentState.from_buffer_copy(relayed))
         leader = self._leader.before(k)
         lost = (
             self.leader_id is not None
             and k > self._stale_ticks
             and (leader is None or k - leader.header.tick > self._stale_ticks)
         )
-        self._leader_heard |= leader is not None
         self._pending, self._pending_lost = newest, lost
         seen = None if lost else leader
         if not self._faults.is_empty():
@@ -323,8 +304,8 @@ class Agent:
             self.close()
 
     def send(self, cmd: Command):
-        """Answer the tick of the last observation: broadcast the state,
-        publish the set point, wake the plant. Non-finite numbers are sent as
+        """Answer the tick of the last observation: publish the set point
+        (with this agent's broadcast inside), wake the plant. Non-finite numbers are sent as
         they are: the plant rejects (and counts) such a set point."""
         m = self._pending
         if m is None:
@@ -334,8 +315,7 @@ class Agent:
         k = m.header.tick
         self._seq += 1
         now = monotonic_ns()
-        self._state.send_copy(cmd.state(self._header(k, now)))
-        self._setpoints.send_copy(cmd.setpoint(self._header(k), m.header.publish_ns))
+        self._setpoints.send_copy(cmd.setpoint(self._header(k, now), m.header.publish_ns))
         self._wake_plant.notify_with_custom_event_id(iox2.EventId.new(WAKE_AGENT_BASE + self.id))
         self._fresh.take(k)
         self._pending = None
@@ -351,7 +331,7 @@ class Agent:
         if getattr(self, "book", None) is not None:
             book, self.book = self.book, None
             book.write(self._latency_dir, self.process)
-        for name in ("_wake_me", "_wake_plant", "_obstacle_sub", "_leader_sub", "_state", "_setpoints", "_measurements"):
+        for name in ("_wake_me", "_wake_plant", "_obstacle_sub", "_setpoints", "_measurements"):
             p = getattr(self, name, None)
             if p is not None:
                 p.delete()

@@ -4,8 +4,8 @@ and its CPU time into ``cpu`` like a Rust agent's.
 
 A hop is the sample header's ``publish_ns`` (CLOCK_MONOTONIC) to the moment
 this process takes the sample. The agent records what the Rust agent
-records: every measurement received, and each leader broadcast and camera
-frame it accepts. Values are kept in the buckets of the Rust side's HDR
+records: every measurement received (the leader's broadcast comes inside
+it), and each camera frame it accepts. Values are kept in the buckets of the Rust side's HDR
 histograms (1 ns to 60 s, three significant digits), each bucket by its
 highest equivalent value, as ``LatencyBook::to_file`` lists them.
 
@@ -21,7 +21,7 @@ import resource
 from typing import Dict
 
 # protocol's Link::ALL, by name, in order (checked against `formica layout`).
-LINKS = ("measurement", "obstacles", "leader", "setpoint", "loop")
+LINKS = ("measurement", "obstacles", "setpoint", "loop")
 # Longest latency a histogram holds (longer ones are recorded as this).
 MAX_NS = 60_000_000_000
 # Three significant digits: 2048 sub-buckets of one unit, then each bucket

@@ -142,10 +142,6 @@ class Services:
     def setpoint(self, agent: int) -> PubSub:
         return PubSub(f"agent/{agent}/setpoint", "Setpoint", 1, 2, 0, 8)
 
-    def agent_state(self, agent: int) -> PubSub:
-        f = self.swarm.followers[agent] if agent < len(self.swarm.followers) else 0
-        return PubSub(f"agent/{agent}/state", "AgentState", 1, f + 2, 1, 4)
-
     def obstacles(self, agent: int) -> PubSub:
         return PubSub(f"agent/{agent}/obstacles", "Obstacles", 1, 2, 1, 4)
 
@@ -160,6 +156,6 @@ class Services:
         """Every service of the swarm a Python agent may open."""
         out = []
         for i in range(self.swarm.agents):
-            out += [self.measurement(i), self.setpoint(i), self.agent_state(i), self.obstacles(i), self.agent_wake(i)]
+            out += [self.measurement(i), self.setpoint(i), self.obstacles(i), self.agent_wake(i)]
         out.append(self.plant_wake())
         return out

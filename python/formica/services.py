@@ -143,9 +143,6 @@ class Bus:
     def setpoint(self, agent: int):
         return self._pubsub(self.services.setpoint(agent))
 
-    def agent_state(self, agent: int):
-        return self._pubsub(self.services.agent_state(agent))
-
     def obstacles(self, agent: int):
         return self._pubsub(self.services.obstacles(agent))
 

@@ -22,6 +22,7 @@ MAX_NEARBY = 8
 
 MEAS_HAS_ABSOLUTE = 1 << 0
 MEAS_HAS_LEADER = 1 << 1
+MEAS_HAS_LEADER_STATE = 1 << 2
 SENSOR_CAMERA = 0
 SENSOR_RING = 1
 PUBLISHER_PLANT = 0xFFFF_FFFF
@@ -200,6 +201,39 @@ class Slot(_Wire):
     ]
 
 
+class AgentState(_Wire):
+    """What an agent tells its followers every tick: inside its set point, and
+    relayed by the plant in each follower's next measurement."""
+
+    _fields_ = [
+        ("header", Header),
+        ("velocity_mps", _PAIR),
+        ("yaw_rate_radps", _f64),
+        ("waypoint", _u32),
+        ("lap", _u32),
+        ("phase", _u32),
+        ("mode", _u32),
+        ("turning", _u32),
+        ("done", _u32),
+        ("formation_offset_m", _PAIR),
+        ("avoid_shift_m", _PAIR),
+        ("corridor_half_width_m", _f64),
+        ("_pad", _u64),
+        ("course_unit", _PAIR),
+    ]
+
+    def is_finite(self) -> bool:
+        vals = [
+            *self.velocity_mps,
+            self.yaw_rate_radps,
+            *self.formation_offset_m,
+            *self.avoid_shift_m,
+            self.corridor_half_width_m,
+            *self.course_unit,
+        ]
+        return all(math.isfinite(v) for v in vals)
+
+
 class Measurement(_Wire):
     """What agent ``agent`` measures at one tick (plant → agent)."""
 
@@ -218,7 +252,14 @@ class Measurement(_Wire):
         ("nearby_len", _u32),
         ("_pad2", _u32),
         ("nearby", Nearby * MAX_NEARBY),
+        ("leader_state", AgentState),
     ]
+
+    def leader_state_or_none(self):
+        """The leader's broadcast the plant relayed, or None."""
+        if self.flags & MEAS_HAS_LEADER_STATE:
+            return self.leader_state
+        return None
 
     def neighbours_list(self):
         return list(self.neighbours[: min(self.neighbours_len, MAX_NEIGHBOURS)])
@@ -260,39 +301,8 @@ class Setpoint(_Wire):
         ("formation_offset_m", _PAIR),
         ("slot", Slot),
         ("filter_correction_mps", _f64),
+        ("broadcast", AgentState),
     ]
-
-
-class AgentState(_Wire):
-    """What an agent broadcasts to its followers every tick."""
-
-    _fields_ = [
-        ("header", Header),
-        ("velocity_mps", _PAIR),
-        ("yaw_rate_radps", _f64),
-        ("waypoint", _u32),
-        ("lap", _u32),
-        ("phase", _u32),
-        ("mode", _u32),
-        ("turning", _u32),
-        ("done", _u32),
-        ("formation_offset_m", _PAIR),
-        ("avoid_shift_m", _PAIR),
-        ("corridor_half_width_m", _f64),
-        ("_pad", _u64),
-        ("course_unit", _PAIR),
-    ]
-
-    def is_finite(self) -> bool:
-        vals = [
-            *self.velocity_mps,
-            self.yaw_rate_radps,
-            *self.formation_offset_m,
-            *self.avoid_shift_m,
-            self.corridor_half_width_m,
-            *self.course_unit,
-        ]
-        return all(math.isfinite(v) for v in vals)
 
 
 class ObstacleCircle(_Wire):

@@ -40,21 +40,21 @@ def check_services(rust, problems) -> int:
         problems.append(f"formica.qos sets iceoryx2 config Rust does not list: {sorted(extra)}")
     compared = 0
     for swarm in rust["swarms"]:
-        followers = swarm["followers"]
-        shape = qos.Swarm(agents=len(followers), leader=[None] * len(followers), followers=list(followers))
+        n = swarm["agents"]
+        shape = qos.Swarm(agents=n, leader=[None] * n, followers=[0] * n)
         by_name = {s["name"]: {k: v for k, v in s.items() if k != "name"} for s in swarm["services"]}
         for spec in qos.Services(shape).all():
             name = qos.service_name(run_id, spec.suffix)
             want = by_name.get(name)
             if want is None:
-                problems.append(f"swarm {followers}: {name}: no such Rust service")
+                problems.append(f"swarm of {n}: {name}: no such Rust service")
                 continue
             have = spec.limits()
             if "payload" in have:
                 have["payload"] = wire.TYPES[have["payload"]].type_name()
             if have != want:
                 diff = {k: (have.get(k), want.get(k)) for k in set(have) | set(want) if have.get(k) != want.get(k)}
-                problems.append(f"swarm {followers}: {name}: (python, rust) differ in {diff}")
+                problems.append(f"swarm of {n}: {name}: (python, rust) differ in {diff}")
             compared += 1
     return compared
 

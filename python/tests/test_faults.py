@@ -119,8 +119,8 @@ class LatencyTest(unittest.TestCase):
         book = latency.LatencyBook()
         for ns in (900, 12_345, 12_345):
             book.record("measurement", 0, ns)
-        book.record("leader", 10, 5)  # out of order clocks: the floor
-        book.record("leader", 0, 10**15)  # beyond 60 s: the ceiling
+        book.record("obstacles", 10, 5)  # out of order clocks: the floor
+        book.record("obstacles", 0, 10**15)  # beyond 60 s: the ceiling
         with tempfile.TemporaryDirectory() as d:
             sub = os.path.join(d, "latency")
             book.write(sub, "agent-3")
@@ -133,7 +133,7 @@ class LatencyTest(unittest.TestCase):
         links = dict(f["links"])
         self.assertEqual([name for name, _ in f["links"]], list(latency.LINKS))
         self.assertEqual(links["measurement"], [[900, 1], [latency.bucket(12_345), 2]])
-        self.assertEqual(links["leader"], [[1, 1], [latency.bucket(latency.MAX_NS), 1]])
+        self.assertEqual(links["obstacles"], [[1, 1], [latency.bucket(latency.MAX_NS), 1]])
         self.assertEqual(links["loop"], [])
 
     def test_checkpoints_are_due_once_per_interval(self):
