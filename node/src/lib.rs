@@ -19,6 +19,7 @@ pub mod exit;
 pub mod identity;
 pub mod latency;
 pub mod log;
+pub mod plain;
 pub mod plant;
 pub mod run_dir;
 pub mod sense;

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::latency::{Checkpoints, LatencyBook, Link};
+use crate::plain;
 use crate::run_dir::RunDir;
 use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
 use crate::signals;
@@ -525,7 +526,7 @@ fn resume(
 
 fn publish_status(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
     let stats = &plant.stats;
-    let mut sample = ports.status.loan().context("plant: loan status sample")?;
+    let mut sample = plain::loan(&ports.status).context("plant: loan status sample")?;
     let st = sample.payload_mut();
     *seq += 1;
     st.header = Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns());
@@ -560,7 +561,7 @@ fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> 
         // A wake-up lost to a dead agent is not an error: it is restarted.
         let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
     }
-    let mut sample = ports.world.loan().context("plant: loan world sample")?;
+    let mut sample = plain::loan(&ports.world).context("plant: loan world sample")?;
     *seq += 1;
     plant.world_state(
         Header::new(k, *seq, PUBLISHER_PLANT, monotonic_ns()),
