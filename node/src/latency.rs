@@ -76,10 +76,11 @@ impl LatencyBook {
     /// sized for the whole 60 s range from the start (the others compact,
     /// as nothing records them). A compact book grows while it records, and
     /// in a realtime swarm every agent's books grew in the same first ticks
-    /// (fresh pages for each longer latency): followers of 64- and
-    /// 256-agent swarms then missed their leader's broadcast for more than
-    /// the stale limit around tick 7 (2–11 "leader silent" holds per
-    /// start-up bench, none with books sized up front). The cost stays in
+    /// (fresh pages for each longer latency), slowing them all at once:
+    /// followers of 64- and 256-agent swarms then missed their leader's
+    /// broadcast (sent by the leader itself then) for more than the stale
+    /// limit around tick 7 (2–11 "leader silent" holds per start-up bench,
+    /// none with books sized up front). The cost stays in
     /// the process's start-up, before the barrier, where it does no harm —
     /// and only for the links it records: 220 kB of zeros each, a tenth of
     /// an agent's start-up CPU when every link was sized.
