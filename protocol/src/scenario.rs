@@ -1775,14 +1775,22 @@ fn generate_swarm(
         let o = offsets[f].unwrap_or([0.0, 0.0]);
         pos[f] = [pos[l][0] + o[0], pos[l][1] + o[1]];
     }
+    // Every robot flies the same models: their names are made once (a
+    // `format!` per robot was half of a swarm's scenario load, which each
+    // of the swarm's processes pays at start-up).
     let k = kind.name();
+    let (x, y, yaw) = (
+        Model::Named(format!("{k}-x-int")),
+        Model::Named(format!("{k}-y-int")),
+        Model::Named("ugv-yaw".into()),
+    );
     let agents = (0..n)
         .map(|i| AgentSpec {
             id: i,
             kind,
-            model_x: Model::Named(format!("{k}-x-int")),
-            model_y: Model::Named(format!("{k}-y-int")),
-            model_yaw: Model::Named("ugv-yaw".into()),
+            model_x: x.clone(),
+            model_y: y.clone(),
+            model_yaw: yaw.clone(),
             start_m: pos[i],
             start_yaw_rad: 0.0,
             max_speed_mps: speed,
