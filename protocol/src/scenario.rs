@@ -766,16 +766,6 @@ impl Scenario {
             .collect()
     }
 
-    /// How many agents follow each agent, in id order (one pass: every
-    /// process of an N-agent swarm calls it at start-up).
-    pub fn follower_counts(&self) -> Vec<usize> {
-        let mut counts = vec![0; self.agents.len()];
-        for l in self.leader.iter().flatten() {
-            counts[*l] += 1;
-        }
-        counts
-    }
-
     /// Depth of each agent in the tree (master 0).
     pub fn depth(&self, agent: usize) -> usize {
         let mut d = 0;

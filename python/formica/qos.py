@@ -32,11 +32,10 @@ CONFIG = {
 @dataclass(frozen=True)
 class Swarm:
     """The swarm's shape, as both ends of every service size it: the number
-    of agents, each one's leader and how many follow each."""
+    of agents (and each one's leader, which the agent follows)."""
 
     agents: int
     leader: List[Optional[int]]
-    followers: List[int]
 
     @staticmethod
     def from_scenario(scenario: dict) -> "Swarm":
@@ -45,11 +44,9 @@ class Swarm:
         ids = sorted(int(a["id"]) for a in scenario.get("agents", []))
         n = len(ids)
         leader: List[Optional[int]] = [None] * n
-        followers = [0] * n
         for l, f in scenario.get("edges", []):
             leader[int(f)] = int(l)
-            followers[int(l)] += 1
-        return Swarm(agents=n, leader=leader, followers=followers)
+        return Swarm(agents=n, leader=leader)
 
 
 @dataclass(frozen=True)

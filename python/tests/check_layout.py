@@ -41,7 +41,7 @@ def check_services(rust, problems) -> int:
     compared = 0
     for swarm in rust["swarms"]:
         n = swarm["agents"]
-        shape = qos.Swarm(agents=n, leader=[None] * n, followers=[0] * n)
+        shape = qos.Swarm(agents=n, leader=[None] * n)
         by_name = {s["name"]: {k: v for k, v in s.items() if k != "name"} for s in swarm["services"]}
         for spec in qos.Services(shape).all():
             name = qos.service_name(run_id, spec.suffix)
