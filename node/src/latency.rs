@@ -25,14 +25,19 @@ pub enum Link {
     Setpoint,
     /// Plant: measurement published → the set point answering it received.
     Loop,
+    /// Gateway → gateway across hosts, one way: half of the home gateway's
+    /// round trip less the time the other host held the tick (no shared
+    /// clock needed).
+    Hop,
 }
 
 impl Link {
-    pub const ALL: [Link; 4] = [
+    pub const ALL: [Link; 5] = [
         Link::Measurement,
         Link::Obstacles,
         Link::Setpoint,
         Link::Loop,
+        Link::Hop,
     ];
 
     pub fn name(self) -> &'static str {
@@ -41,6 +46,7 @@ impl Link {
             Link::Obstacles => "obstacles",
             Link::Setpoint => "setpoint",
             Link::Loop => "loop",
+            Link::Hop => "hop",
         }
     }
 }

@@ -21,8 +21,8 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use protocol::wire::{
-    ChaosApplied, ChaosReply, ChaosRequest, LiveStatus, Measurement, Obstacles, PlantStatus,
-    SenseDone, Setpoint, WorldState,
+    ChaosApplied, ChaosReply, ChaosRequest, HostEvent, HostRequest, LiveStatus, Measurement,
+    Obstacles, PlantStatus, SenseDone, Setpoint, WorldState,
 };
 
 /// The iceoryx2 service flavour formica uses: inter-process, `!Send` ports.
@@ -580,6 +580,42 @@ impl RunSpec {
                 buffer: 8,
             },
         )
+    }
+
+    /// Orchestrator → its host gateway: start or signal a process on
+    /// another host, cut a host off (README *Across hosts*).
+    pub fn host_requests(&self, node: &Node<Ipc>) -> Result<PubSub<HostRequest>, ServiceError> {
+        self.pubsub(
+            node,
+            "hosts/requests",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 0,
+                // A restart of every remote agent at once fits.
+                buffer: self.agents + 16,
+            },
+        )
+    }
+
+    /// Host gateway → orchestrator: starts, exits, lost and returned hosts.
+    pub fn host_events(&self, node: &Node<Ipc>) -> Result<PubSub<HostEvent>, ServiceError> {
+        self.pubsub(
+            node,
+            "hosts/events",
+            Qos {
+                publishers: 1,
+                subscribers: 1,
+                history: 0,
+                buffer: 2 * self.agents + 16,
+            },
+        )
+    }
+
+    /// Wakes a gateway's outbound thread: its inbound thread has news for
+    /// it (an agent there became ready). `host` names the gateway.
+    pub fn gateway_wake(&self, node: &Node<Ipc>, host: &str) -> Result<Event, ServiceError> {
+        self.event(node, &format!("gateway/{host}/wake"), 2, 1, 16)
     }
 
     /// Wakes agent `i`: plant (measurement ready), detector (obstacles ready),

@@ -11,6 +11,7 @@ pub mod check;
 pub use formica_node::exit;
 pub mod fds;
 pub mod generate;
+pub mod hosts;
 pub mod hygiene;
 pub mod inprocess;
 pub mod layout;

@@ -68,12 +68,35 @@ enum Command {
     /// size, alignment and field offsets, and the constants (what a program
     /// in another language must match; the Python package is tested against it).
     Layout,
+    /// Run this host's part of swarms across hosts: `formica host --name b
+    /// --listen tcp/10.0.0.2:7447` (README *Across hosts*; runs
+    /// formica-multihost, built on its own).
+    #[command(disable_help_flag = true)]
+    Host {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// (role) Bridge a run's services to other hosts (formica-multihost).
+    #[command(hide = true, disable_help_flag = true)]
+    Gateway {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// (role) The plant process: every robot's dynamics.
     #[command(hide = true)]
     Plant(roles::PlantArgs),
     /// (role) One agent's controller process.
     #[command(hide = true)]
     Agent(roles::AgentArgs),
+}
+
+/// `formica host` / `formica gateway`: become formica-multihost (Zenoh
+/// stays out of this binary).
+fn multihost(cmd: &str, args: &[String]) -> anyhow::Result<ExitCode> {
+    use std::os::unix::process::CommandExt;
+    let exe = formica::hosts::multihost_exe(&spawn::self_exe()?)?;
+    let e = std::process::Command::new(&exe).arg(cmd).args(args).exec();
+    Err(anyhow::anyhow!("cannot run {}: {e}", exe.display()))
 }
 
 fn main() -> ExitCode {
@@ -169,6 +192,8 @@ fn main() -> ExitCode {
         }
         Command::Plant(args) => roles::plant(args),
         Command::Agent(args) => roles::agent(args),
+        Command::Host { args } => multihost("host", args),
+        Command::Gateway { args } => multihost("gateway", args),
     };
     match result {
         Ok(code) => code,

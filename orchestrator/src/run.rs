@@ -20,7 +20,7 @@ use crate::hygiene;
 use crate::metrics::Outcome;
 use crate::metrics::{self, Counters, Metrics};
 use crate::rundir::{self, Sharing};
-use crate::spawn;
+use crate::spawn::{self, Role};
 use crate::supervise::{Launch, Swarm};
 
 #[derive(Debug, clap::Args)]
@@ -67,6 +67,10 @@ pub struct RunArgs {
     /// FIXTURE crash-on-first-sample, ignore-sigterm or hang-at-tick:K.
     #[arg(long, hide = true)]
     pub agent_fixture: Option<String>,
+    /// Fly some agents on other hosts: a placement file naming each host's
+    /// `formica host` endpoint and its agents (README *Across hosts*).
+    #[arg(long)]
+    pub hosts: Option<PathBuf>,
     /// How long tick 0 waits for every agent to start (s).
     #[arg(long, default_value_t = 60.0, hide = true)]
     pub startup_timeout: f64,
@@ -141,6 +145,38 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
             a.id
         )));
     }
+    let placement = match &args.hosts {
+        None => None,
+        Some(path) => {
+            let shown = path.display().to_string();
+            if args.in_process {
+                return Err(formica_node::exit::bad_input(
+                    "--in-process: --hosts places agents on other hosts' processes; drop one of them"
+                        .to_string(),
+                ));
+            }
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| formica_node::exit::bad_input(format!("--hosts {shown}: {e}")))?;
+            let p = protocol::hosts::Placement::parse(&text, &shown, scenario.n_agents())
+                .map_err(formica_node::exit::bad_input)?;
+            if let Some(a) = scenario
+                .agents
+                .iter()
+                .find(|a| a.program.is_some() && p.is_remote(a.id))
+            {
+                return Err(formica_node::exit::bad_input(format!(
+                    "{shown}: agent {} is a user's program (agents[{}].program), which only flies on this host",
+                    a.id, a.id
+                )));
+            }
+            if args.agent_exe.is_some() || args.agent_fixture.is_some() {
+                return Err(formica_node::exit::bad_input(
+                    "--hosts: --agent-exe and --agent-fixture apply to this host's agents only; drop them".to_string(),
+                ));
+            }
+            Some(p)
+        }
+    };
     let run_id = new_run_id();
     let sharing = if args.share {
         Sharing::Readable
@@ -177,7 +213,16 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     let flown = if args.in_process {
         crate::inprocess::run(&scenario, ticks, &out).map(|c| (c, None))
     } else {
-        run_processes(&scenario, &plan, &scenario_copy, &run_id, &out, args, quiet)
+        run_processes(
+            &scenario,
+            &plan,
+            &scenario_copy,
+            &run_id,
+            &out,
+            args,
+            placement,
+            quiet,
+        )
     };
     let recorded = dir.files().trajectory();
     let (counters, failure) = match flown {
@@ -255,6 +300,9 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
     }
 }
 
+// Each argument is one thing the run was given; bundling them would only
+// rename them.
+#[allow(clippy::too_many_arguments)]
 fn run_processes(
     s: &Scenario,
     plan: &ChaosPlan,
@@ -262,6 +310,7 @@ fn run_processes(
     run_id: &str,
     out: &Path,
     args: &RunArgs,
+    placement: Option<protocol::hosts::Placement>,
     quiet: bool,
 ) -> Result<(Counters, Option<anyhow::Error>)> {
     let started_at = Instant::now();
@@ -332,6 +381,43 @@ fn run_processes(
         let plant_program = role_program("programs.plant", &s.programs.plant)?;
         let sense_program = role_program("programs.sense", &s.programs.sense)?;
         let identity = identity_env(run_id, &spec, scenario_path, out, args.chaos.as_deref())?;
+        // Agents on other hosts: this host's gateway first, listening for
+        // the supervisor's requests before the first one is sent.
+        let mut gateway = None;
+        let mut installed = None;
+        let hosts = match placement {
+            None => None,
+            Some(p) => {
+                let link = crate::hosts::HostLink::open(&spec, &node, p)?;
+                let hosts_file = args.hosts.as_ref().expect("placement came from --hosts");
+                let mut gw_args = vec![
+                    "gateway".to_string(),
+                    "--home".into(),
+                    "--run".into(),
+                    run_id.to_string(),
+                    "--scenario".into(),
+                    scenario_arg.clone(),
+                    "--out".into(),
+                    out.display().to_string(),
+                    "--hosts".into(),
+                    std::path::absolute(hosts_file)?.display().to_string(),
+                ];
+                if let Some(c) = &args.chaos {
+                    gw_args.extend(["--chaos".into(), c.clone()]);
+                }
+                let exec = spawn::Exec {
+                    exe: crate::hosts::multihost_exe(&exe)?,
+                    args: gw_args,
+                    ..Default::default()
+                };
+                let g = spawn::spawn(Role::Plant, &exec, spawn::Placing::default())
+                    .context("start this host's gateway (formica-multihost)")?;
+                gateway = Some(g);
+                link.await_gateway(gateway.as_mut().expect("just set"), Duration::from_secs(20))?;
+                installed = Some(link.install());
+                Some(link)
+            }
+        };
         let launch = Launch {
             exe: exe.clone(),
             agent_exe: agent_exe.clone(),
@@ -366,6 +452,7 @@ fn run_processes(
                 env.push((identity::AGENT_ID, i.to_string()));
                 env
             }),
+            hosts,
         };
         let progress = crate::supervise::Progress::new(quiet);
         let mut swarm = Swarm::new(s, &spec, &node, launch, plan, progress)?;
@@ -380,6 +467,13 @@ fn run_processes(
             tracing::warn!("stopped with SIGKILL after the grace period: {killed:?}");
         }
         let supervised = swarm.into_outcome();
+        if let Some(g) = gateway.take() {
+            // It ends the run on the other hosts and brings their agents'
+            // latency files home before it goes.
+            let mut g = [g];
+            spawn::stop_all(&mut g, Duration::from_secs(8));
+        }
+        drop(installed);
         // A failed run is still measured: the plant's counters when it
         // wrote them, what the dead plants reported otherwise.
         let stats = match metrics::plant_stats(&RunDir::new(out))? {

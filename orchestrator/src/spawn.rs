@@ -32,33 +32,77 @@ use anyhow::{Context, Result};
 
 pub use protocol::role::Role;
 
-/// A running child, killed on drop if still alive.
+/// A running child, killed on drop if still alive: a child of this
+/// process, or an agent another host's daemon started for this run
+/// (`crate::hosts`).
 #[derive(Debug)]
 pub struct Proc {
     pub role: Role,
-    pub child: Child,
     pub exited: Option<ExitStatus>,
+    how: How,
+}
+
+#[derive(Debug)]
+enum How {
+    Local(Child),
+    Remote(crate::hosts::Remote),
 }
 
 impl Proc {
+    pub fn remote(role: Role, r: crate::hosts::Remote) -> Self {
+        Self {
+            role,
+            exited: None,
+            how: How::Remote(r),
+        }
+    }
+
+    /// Its pid (on its own host; 0 while a remote start is on its way).
     pub fn pid(&self) -> i32 {
-        self.child.id() as i32
+        match &self.how {
+            How::Local(c) => c.id() as i32,
+            How::Remote(r) => r.pid().unwrap_or(0),
+        }
+    }
+
+    pub fn is_remote(&self) -> bool {
+        matches!(self.how, How::Remote(_))
     }
 
     /// Reap without blocking; `Some` once it has exited.
     pub fn poll(&mut self) -> Option<ExitStatus> {
-        if self.exited.is_none()
-            && let Ok(Some(st)) = self.child.try_wait()
-        {
-            self.exited = Some(st);
+        if self.exited.is_none() {
+            self.exited = match &mut self.how {
+                How::Local(c) => c.try_wait().ok().flatten(),
+                How::Remote(r) => r.exit_status(),
+            };
         }
         self.exited
     }
 
     pub fn signal(&self, sig: i32) {
         if self.exited.is_none() {
-            // SAFETY: kill with a pid we own; at worst ESRCH.
-            unsafe { libc::kill(self.pid(), sig) };
+            match &self.how {
+                // SAFETY: kill with a pid we own; at worst ESRCH.
+                How::Local(c) => unsafe {
+                    libc::kill(c.id() as i32, sig);
+                },
+                How::Remote(r) => r.signal(sig),
+            }
+        }
+    }
+
+    /// Wait for a local child to end (a remote one is taken for ended: its
+    /// host reaps it).
+    pub fn wait(&mut self) {
+        if self.exited.is_none() {
+            self.exited = Some(match &mut self.how {
+                How::Local(c) => match c.wait() {
+                    Ok(st) => st,
+                    Err(_) => ExitStatus::from_raw(libc::SIGKILL),
+                },
+                How::Remote(_) => ExitStatus::from_raw(libc::SIGKILL),
+            });
         }
     }
 }
@@ -67,7 +111,7 @@ impl Drop for Proc {
     fn drop(&mut self) {
         if self.poll().is_none() {
             self.signal(libc::SIGKILL);
-            let _ = self.child.wait();
+            self.wait();
         }
     }
 }
@@ -246,8 +290,8 @@ pub fn spawn(role: Role, exec: &Exec, placing: Placing) -> Result<Proc> {
     );
     Ok(Proc {
         role,
-        child,
         exited: None,
+        how: How::Local(child),
     })
 }
 
@@ -421,7 +465,7 @@ pub fn stop_all(procs: &mut [Proc], grace: Duration) -> Vec<Role> {
     for p in procs.iter_mut() {
         if p.poll().is_none() {
             p.signal(libc::SIGKILL);
-            let _ = p.child.wait().map(|st| p.exited = Some(st));
+            p.wait();
             killed.push(p.role);
         }
     }

@@ -63,6 +63,10 @@ struct Child {
     killed_on_purpose: bool,
     /// Restarts of this process so far.
     restarted: u32,
+    /// Its host is lost: restarted when the host is back.
+    awaiting_host: bool,
+    /// Not blamed for silence until then (its host is cut off on purpose).
+    excused_until: Option<Instant>,
 }
 
 /// How a child is started.
@@ -93,6 +97,8 @@ pub struct Launch {
     pub rt_priority: Option<i32>,
     /// The run directory (named when a process finds its disk full).
     pub out: PathBuf,
+    /// Agents on other hosts (`--hosts`), reached through the home gateway.
+    pub hosts: Option<std::rc::Rc<crate::hosts::HostLink>>,
 }
 
 /// The supervised swarm.
@@ -311,6 +317,8 @@ impl<'a> Swarm<'a> {
             doomed: false,
             killed_on_purpose: false,
             restarted: 0,
+            awaiting_host: false,
+            excused_until: None,
         };
         let mut children = vec![child(Role::Plant, sup.plant), child(Role::Sense, sup.sense)];
         children.extend((0..s.n_agents()).map(|i| child(Role::Agent(i), sup.agents)));
@@ -446,7 +454,21 @@ impl<'a> Swarm<'a> {
         (role, exec, placing)
     }
 
+    /// The link to agent `role`'s host, if it flies on another one.
+    fn remote_link(&self, role: Role) -> Option<&std::rc::Rc<crate::hosts::HostLink>> {
+        match role {
+            Role::Agent(i) => self.launch.hosts.as_ref().filter(|h| h.is_remote(i)),
+            _ => None,
+        }
+    }
+
     fn start(&mut self, idx: usize, resume: bool) -> Result<()> {
+        let role = self.children[idx].role;
+        if let (Some(link), Role::Agent(i)) = (self.remote_link(role), role) {
+            let p = Proc::remote(role, link.start(i, resume));
+            self.started(idx, p);
+            return Ok(());
+        }
         let (role, exec, placing) = self.job_of(idx, resume);
         let p = spawn::spawn(role, &exec, placing)?;
         self.started(idx, p);
@@ -466,6 +488,7 @@ impl<'a> Swarm<'a> {
         c.doomed = false;
         c.killed_on_purpose = false;
         c.restart_at = None;
+        c.awaiting_host = false;
     }
 
     /// Spawn everything: plant, detector, then the agents several at a time
@@ -476,9 +499,14 @@ impl<'a> Swarm<'a> {
             self.start(1, false)?;
         }
         let n = self.s.n_agents();
-        let jobs = (0..n).map(|i| self.job_of(2 + i, false)).collect();
+        let (remote, local): (Vec<usize>, Vec<usize>) =
+            (0..n).partition(|&i| self.remote_link(Role::Agent(i)).is_some());
+        for i in remote {
+            self.start(2 + i, false)?;
+        }
+        let jobs = local.iter().map(|&i| self.job_of(2 + i, false)).collect();
         let mut first_error = None;
-        for (i, p) in spawn::spawn_many(jobs).into_iter().enumerate() {
+        for (&i, p) in local.iter().zip(spawn::spawn_many(jobs)) {
             match p {
                 Ok(p) => self.started(2 + i, p),
                 Err(e) => {
@@ -517,6 +545,7 @@ impl<'a> Swarm<'a> {
                 return done;
             }
             self.restart_due()?;
+            self.hear_hosts();
             // The resume state reaches a restarted plant only when this
             // publisher looks for new subscribers.
             let _ = self.resume.update_connections();
@@ -831,6 +860,9 @@ impl<'a> Swarm<'a> {
             if p.exited.is_some() || c.stopped_until.is_some() || c.doomed {
                 continue;
             }
+            if c.excused_until.is_some_and(|t| now < t) {
+                continue;
+            }
             let silent = now - c.last_progress;
             // Waiting for a plant that was silent (stopped, restarting) is
             // not a hang: silence counts from when the plant came back.
@@ -874,7 +906,13 @@ impl<'a> Swarm<'a> {
     fn reap(&mut self) -> Result<Option<Result<()>>> {
         // Nobody died (the usual case): skip asking each child. A child
         // reaped elsewhere (a fault's liveness check) is still handled here.
+        let remote_exits = self
+            .launch
+            .hosts
+            .as_ref()
+            .is_some_and(|h| h.exits_pending());
         if !spawn::a_child_exited()
+            && !remote_exits
             && !self
                 .children
                 .iter()
@@ -914,6 +952,16 @@ impl<'a> Swarm<'a> {
             rec.detected_s = Some(now_s);
             rec.detected_wall = Some(now);
             rec.detection_ms = rec.at_wall.map(|a| ms(now - a));
+            if let (Some(link), Role::Agent(i)) = (self.remote_link(role), role)
+                && link.host_down(i)
+            {
+                // Its whole host is gone: it comes back with the host, not
+                // by its restart policy (nor against its budget).
+                tracing::warn!("{role} lost with its host at {now_s:.2} s");
+                self.children[idx].awaiting_host = true;
+                self.children[idx].restart_at = None;
+                continue;
+            }
             if role == Role::Plant {
                 let st = &self.last_status;
                 self.outcome.dead_plant_counters[0] += st.deadline_misses;
@@ -993,6 +1041,37 @@ impl<'a> Swarm<'a> {
             hygiene::cleanup_dead_nodes(self.spec);
         }
         Ok(None)
+    }
+
+    /// Hosts lost and back: a host that is back gets its agents again,
+    /// resuming their slots from the bus as any restarted agent does.
+    fn hear_hosts(&mut self) {
+        let Some(link) = self.launch.hosts.clone() else {
+            return;
+        };
+        for (agent, why) in link.take_failures() {
+            tracing::error!("host could not start agent {agent}: {why}");
+        }
+        let now = Instant::now();
+        for news in link.take_news() {
+            match news {
+                crate::hosts::HostNews::Lost(h) => {
+                    tracing::warn!("host {} lost", link.placement.hosts[h].name);
+                }
+                crate::hosts::HostNews::Back(h) => {
+                    tracing::info!("host {} back", link.placement.hosts[h].name);
+                    for c in &mut self.children {
+                        if let Role::Agent(i) = c.role
+                            && c.awaiting_host
+                            && link.placement.host_of[i] == Some(h)
+                        {
+                            c.awaiting_host = false;
+                            c.restart_at = Some(now);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     fn restart_due(&mut self) -> Result<()> {

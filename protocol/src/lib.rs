@@ -13,6 +13,7 @@
 //! `ZeroCopySend`): the math crates build without any IPC. How the samples
 //! travel (services, signals, latency books) is `formica_node`.
 pub mod chaos;
+pub mod hosts;
 pub mod keys;
 pub mod limits;
 pub mod obstacles;

@@ -781,6 +781,99 @@ impl TryFrom<u32> for Mode {
     }
 }
 
+/// Orchestrator → its host gateway: start, signal or cut off a process on
+/// another host (README *Across hosts*). Not part of the agent contract:
+/// only formica's own orchestrator and gateway speak it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::HostRequest"))]
+#[repr(C)]
+pub struct HostRequest {
+    /// +1 per request; a start's `seq` names that process in its events.
+    pub seq: u64,
+    /// One of the `HOST_*` request codes.
+    pub op: u32,
+    pub agent: u32,
+    /// The host's index in the run's host list (0 is this host).
+    pub host: u32,
+    /// `HOST_START`: 1 to start with `--resume`. `HOST_SIGNAL`: the signal.
+    pub arg: i32,
+    /// `HOST_PARTITION`: how long, in ms.
+    pub duration_ms: u64,
+}
+const _: () = assert!(core::mem::size_of::<HostRequest>() == 32);
+
+/// Start agent `agent` on its host.
+pub const HOST_START: u32 = 1;
+/// Send signal `arg` to agent `agent`'s process.
+pub const HOST_SIGNAL: u32 = 2;
+/// Drop all of host `host`'s traffic for `duration_ms` (a partition).
+pub const HOST_PARTITION: u32 = 3;
+/// Kill host `host`: its daemon kills the run's processes there and exits.
+pub const HOST_KILL: u32 = 4;
+
+/// Host gateway → orchestrator: what became of a process on another host,
+/// or of a whole host.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend))]
+#[cfg_attr(feature = "ipc", type_name("formica::wire::HostEvent"))]
+#[repr(C)]
+pub struct HostEvent {
+    /// The `seq` of the start request this is about (0 for a host event).
+    pub seq: u64,
+    /// One of the `HOST_EV_*` codes.
+    pub kind: u32,
+    pub agent: u32,
+    pub host: u32,
+    /// `HOST_EV_STARTED`: its pid there. `HOST_EV_EXITED`: its raw wait
+    /// status (as `waitpid` gives it). `HOST_EV_FAILED`: 0.
+    pub value: i32,
+    /// `HOST_EV_FAILED`: why, NUL-padded.
+    pub text: [u8; 96],
+}
+const _: () = assert!(core::mem::size_of::<HostEvent>() == 120);
+
+impl Default for HostEvent {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            kind: 0,
+            agent: 0,
+            host: 0,
+            value: 0,
+            text: [0; 96],
+        }
+    }
+}
+
+impl HostEvent {
+    pub fn text(&self) -> &str {
+        let end = self.text.iter().position(|&b| b == 0).unwrap_or(96);
+        std::str::from_utf8(&self.text[..end]).unwrap_or("")
+    }
+
+    pub fn with_text(mut self, text: &str) -> Self {
+        let mut end = text.len().min(96);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.text = [0; 96];
+        self.text[..end].copy_from_slice(&text.as_bytes()[..end]);
+        self
+    }
+}
+
+/// The process started (`value` = its pid on its host).
+pub const HOST_EV_STARTED: u32 = 1;
+/// The process ended (`value` = its raw wait status).
+pub const HOST_EV_EXITED: u32 = 2;
+/// It could not be started (`text` says why).
+pub const HOST_EV_FAILED: u32 = 3;
+/// The host's daemon is gone (its processes with it).
+pub const HOST_EV_LOST: u32 = 4;
+/// The host's daemon is back and has the run again.
+pub const HOST_EV_BACK: u32 = 5;
+
 #[cfg(test)]
 mod tests {
     use super::*;

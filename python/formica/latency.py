@@ -21,7 +21,7 @@ import resource
 from typing import Dict
 
 # protocol's Link::ALL, by name, in order (checked against `formica layout`).
-LINKS = ("measurement", "obstacles", "setpoint", "loop")
+LINKS = ("measurement", "obstacles", "setpoint", "loop", "hop")
 # Longest latency a histogram holds (longer ones are recorded as this).
 MAX_NS = 60_000_000_000
 # Three significant digits: 2048 sub-buckets of one unit, then each bucket

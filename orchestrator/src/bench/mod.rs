@@ -201,6 +201,7 @@ fn run_args(scenario: PathBuf, out: PathBuf, b: &BenchArgs) -> RunArgs {
         placement: b.placement,
         rt_priority: b.rt_priority,
         agent_fixture: None,
+        hosts: None,
         startup_timeout: 120.0,
         metrics_only: true,
     }
