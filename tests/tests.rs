@@ -8,6 +8,7 @@ mod util;
 mod bounds;
 mod cli_check;
 mod hardening;
+mod multihost;
 mod obstacles;
 mod programs;
 mod python;

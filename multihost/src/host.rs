@@ -426,7 +426,11 @@ fn end(r: &mut RunHere, report: bool) {
         say(&r.events, &Report::Ended);
     }
     hygiene::cleanup_dead_nodes(&r.spec);
-    if r._marker.is_some() {
+    // What is left of the run here (its management segment) goes too,
+    // unless this host shares its shared memory with the run's home (a
+    // daemon on the orchestrator's own machine without a /dev/shm of its
+    // own): then the home's nodes are still listed, and home sweeps.
+    if hygiene::live_nodes(&r.spec) == 0 {
         hygiene::sweep(Some(r.spec.run_id()));
     }
     let _ = std::fs::remove_dir_all(&r.dir);

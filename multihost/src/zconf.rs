@@ -52,6 +52,12 @@ pub fn open(mode: Mode, listen: &[String], connect: &[String]) -> Result<zenoh::
     // host that comes back is found again.
     set("connect/timeout_ms", "0".into())?;
     set("connect/exit_on_failure", "false".into())?;
+    // Retry every 100 ms, at most every 500 ms: a host back from a restart
+    // rejoins within about that.
+    set(
+        "connect/retry",
+        "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 1.5}".into(),
+    )?;
     set("transport/link/tx/lease", LEASE_MS.to_string())?;
     set("transport/link/tx/keep_alive", "4".into())?;
     // No admin space, no timestamps: nothing a run does not use.

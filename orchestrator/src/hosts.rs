@@ -240,8 +240,12 @@ impl HostLink {
         });
     }
 
-    /// Kill host `host` (its daemon and everything of the run there).
+    /// Kill host `host` (its daemon and everything of the run there). Its
+    /// agents' deaths that follow are its loss: they wait for the host.
     pub fn kill_host(&self, host: usize) {
+        if let Some(d) = self.state.borrow_mut().down.get_mut(host) {
+            *d = true;
+        }
         self.request(HostRequest {
             op: wire::HOST_KILL,
             host: host as u32,
@@ -282,6 +286,7 @@ impl HostLink {
                 wire::HOST_EV_LOST => {
                     let h = e.host as usize;
                     if h < st.down.len() {
+                        // (Already down when this run killed it.)
                         st.down[h] = true;
                         st.unreaped = true;
                         st.news.push(HostNews::Lost(h));

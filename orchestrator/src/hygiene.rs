@@ -66,6 +66,18 @@ pub fn cleanup_dead_nodes(spec: &RunSpec) -> usize {
     removed
 }
 
+/// How many nodes of a run are alive (on this host's shared memory).
+pub fn live_nodes(spec: &RunSpec) -> usize {
+    let mut alive = 0;
+    let _ = Node::<Ipc>::list(spec.config(), |state| {
+        if let NodeState::Alive(_) = state {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
 fn my_uid() -> u32 {
     // SAFETY: geteuid has no preconditions.
     unsafe { libc::geteuid() }

@@ -312,6 +312,8 @@ pub enum Incident {
     Hang,
     /// Died without being asked to.
     Crash,
+    /// Its host was cut off (`partition host H for D`).
+    Partition,
 }
 
 impl Incident {
@@ -338,6 +340,7 @@ impl Incident {
             Incident::Delay => "delay",
             Incident::Hang => "hang",
             Incident::Crash => "crash",
+            Incident::Partition => "partition",
         }
     }
 }

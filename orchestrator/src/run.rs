@@ -177,6 +177,16 @@ pub fn run(args: &RunArgs, quiet: bool) -> Result<Metrics> {
             Some(p)
         }
     };
+    if let Some(f) = plan
+        .hosts
+        .iter()
+        .find(|f| placement.as_ref().is_none_or(|p| p.find(&f.host).is_none()))
+    {
+        return Err(formica_node::exit::bad_input(format!(
+            "chaos: host {:?} is not one of this run's hosts (--hosts names them)",
+            f.host
+        )));
+    }
     let run_id = new_run_id();
     let sharing = if args.share {
         Sharing::Readable

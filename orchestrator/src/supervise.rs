@@ -110,6 +110,8 @@ pub struct Swarm<'a> {
     children: Vec<Child>,
     /// Faults to carry out, in time order, with where they came from.
     schedule: VecDeque<(Fault, Origin)>,
+    /// Faults on whole hosts (`kill host b`, `partition host b`), in time order.
+    host_schedule: VecDeque<(chaos::HostFault, Origin)>,
     status: iceoryx2::port::subscriber::Subscriber<Ipc, PlantStatus, ()>,
     world: iceoryx2::port::subscriber::Subscriber<Ipc, WorldState, ()>,
     sense_done: Option<iceoryx2::port::subscriber::Subscriber<Ipc, protocol::wire::SenseDone, ()>>,
@@ -331,6 +333,11 @@ impl<'a> Swarm<'a> {
                 .schedule(s.n_agents(), s.duration_s)
                 .into_iter()
                 .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
+                .map(|f| (f, Origin::Scheduled))
+                .collect(),
+            host_schedule: plan
+                .host_schedule()
+                .into_iter()
                 .map(|f| (f, Origin::Scheduled))
                 .collect(),
             status,
@@ -704,10 +711,27 @@ impl<'a> Swarm<'a> {
                     .into(),
             );
         }
-        if faults.is_empty() {
+        if faults.is_empty() && plan.hosts.is_empty() {
             return Err("no fault falls within the run".into());
         }
-        let count = faults.len();
+        let count = faults.len() + plan.hosts.len();
+        if let Some(f) = plan.hosts.iter().find(|f| {
+            self.launch
+                .hosts
+                .as_ref()
+                .is_none_or(|l| l.placement.find(&f.host).is_none())
+        }) {
+            return Err(format!(
+                "no host {:?} in this run (its --hosts file names them)",
+                f.host
+            ));
+        }
+        for f in plan.host_schedule() {
+            self.host_schedule.push_back((f, Origin::Request));
+        }
+        let mut v: Vec<_> = self.host_schedule.drain(..).collect();
+        v.sort_by(|a, b| a.0.at_s.unwrap_or(0.0).total_cmp(&b.0.at_s.unwrap_or(0.0)));
+        self.host_schedule = v.into();
         for f in faults {
             self.schedule.push_front((f, Origin::Request));
         }
@@ -825,6 +849,19 @@ impl<'a> Swarm<'a> {
                 FaultKind::Sensor { .. } => continue,
             }
             self.outcome.faults.push(rec);
+        }
+        while self
+            .host_schedule
+            .front()
+            .is_some_and(|(f, _)| match (f.at_s, lockstep) {
+                (None, _) => true,
+                (Some(t), true) => chaos::fault_tick(t, dt_s) <= next,
+                (Some(t), false) => t <= now_s,
+            })
+        {
+            carried = true;
+            let (f, origin) = self.host_schedule.pop_front().expect("checked");
+            self.carry_out_host_fault(&f, origin, now_s, now);
         }
         if carried && lockstep {
             let header = protocol::wire::Header::new(
@@ -1041,6 +1078,61 @@ impl<'a> Swarm<'a> {
             hygiene::cleanup_dead_nodes(self.spec);
         }
         Ok(None)
+    }
+
+    /// `kill host H`, `partition host H for D`: through the home gateway.
+    /// Each of the host's agents gets a fault record: a kill's are detected
+    /// when the host is found lost, a partition's is over when it ends.
+    fn carry_out_host_fault(
+        &mut self,
+        f: &chaos::HostFault,
+        origin: Origin,
+        now_s: f64,
+        now: Instant,
+    ) {
+        let Some(link) = self.launch.hosts.clone() else {
+            tracing::warn!("fault refused: {f:?} needs a run across hosts (--hosts)");
+            return;
+        };
+        let Some(h) = link.placement.find(&f.host) else {
+            tracing::warn!("fault refused: no host {:?} in this run", f.host);
+            return;
+        };
+        tracing::info!(
+            "fault at {now_s:.2} s ({origin}): {:?} on host {}",
+            f.kind,
+            f.host
+        );
+        let agents = link.placement.hosts[h].agents.clone();
+        match f.kind {
+            chaos::HostFaultKind::Kill => {
+                link.kill_host(h);
+                for i in agents {
+                    let mut rec = FaultRecord::new(Role::Agent(i), Incident::Kill, origin, now_s);
+                    rec.at_wall = Some(now);
+                    self.outcome.faults.push(rec);
+                }
+            }
+            chaos::HostFaultKind::Partition { for_s } => {
+                let d = Duration::from_secs_f64(for_s);
+                link.partition(h, d.as_millis() as u64);
+                // Silent on purpose: not hung while cut off, nor for a hang
+                // timeout after (their next answers are on their way).
+                let excused = now + d + hang_timeout(self.s);
+                for i in agents {
+                    self.children[2 + i].excused_until = Some(excused);
+                    let mut rec =
+                        FaultRecord::new(Role::Agent(i), Incident::Partition, origin, now_s);
+                    rec.at_wall = Some(now);
+                    rec.detected_s = Some(now_s);
+                    rec.detection_ms = Some(0.0);
+                    rec.detected_wall = Some(now);
+                    rec.rejoin_after_tick =
+                        Some(self.tick + (for_s / self.s.dt_s).ceil() as u64 + 1);
+                    self.outcome.faults.push(rec);
+                }
+            }
+        }
     }
 
     /// Hosts lost and back: a host that is back gets its agents again,

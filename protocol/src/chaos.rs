@@ -14,6 +14,11 @@
 //! 10s for 5s`, `stuck agent 2 at 10s for 3s`, `delay agent 1 0.2s at 10s
 //! for 5s`.
 //!
+//! Host faults (a run across hosts, `formica run --hosts`): `kill host b at
+//! 20s` (its daemon kills the run's processes there and exits, as a host
+//! that lost power), `partition host b at 10s for 2s` (the gateways drop
+//! every sample to and from it).
+//!
 //! Several faults are separated by `;`. Times are simulated seconds (in
 //! realtime, seconds since the start). `at` may be left out by `formica
 //! chaos`, which means now. In lockstep a process fault lands on
@@ -137,11 +142,31 @@ impl Random {
     }
 }
 
+/// A fault on a whole host of a run across hosts.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum HostFaultKind {
+    Kill,
+    /// Every sample to and from the host is dropped for `for_s`.
+    Partition {
+        for_s: f64,
+    },
+}
+
+/// A host fault; the host by its name in the run's `--hosts` file
+/// (checked against it when the run starts).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct HostFault {
+    pub host: String,
+    pub kind: HostFaultKind,
+    pub at_s: Option<f64>,
+}
+
 /// Everything one spec or table list asks for.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct ChaosPlan {
     pub faults: Vec<Fault>,
     pub random: Vec<Random>,
+    pub hosts: Vec<HostFault>,
 }
 
 impl ChaosPlan {
@@ -166,7 +191,13 @@ impl ChaosPlan {
             .iter()
             .filter(|f| !matches!(f.kind, FaultKind::Sensor { .. }))
             .map(|f| fault_tick(f.at_s.unwrap_or(0.0), dt_s))
+            .chain(
+                self.hosts
+                    .iter()
+                    .map(|f| fault_tick(f.at_s.unwrap_or(0.0), dt_s)),
+            )
             .collect();
+        ticks.sort_unstable();
         ticks.dedup();
         ticks
     }
@@ -174,6 +205,14 @@ impl ChaosPlan {
     pub fn extend(&mut self, other: ChaosPlan) {
         self.faults.extend(other.faults);
         self.random.extend(other.random);
+        self.hosts.extend(other.hosts);
+    }
+
+    /// The host faults in time order.
+    pub fn host_schedule(&self) -> Vec<HostFault> {
+        let mut all = self.hosts.clone();
+        all.sort_by(|a, b| a.at_s.unwrap_or(0.0).total_cmp(&b.at_s.unwrap_or(0.0)));
+        all
     }
 
     /// The sensor faults on agent `id`, in time order.
@@ -345,6 +384,10 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             plan.random.push(r);
             continue;
         }
+        if verb == "partition" || w.get(i) == Some(&"host") {
+            plan.hosts.push(host_fault(verb, &w, i).map_err(e)?);
+            continue;
+        }
         let target = match next(&mut i, "a target")? {
             "agent" => {
                 let v = next(&mut i, "an agent id")?;
@@ -356,7 +399,11 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
             }
             "sense" | "detector" => Role::Sense,
             "plant" => Role::Plant,
-            other => return Err(e(format!("target {other:?}: use agent N, sense or plant"))),
+            other => {
+                return Err(e(format!(
+                    "target {other:?}: use agent N, sense, plant or host NAME"
+                )));
+            }
         };
         // The fault's own argument, if it has one.
         let sensor = match verb {
@@ -441,6 +488,58 @@ pub fn parse(spec: &str, n_agents: usize) -> Result<ChaosPlan, ChaosError> {
     Ok(plan)
 }
 
+/// `kill host b at 20s`, `partition host b at 10s for 2s` (`w[i]` is the
+/// word after the verb).
+fn host_fault(verb: &str, w: &[&str], mut i: usize) -> Result<HostFault, String> {
+    if w.get(i) != Some(&"host") {
+        return Err("a partition cuts off a host: partition host NAME for Ts".into());
+    }
+    i += 1;
+    let host = w
+        .get(i)
+        .ok_or("expected a host name after `host`")?
+        .to_string();
+    crate::hosts::check_name(&host)?;
+    i += 1;
+    let (mut at_s, mut for_s) = (None, None);
+    while i < w.len() {
+        let word = w[i];
+        let v = w
+            .get(i + 1)
+            .ok_or(format!("expected a time after {word:?}"))?;
+        match word {
+            "at" => at_s = Some(seconds(v).map_err(|m| format!("at: {m}"))?),
+            "for" => {
+                let d = seconds(v).map_err(|m| format!("for: {m}"))?;
+                if d <= 0.0 {
+                    return Err(format!("for: duration {v:?} must be positive"));
+                }
+                for_s = Some(d);
+            }
+            other => return Err(format!("unexpected {other:?}: use at Ts, for Ts")),
+        }
+        i += 2;
+    }
+    let kind = match verb {
+        "kill" if for_s.is_none() => HostFaultKind::Kill,
+        "kill" => {
+            return Err(
+                "a host kill has no duration (start its `formica host` again to bring it back)"
+                    .into(),
+            );
+        }
+        "partition" => HostFaultKind::Partition {
+            for_s: for_s.ok_or("a partition needs `for Ts`")?,
+        },
+        other => {
+            return Err(format!(
+                "{other:?} does not apply to a host: use kill host NAME or partition host NAME for Ts"
+            ));
+        }
+    };
+    Ok(HostFault { host, kind, at_s })
+}
+
 /// A `[[chaos]]` table: the same faults as the spec language, one per table.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -452,6 +551,40 @@ pub struct RawFault {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn host_faults_parse_and_are_held_for() {
+        let p = parse("kill host b at 20s; partition host c-2 at 10s for 2s", 3).unwrap();
+        assert_eq!(
+            p.host_schedule(),
+            vec![
+                HostFault {
+                    host: "c-2".into(),
+                    kind: HostFaultKind::Partition { for_s: 2.0 },
+                    at_s: Some(10.0)
+                },
+                HostFault {
+                    host: "b".into(),
+                    kind: HostFaultKind::Kill,
+                    at_s: Some(20.0)
+                },
+            ]
+        );
+        assert!(p.faults.is_empty());
+        assert_eq!(p.hold_ticks(3, 30.0, 0.01), vec![1000, 2000]);
+        for (bad, want) in [
+            ("partition host b at 1s", "needs `for Ts`"),
+            ("kill host b for 2s", "no duration"),
+            ("partition agent 1 for 2s", "cuts off a host"),
+            ("stop host b for 2s", "does not apply to a host"),
+            ("kill host B", "a-z"),
+            ("kill host", "expected a host name"),
+            ("kill host b at", "expected a time"),
+        ] {
+            let e = parse(bad, 3).unwrap_err().to_string();
+            assert!(e.contains(want), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn the_issue_examples_parse() {

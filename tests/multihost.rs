@@ -1,0 +1,457 @@
+//! Across hosts, on one machine: two network namespaces joined by a veth
+//! pair of the test's own (10.232.N.1 and .2), the second with a private
+//! tmpfs on /dev/shm, so that no shared memory is common to the two
+//! "hosts" and every sample between them goes through Zenoh. The
+//! orchestrator runs in the first, `formica host` in the second.
+//!
+//! Needs root (namespaces) and `ip`. Without them these tests say so and
+//! pass, unless FORMICA_REQUIRE_MULTIHOST is set (CI sets it): then they
+//! fail.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::util::{self, TempDir};
+
+/// The `formica-multihost` binary, built once.
+fn multihost() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let bin = util::formica().with_file_name("formica-multihost");
+        let status = Command::new(env!("CARGO"))
+            .args(["build", "-q", "-p", "formica-multihost"])
+            .current_dir(util::root())
+            .status()
+            .expect("run cargo build");
+        assert!(status.success(), "cargo build -p formica-multihost failed");
+        bin
+    })
+    .clone()
+}
+
+fn available() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let ip = Command::new("ip")
+        .arg("-V")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if root && ip {
+        return true;
+    }
+    assert!(
+        std::env::var_os("FORMICA_REQUIRE_MULTIHOST").is_none(),
+        "FORMICA_REQUIRE_MULTIHOST is set but these tests need root and `ip`"
+    );
+    eprintln!("skipped: the multi-host tests need root and `ip` (network namespaces)");
+    false
+}
+
+fn sh(args: &[&str]) {
+    let out = Command::new(args[0])
+        .args(&args[1..])
+        .output()
+        .expect("run");
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Two simulated hosts, removed on drop (daemon killed, namespaces and
+/// their veth pair deleted).
+struct TwoHosts {
+    a: String,
+    b: String,
+    b_ip: String,
+    daemon: Option<Child>,
+    placement: PathBuf,
+    _dir: TempDir,
+}
+
+impl TwoHosts {
+    /// `agents`: which agents fly on host b (`"2"`, `"32-63"`).
+    fn new(tag: &str, agents: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::SeqCst);
+        let id = format!("{}{n}", std::process::id() % 100_000);
+        let (a, b) = (format!("fmt{id}a"), format!("fmt{id}b"));
+        let (va, vb) = (format!("fv{id}a"), format!("fv{id}b"));
+        let net = 10 + (std::process::id() % 200) as u32 + n;
+        let (a_ip, b_ip) = (format!("10.232.{net}.1"), format!("10.232.{net}.2"));
+        let dir = TempDir::new(tag);
+        let placement = dir.join("hosts.toml");
+        std::fs::write(
+            &placement,
+            format!(
+                "[[host]]\nname = \"b\"\nendpoint = \"tcp/{b_ip}:7447\"\nagents = \"{agents}\"\n"
+            ),
+        )
+        .expect("write hosts.toml");
+        let hosts = Self {
+            a: a.clone(),
+            b: b.clone(),
+            b_ip: b_ip.clone(),
+            daemon: None,
+            placement,
+            _dir: dir,
+        };
+        sh(&["ip", "netns", "add", &a]);
+        sh(&["ip", "netns", "add", &b]);
+        sh(&[
+            "ip", "link", "add", &va, "type", "veth", "peer", "name", &vb,
+        ]);
+        sh(&["ip", "link", "set", &va, "netns", &a]);
+        sh(&["ip", "link", "set", &vb, "netns", &b]);
+        sh(&[
+            "ip",
+            "-n",
+            &a,
+            "addr",
+            "add",
+            &format!("{a_ip}/24"),
+            "dev",
+            &va,
+        ]);
+        sh(&[
+            "ip",
+            "-n",
+            &b,
+            "addr",
+            "add",
+            &format!("{b_ip}/24"),
+            "dev",
+            &vb,
+        ]);
+        for (ns, v) in [(&a, &va), (&b, &vb)] {
+            sh(&["ip", "-n", ns, "link", "set", "lo", "up"]);
+            sh(&["ip", "-n", ns, "link", "set", v, "up"]);
+        }
+        hosts
+    }
+
+    /// Start (or start again) host b's daemon, in its own mount namespace
+    /// with a private /dev/shm.
+    fn start_daemon(&mut self) {
+        let cmd = format!(
+            "mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec {} host --name b --listen tcp/{}:7447",
+            multihost().display(),
+            self.b_ip
+        );
+        let child = Command::new("ip")
+            .args(["netns", "exec", &self.b, "unshare", "-m", "sh", "-c", &cmd])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start formica host");
+        self.daemon = Some(child);
+    }
+
+    /// The daemon's /dev/shm: what the run left there.
+    fn b_shm(&self) -> String {
+        let pid = self.daemon.as_ref().expect("started").id().to_string();
+        let out = Command::new("nsenter")
+            .args(["-t", &pid, "-m", "ls", "-R", "/dev/shm"])
+            .output()
+            .expect("nsenter");
+        String::from_utf8_lossy(&out.stdout).to_string()
+    }
+
+    fn daemon_alive(&mut self) -> bool {
+        self.daemon
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+
+    /// `formica ARGS` on host a, with the watchdog.
+    fn formica(&self, args: &[&str], watchdog: Duration) -> Output {
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", &self.a])
+            .arg(util::formica())
+            .args(args)
+            .current_dir(util::root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start formica");
+        let start = Instant::now();
+        while child.try_wait().expect("wait").is_none() {
+            if start.elapsed() > watchdog {
+                let _ = child.kill();
+                let out = child.wait_with_output().expect("output");
+                panic!("formica {args:?} hung: {}", util::stderr(&out));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        child.wait_with_output().expect("output")
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        if let Some(mut d) = self.daemon.take() {
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+        let _ = Command::new("ip").args(["netns", "del", &self.a]).status();
+        let _ = Command::new("ip").args(["netns", "del", &self.b]).status();
+    }
+}
+
+fn sha(dir: &Path) -> String {
+    util::metrics(dir)["trajectory_sha256"]
+        .as_str()
+        .expect("trajectory_sha256")
+        .to_string()
+}
+
+/// The reference: the same scenario stepped in this one process.
+fn in_process_sha(scenario: &str, extra: &[&str]) -> String {
+    let dir = TempDir::new("mh-ref");
+    let out = dir.join("run");
+    let mut args = vec!["run", scenario, "--in-process", "-q", "--out"];
+    let o = out.display().to_string();
+    args.push(&o);
+    args.extend(extra);
+    let r = util::formica_run(&args, Duration::from_secs(300));
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    sha(&out)
+}
+
+fn assert_nothing_left(hosts: &TwoHosts, out: &Path) {
+    util::assert_clean(out);
+    let id = util::run_id(out);
+    let left = hosts.b_shm();
+    assert!(!left.contains(&id), "host b kept: {left}");
+    // The daemon removed its copy of the run.
+    let b_dir = PathBuf::from(format!(
+        "/tmp/formica-{}/hosts/b/{id}",
+        // SAFETY: geteuid has no preconditions.
+        unsafe { libc::geteuid() }
+    ));
+    assert!(!b_dir.exists(), "{} left", b_dir.display());
+}
+
+#[test]
+fn paper_test1_with_agent_2_on_another_host_flies_to_the_in_process_hash() {
+    if !available() {
+        return;
+    }
+    let mut hosts = TwoHosts::new("mh-t1", "2");
+    hosts.start_daemon();
+    let dir = TempDir::new("mh-t1-run");
+    let out = dir.join("run");
+    let o = out.display().to_string();
+    let p = hosts.placement.display().to_string();
+    let r = hosts.formica(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "-q",
+            "--out",
+            &o,
+            "--hosts",
+            &p,
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    assert_eq!(sha(&out), in_process_sha("scenarios/paper-test1.toml", &[]));
+    let m = util::metrics(&out);
+    // Agent 2's measurements went through both gateways: the hop is
+    // measured once per tick, and its own histograms came home.
+    assert_eq!(
+        m["latency_us"]["hop"]["count"].as_u64(),
+        Some(10_000),
+        "{m}"
+    );
+    let files: Vec<String> = std::fs::read_dir(out.join("latency"))
+        .expect("latency dir")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect();
+    assert!(
+        files.iter().any(|f| f.starts_with("b-agent-2-")),
+        "{files:?}"
+    );
+    assert!(
+        !files.iter().any(|f| f.starts_with("agent-2-")),
+        "{files:?}"
+    );
+    assert_nothing_left(&hosts, &out);
+}
+
+#[test]
+fn a_64_agent_swarm_split_half_and_half_flies_to_the_in_process_hash() {
+    if !available() {
+        return;
+    }
+    let mut hosts = TwoHosts::new("mh-64", "32-63");
+    hosts.start_daemon();
+    let dir = TempDir::new("mh-64-run");
+    let out = dir.join("run");
+    let o = out.display().to_string();
+    let p = hosts.placement.display().to_string();
+    let r = hosts.formica(
+        &[
+            "run",
+            "scenarios/swarm-64.toml",
+            "-q",
+            "--duration",
+            "4",
+            "--out",
+            &o,
+            "--hosts",
+            &p,
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    assert_eq!(
+        sha(&out),
+        in_process_sha("scenarios/swarm-64.toml", &["--duration", "4"])
+    );
+    assert_nothing_left(&hosts, &out);
+}
+
+/// Realtime across hosts: a remote agent killed, the host cut off for 2 s,
+/// then the whole host lost (its daemon SIGKILLed, as a host losing power)
+/// and started again. Each is recovered; the hop is reported.
+#[test]
+fn a_realtime_swarm_across_hosts_survives_a_remote_kill_a_partition_and_a_lost_host() {
+    if !available() {
+        return;
+    }
+    let mut hosts = TwoHosts::new("mh-rt", "2");
+    hosts.start_daemon();
+    let dir = TempDir::new("mh-rt-run");
+    let out = dir.join("run");
+    let o = out.display().to_string();
+    let p = hosts.placement.display().to_string();
+    let killer = {
+        let out = out.clone();
+        let pid = hosts.daemon.as_ref().expect("started").id() as i32;
+        std::thread::spawn(move || {
+            // At about 10 s simulated (paper-test1: 3 robots at 100 Hz).
+            util::wait_for_frames(&out, 3, 1000);
+            // SAFETY: kill with the pid of the daemon this test started.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+        })
+    };
+    let runner = std::thread::spawn({
+        let a = hosts.a.clone();
+        move || {
+            Command::new("ip")
+                .args(["netns", "exec", &a])
+                .arg(util::formica())
+                .args([
+                    "run",
+                    "scenarios/paper-test1.toml",
+                    "-q",
+                    "--clock",
+                    "realtime",
+                    "--duration",
+                    "18",
+                    "--out",
+                    &o,
+                    "--hosts",
+                    &p,
+                    "--chaos",
+                    "kill agent 2 at 3s; partition host b at 5s for 2s",
+                ])
+                .current_dir(util::root())
+                .stdin(Stdio::null())
+                .output()
+                .expect("run formica")
+        }
+    });
+    killer.join().expect("killer");
+    let t = Instant::now();
+    while hosts.daemon_alive() {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the daemon outlived SIGKILL"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    hosts.start_daemon();
+    let r = runner.join().expect("runner");
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    let m = util::metrics(&out);
+    let faults = m["faults"].as_array().expect("faults");
+    let kinds: Vec<&str> = faults
+        .iter()
+        .map(|f| f["kind"].as_str().unwrap_or(""))
+        .collect();
+    assert_eq!(kinds, ["kill", "partition", "crash"], "{faults:?}");
+    for f in faults {
+        assert_eq!(f["target"], "agent 2", "{f}");
+        assert!(f["rejoined_s"].is_number(), "not rejoined: {f}");
+        assert!(f["recovered_s"].is_number(), "formation not restored: {f}");
+    }
+    // The partition: agent 2 was silent for its 2 s and then answered again.
+    assert!(
+        faults[1]["rejoin_ms"]
+            .as_f64()
+            .is_some_and(|ms| ms >= 1900.0),
+        "{}",
+        faults[1]
+    );
+    let hop = &m["latency_us"]["hop"];
+    assert!(hop["count"].as_u64().is_some_and(|c| c > 500), "{hop}");
+    assert!(hop["p50"].as_f64().is_some_and(|p| p > 0.0), "{hop}");
+    assert!(
+        m["safety"]["contacts"] == 0 && m["safety"]["overlaps"] == 0,
+        "{}",
+        m["safety"]
+    );
+    assert_nothing_left(&hosts, &out);
+}
+
+#[test]
+fn a_placement_or_host_fault_that_cannot_be_is_refused_in_one_line() {
+    let dir = TempDir::new("mh-bad");
+    let bad = dir.join("hosts.toml");
+    std::fs::write(
+        &bad,
+        "[[host]]\nname = \"b\"\nendpoint = \"tcp/0.0.0.0:7447\"\nagents = \"2\"\n",
+    )
+    .unwrap();
+    let good = dir.join("good.toml");
+    std::fs::write(
+        &good,
+        "[[host]]\nname = \"b\"\nendpoint = \"tcp/10.232.250.2:7447\"\nagents = \"2\"\n",
+    )
+    .unwrap();
+    let out = dir.join("run").display().to_string();
+    let (bad, good) = (bad.display().to_string(), good.display().to_string());
+    let cases: [(&[&str], &str); 3] = [
+        (&["--hosts", &bad], "host[0].endpoint"),
+        (
+            &["--hosts", "/nonexistent/hosts.toml"],
+            "--hosts /nonexistent/hosts.toml",
+        ),
+        (
+            &["--hosts", &good, "--chaos", "kill host c at 1s"],
+            "host \"c\" is not one of this run's hosts",
+        ),
+    ];
+    for (extra, want) in cases {
+        let mut args = vec!["run", "scenarios/paper-test1.toml", "--out", &out];
+        args.extend(extra);
+        let r = util::formica_run(&args, Duration::from_secs(60));
+        let err = util::stderr(&r);
+        assert_eq!(r.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(want), "{extra:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
