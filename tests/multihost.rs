@@ -4,9 +4,9 @@
 //! "hosts" and every sample between them goes through Zenoh. The
 //! orchestrator runs in the first, `formica host` in the second.
 //!
-//! Needs root (namespaces) and `ip`. Without them these tests say so and
-//! pass, unless FORMICA_REQUIRE_MULTIHOST is set (CI sets it): then they
-//! fail.
+//! They build formica-multihost (Zenoh: minutes cold), so they run when
+//! asked: FORMICA_MULTIHOST=1, or FORMICA_REQUIRE_MULTIHOST=1 (CI), which
+//! also makes a machine without root or `ip` a failure instead of a skip.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -33,6 +33,13 @@ fn multihost() -> PathBuf {
 }
 
 fn available() -> bool {
+    let required = std::env::var_os("FORMICA_REQUIRE_MULTIHOST").is_some();
+    if !required && std::env::var_os("FORMICA_MULTIHOST").is_none() {
+        eprintln!(
+            "skipped: FORMICA_MULTIHOST=1 runs the multi-host tests (root; builds formica-multihost)"
+        );
+        return false;
+    }
     // SAFETY: geteuid has no preconditions.
     let root = unsafe { libc::geteuid() } == 0;
     let ip = Command::new("ip")
@@ -45,7 +52,7 @@ fn available() -> bool {
         return true;
     }
     assert!(
-        std::env::var_os("FORMICA_REQUIRE_MULTIHOST").is_none(),
+        !required,
         "FORMICA_REQUIRE_MULTIHOST is set but these tests need root and `ip`"
     );
     eprintln!("skipped: the multi-host tests need root and `ip` (network namespaces)");

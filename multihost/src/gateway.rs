@@ -658,6 +658,8 @@ fn home_out(
 pub struct Away {
     pub run: String,
     pub host: String,
+    /// Its run directory there (its CPU time goes home in a latency file).
+    pub out: std::path::PathBuf,
     pub scenario: std::path::PathBuf,
     pub agents: Vec<usize>,
     /// Its daemon's endpoint.
@@ -716,7 +718,11 @@ pub fn run_away(a: Away) -> Result<()> {
         .join()
         .unwrap_or_else(|_| Err(anyhow::anyhow!("outbound thread panicked")));
     let _ = z.close().wait();
-    result.and(out)
+    // Its CPU time, counted with the home gateway's.
+    let written = LatencyBook::for_flight(&[])
+        .write(&a.out.join("latency"), "gateway")
+        .with_context(|| ctx("write its CPU time"));
+    result.and(out).and(written)
 }
 
 /// Away, home → here: publish the plant's and the camera's samples to the

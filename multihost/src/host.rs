@@ -357,6 +357,8 @@ fn start_gateway(a: &HostArgs, run: &str, r: &mut RunHere) -> Result<()> {
             a.name.clone(),
             "--scenario".into(),
             r.scenario.display().to_string(),
+            "--out".into(),
+            r.dir.display().to_string(),
             "--agents".into(),
             ids.join(","),
             "--connect".into(),

@@ -4,6 +4,7 @@
 
 mod batch;
 mod bells;
+mod bench;
 mod control;
 mod gateway;
 mod host;
@@ -42,7 +43,7 @@ enum Cmd {
         /// The run copy of the scenario.
         #[arg(long)]
         scenario: PathBuf,
-        /// Home: the run directory.
+        /// The run directory (away: the daemon's copy of it).
         #[arg(long, required_if_eq("home", "true"))]
         out: Option<PathBuf>,
         /// Home: the placement (`formica run --hosts`).
@@ -63,6 +64,38 @@ enum Cmd {
         /// How long a partial batch waits for the rest of its tick, in µs.
         #[arg(long, default_value_t = gateway::DEFAULT_FLUSH_US)]
         flush_us: u64,
+    },
+    /// The cross-host hop of a realtime run next to Zenoh's own ping-pong,
+    /// on two network namespaces made for it (`formica bench --across-hosts`).
+    Bench {
+        /// The scenario flown (agent 2 goes to the other host).
+        #[arg(long, default_value = "scenarios/paper-test1.toml")]
+        scenario: PathBuf,
+        /// Seconds of realtime flight.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// The `formica` executable (default: beside this one).
+        #[arg(long)]
+        formica: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// (bench) Zenoh ping-pong: ping an echo, print one-way p50/p99 (µs).
+    #[command(hide = true)]
+    Ping {
+        #[arg(long)]
+        connect: String,
+        #[arg(long, default_value_t = 5000)]
+        count: usize,
+        /// About one gateway batch of one agent's measurement.
+        #[arg(long, default_value_t = 1000)]
+        bytes: usize,
+    },
+    /// (bench) Zenoh echo for `ping`.
+    #[command(hide = true)]
+    PingEcho {
+        #[arg(long)]
+        listen: String,
     },
     /// The daemon of one host: starts the agents placed on it.
     Host {
@@ -160,6 +193,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 gateway::run_away(gateway::Away {
                     run,
                     host,
+                    out: out.unwrap_or_else(|| {
+                        scenario.parent().map(PathBuf::from).unwrap_or_default()
+                    }),
                     scenario,
                     agents,
                     connect: connect.expect("required with --away"),
@@ -167,6 +203,50 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 })
             }
         }
+        Cmd::Bench {
+            scenario,
+            seconds,
+            formica,
+            json,
+        } => {
+            anyhow::ensure!(
+                seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0,
+                "--seconds: give 0 < seconds <= 3600"
+            );
+            let formica = formica.unwrap_or_else(|| bench::formica_beside(&me));
+            let r = bench::run(&formica, &scenario, seconds)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!(
+                    "across hosts (two network namespaces, veth; agent 2 of {} on the other host, realtime {seconds} s):",
+                    scenario.display()
+                );
+                println!(
+                    "  zenoh ping-pong ({} B), one way   p50 {:>8.1} µs  p99 {:>8.1} µs",
+                    r.zenoh_ping_bytes, r.zenoh_ping_us.p50, r.zenoh_ping_us.p99
+                );
+                println!(
+                    "  formica gateway hop, one way     p50 {:>8.1} µs  p99 {:>8.1} µs",
+                    r.gateway_hop_us.p50, r.gateway_hop_us.p99
+                );
+                println!(
+                    "  the run's loop                   p50 {:>8.1} µs  p99 {:>8.1} µs",
+                    r.loop_us.p50, r.loop_us.p99
+                );
+            }
+            Ok(())
+        }
+        Cmd::Ping {
+            connect,
+            count,
+            bytes,
+        } => bench::ping(
+            &connect,
+            count.clamp(10, 1_000_000),
+            bytes.clamp(1, 1 << 20),
+        ),
+        Cmd::PingEcho { listen } => bench::echo(&listen),
         Cmd::Host {
             name,
             listen,

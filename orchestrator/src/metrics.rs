@@ -435,6 +435,9 @@ pub struct CpuStats {
     pub sense_s: f64,
     pub agents_s: f64,
     pub per_agent_pct: f64,
+    /// The gateways of a run across hosts (`--hosts`), every host's.
+    #[serde(default)]
+    pub gateways_s: f64,
 }
 
 /// The plant's counters (`plant.json`); `None` when it wrote none (it
@@ -478,6 +481,8 @@ pub fn latency_from_dir(
             cpu.plant_s += f.cpu_s;
         } else if f.process == "sense" {
             cpu.sense_s += f.cpu_s;
+        } else if f.process == "gateway" {
+            cpu.gateways_s += f.cpu_s;
         } else {
             cpu.agents_s += f.cpu_s;
         }

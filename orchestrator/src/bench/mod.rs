@@ -65,6 +65,10 @@ pub struct BenchArgs {
     /// in a fraction of the time).
     #[arg(long, conflicts_with = "startup_only")]
     pub swarms_only: bool,
+    /// Only the cross-host hop of a run next to Zenoh's own ping-pong, on
+    /// two network namespaces made for it (root; formica-multihost).
+    #[arg(long, conflicts_with_all = ["startup_only", "swarms_only", "safety"])]
+    pub across_hosts: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -330,6 +334,18 @@ fn lockstep(scenario: &str, b: &BenchArgs, dir: &Path) -> Result<LockstepResult>
 pub fn run(b: &BenchArgs) -> Result<()> {
     if let Some(n) = b.safety {
         return safety::run(b.seed, n, b.json);
+    }
+    if b.across_hosts {
+        let me = crate::spawn::self_exe()?;
+        let mut c = std::process::Command::new(crate::hosts::multihost_exe(&me)?);
+        c.args(["bench", "--seconds", &b.seconds.to_string(), "--formica"])
+            .arg(&me);
+        if b.json {
+            c.arg("--json");
+        }
+        let st = c.status().context("run formica-multihost bench")?;
+        anyhow::ensure!(st.success(), "the across-hosts bench failed ({st})");
+        return Ok(());
     }
     // Its swarms run on the realtime clock, whose tick is at least 1 ms.
     let max_rate = 1.0 / protocol::limits::MIN_REALTIME_DT_S;
