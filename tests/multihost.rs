@@ -462,3 +462,40 @@ fn a_placement_or_host_fault_that_cannot_be_is_refused_in_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+#[test]
+fn a_host_whose_daemon_never_answers_stops_the_run_saying_so() {
+    if !available() {
+        return;
+    }
+    let _ = multihost();
+    let dir = TempDir::new("mh-none");
+    let hosts = dir.join("hosts.toml");
+    // An address of this test's subnet nobody has: nothing answers there.
+    std::fs::write(
+        &hosts,
+        "[[host]]\nname = \"c\"\nendpoint = \"tcp/10.232.251.9:7447\"\nagents = \"1\"\n",
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let r = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "-q",
+            "--out",
+            &out.display().to_string(),
+            "--hosts",
+            &hosts.display().to_string(),
+        ],
+        Duration::from_secs(120),
+    );
+    let err = util::stderr(&r);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("host c (tcp/10.232.251.9:7447) did not answer")
+            && err.contains("formica host --name c"),
+        "{err}"
+    );
+    util::assert_clean(&out);
+}

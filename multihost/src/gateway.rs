@@ -44,6 +44,9 @@ use crate::bells::Bells;
 use crate::control::{self, Control, Report};
 use crate::zconf::{self, Mode, key};
 
+/// How long the home gateway waits for a host's daemon to answer at all.
+const HOST_ANSWER: Duration = Duration::from_secs(10);
+
 /// How long a gateway holds a partial batch for the rest of a tick.
 pub const DEFAULT_FLUSH_US: u64 = 500;
 
@@ -293,7 +296,32 @@ fn home_in(
         let _ = events.send_copy(e);
     };
     let mut ending: Option<Instant> = None;
+    // A host that never answers is an error the orchestrator reports (not a
+    // start-up barrier that times out a minute later).
+    let started = Instant::now();
+    let mut never_seen_reported = false;
     loop {
+        if !never_seen_reported && started.elapsed() > HOST_ANSWER {
+            never_seen_reported = true;
+            for (k, st) in state.iter().enumerate() {
+                if !st.alive && !st.lost {
+                    publish(
+                        HostEvent {
+                            kind: wire::HOST_EV_FAILED,
+                            host: k as u32,
+                            ..HostEvent::default()
+                        }
+                        .with_text(&format!(
+                            "host {} ({}) did not answer within {} s: is `formica host --name {}` running there?",
+                            hosts[k].name,
+                            hosts[k].endpoint,
+                            HOST_ANSWER.as_secs(),
+                            hosts[k].name
+                        )),
+                    );
+                }
+            }
+        }
         if ending.is_none() && signals::terminated() {
             // The orchestrator is done with the hosts' agents: collect
             // their latency files, then go.

@@ -278,7 +278,22 @@ impl HostLink {
                             p.exited = Some(127 << 8);
                             p.agent
                         }
-                        None => usize::MAX,
+                        None => {
+                            // About a whole host (it never answered): what
+                            // was asked of it will not happen.
+                            let h = e.host as usize;
+                            if h < st.down.len() {
+                                st.down[h] = true;
+                                for p in st.procs.values_mut() {
+                                    if p.exited.is_none()
+                                        && self.placement.host_of[p.agent] == Some(h)
+                                    {
+                                        p.exited = Some(libc::SIGKILL);
+                                    }
+                                }
+                            }
+                            usize::MAX
+                        }
                     };
                     st.unreaped = true;
                     st.failures.push((agent, why));

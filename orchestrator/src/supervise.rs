@@ -552,7 +552,7 @@ impl<'a> Swarm<'a> {
                 return done;
             }
             self.restart_due()?;
-            self.hear_hosts();
+            self.hear_hosts()?;
             // The resume state reaches a restarted plant only when this
             // publisher looks for new subscribers.
             let _ = self.resume.update_connections();
@@ -1137,11 +1137,15 @@ impl<'a> Swarm<'a> {
 
     /// Hosts lost and back: a host that is back gets its agents again,
     /// resuming their slots from the bus as any restarted agent does.
-    fn hear_hosts(&mut self) {
+    fn hear_hosts(&mut self) -> Result<()> {
         let Some(link) = self.launch.hosts.clone() else {
-            return;
+            return Ok(());
         };
         for (agent, why) in link.take_failures() {
+            if agent == usize::MAX {
+                // About a whole host: the run cannot fly as placed.
+                bail!("{why}; the run was stopped");
+            }
             tracing::error!("host could not start agent {agent}: {why}");
         }
         let now = Instant::now();
@@ -1164,6 +1168,7 @@ impl<'a> Swarm<'a> {
                 }
             }
         }
+        Ok(())
     }
 
     fn restart_due(&mut self) -> Result<()> {

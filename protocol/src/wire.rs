@@ -829,9 +829,9 @@ pub struct HostEvent {
     /// status (as `waitpid` gives it). `HOST_EV_FAILED`: 0.
     pub value: i32,
     /// `HOST_EV_FAILED`: why, NUL-padded.
-    pub text: [u8; 96],
+    pub text: [u8; 232],
 }
-const _: () = assert!(core::mem::size_of::<HostEvent>() == 120);
+const _: () = assert!(core::mem::size_of::<HostEvent>() == 256);
 
 impl Default for HostEvent {
     fn default() -> Self {
@@ -841,23 +841,23 @@ impl Default for HostEvent {
             agent: 0,
             host: 0,
             value: 0,
-            text: [0; 96],
+            text: [0; 232],
         }
     }
 }
 
 impl HostEvent {
     pub fn text(&self) -> &str {
-        let end = self.text.iter().position(|&b| b == 0).unwrap_or(96);
+        let end = self.text.iter().position(|&b| b == 0).unwrap_or(232);
         std::str::from_utf8(&self.text[..end]).unwrap_or("")
     }
 
     pub fn with_text(mut self, text: &str) -> Self {
-        let mut end = text.len().min(96);
+        let mut end = text.len().min(232);
         while !text.is_char_boundary(end) {
             end -= 1;
         }
-        self.text = [0; 96];
+        self.text = [0; 232];
         self.text[..end].copy_from_slice(&text.as_bytes()[..end]);
         self
     }
