@@ -179,26 +179,11 @@ impl TwoHosts {
 
     /// `formica ARGS` on host a, with the watchdog.
     fn formica(&self, args: &[&str], watchdog: Duration) -> Output {
-        let mut child = Command::new("ip")
-            .args(["netns", "exec", &self.a])
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.a])
             .arg(util::formica())
-            .args(args)
-            .current_dir(util::root())
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start formica");
-        let start = Instant::now();
-        while child.try_wait().expect("wait").is_none() {
-            if start.elapsed() > watchdog {
-                let _ = child.kill();
-                let out = child.wait_with_output().expect("output");
-                panic!("formica {args:?} hung: {}", util::stderr(&out));
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        child.wait_with_output().expect("output")
+            .args(args);
+        util::run_watched(c, watchdog)
     }
 }
 
@@ -247,53 +232,47 @@ fn assert_nothing_left(hosts: &TwoHosts, out: &Path) {
     assert!(!b_dir.exists(), "{} left", b_dir.display());
 }
 
-#[test]
-fn paper_test1_with_agent_2_on_another_host_flies_to_the_in_process_hash() {
-    if !available() {
-        return;
-    }
-    let mut hosts = TwoHosts::new("mh-t1", "2");
+/// Fly `scenario` in lockstep with `agents` on host b; check its hash
+/// against the in-process run and that nothing is left; its metrics.
+fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_json::Value {
+    let mut hosts = TwoHosts::new(tag, agents);
     hosts.start_daemon();
-    let dir = TempDir::new("mh-t1-run");
+    let dir = TempDir::new(&format!("{tag}-run"));
     let out = dir.join("run");
     let o = out.display().to_string();
     let p = hosts.placement.display().to_string();
-    let r = hosts.formica(
-        &[
-            "run",
-            "scenarios/paper-test1.toml",
-            "-q",
-            "--out",
-            &o,
-            "--hosts",
-            &p,
-        ],
-        Duration::from_secs(300),
-    );
+    let mut args = vec!["run", scenario, "-q", "--out", &o, "--hosts", &p];
+    args.extend(extra);
+    let r = hosts.formica(&args, Duration::from_secs(300));
     assert!(r.status.success(), "{}", util::stderr(&r));
-    assert_eq!(sha(&out), in_process_sha("scenarios/paper-test1.toml", &[]));
-    let m = util::metrics(&out);
-    // Agent 2's measurements went through both gateways: the hop is
-    // measured once per tick, and its own histograms came home.
-    assert_eq!(
-        m["latency_us"]["hop"]["count"].as_u64(),
-        Some(10_000),
-        "{m}"
-    );
+    assert_eq!(sha(&out), in_process_sha(scenario, extra));
+    // The remote agents' own histograms came home, named by their host.
     let files: Vec<String> = std::fs::read_dir(out.join("latency"))
         .expect("latency dir")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().to_string())
         .collect();
-    assert!(
-        files.iter().any(|f| f.starts_with("b-agent-2-")),
-        "{files:?}"
-    );
-    assert!(
-        !files.iter().any(|f| f.starts_with("agent-2-")),
-        "{files:?}"
-    );
+    let first = agents.split(['-', ',']).next().expect("an id");
+    let (there, here) = (format!("b-agent-{first}-"), format!("agent-{first}-"));
+    assert!(files.iter().any(|f| f.starts_with(&there)), "{files:?}");
+    assert!(!files.iter().any(|f| f.starts_with(&here)), "{files:?}");
     assert_nothing_left(&hosts, &out);
+    util::metrics(&out)
+}
+
+#[test]
+fn paper_test1_with_agent_2_on_another_host_flies_to_the_in_process_hash() {
+    if !available() {
+        return;
+    }
+    let m = fly_across("mh-t1", "scenarios/paper-test1.toml", "2", &[]);
+    // Agent 2's measurements went through both gateways: the hop is
+    // measured once per tick.
+    assert_eq!(
+        m["latency_us"]["hop"]["count"].as_u64(),
+        Some(10_000),
+        "{m}"
+    );
 }
 
 #[test]
@@ -301,32 +280,18 @@ fn a_64_agent_swarm_split_half_and_half_flies_to_the_in_process_hash() {
     if !available() {
         return;
     }
-    let mut hosts = TwoHosts::new("mh-64", "32-63");
-    hosts.start_daemon();
-    let dir = TempDir::new("mh-64-run");
-    let out = dir.join("run");
-    let o = out.display().to_string();
-    let p = hosts.placement.display().to_string();
-    let r = hosts.formica(
-        &[
-            "run",
-            "scenarios/swarm-64.toml",
-            "-q",
-            "--duration",
-            "4",
-            "--out",
-            &o,
-            "--hosts",
-            &p,
-        ],
-        Duration::from_secs(300),
+    let m = fly_across(
+        "mh-64",
+        "scenarios/swarm-64.toml",
+        "32-63",
+        &["--duration", "4"],
     );
-    assert!(r.status.success(), "{}", util::stderr(&r));
-    assert_eq!(
-        sha(&out),
-        in_process_sha("scenarios/swarm-64.toml", &["--duration", "4"])
+    assert!(
+        m["latency_us"]["hop"]["count"]
+            .as_u64()
+            .is_some_and(|c| c > 0),
+        "{m}"
     );
-    assert_nothing_left(&hosts, &out);
 }
 
 /// Realtime across hosts: a remote agent killed, the host cut off for 2 s,

@@ -65,8 +65,15 @@ impl Drop for TempDir {
 
 /// Run formica with `args`; kill it (and fail) if it outlives `watchdog`.
 pub fn formica_run(args: &[&str], watchdog: Duration) -> Output {
-    let mut child = Command::new(formica())
-        .args(args)
+    let mut c = Command::new(formica());
+    c.args(args);
+    run_watched(c, watchdog)
+}
+
+/// Run `c` in the workspace root, output captured; kill it (and fail) if
+/// it outlives `watchdog`.
+pub fn run_watched(mut c: Command, watchdog: Duration) -> Output {
+    let mut child = c
         .current_dir(root())
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -82,7 +89,7 @@ pub fn formica_run(args: &[&str], watchdog: Duration) -> Output {
             let _ = child.kill();
             let out = child.wait_with_output().expect("output");
             panic!(
-                "formica {args:?} hung (watchdog {watchdog:?}); stderr: {}",
+                "{c:?} hung (watchdog {watchdog:?}); stderr: {}",
                 String::from_utf8_lossy(&out.stderr)
             );
         }
