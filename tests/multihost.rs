@@ -464,3 +464,75 @@ fn a_host_whose_daemon_never_answers_stops_the_run_saying_so() {
     );
     util::assert_clean(&out);
 }
+
+/// `kill host b` from the chaos language: its daemon kills the run's
+/// processes there and exits; once a daemon runs there again, agent 2
+/// rejoins with its slot.
+#[test]
+fn a_host_killed_on_purpose_rejoins_when_its_daemon_is_back() {
+    if !available() {
+        return;
+    }
+    let mut hosts = TwoHosts::new("mh-kill", "2");
+    hosts.start_daemon();
+    let dir = TempDir::new("mh-kill-run");
+    let out = dir.join("run");
+    let o = out.display().to_string();
+    let p = hosts.placement.display().to_string();
+    let runner = std::thread::spawn({
+        let a = hosts.a.clone();
+        move || {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", &a]).arg(util::formica()).args([
+                "run",
+                "scenarios/paper-test1.toml",
+                "-q",
+                "--clock",
+                "realtime",
+                "--duration",
+                "12",
+                "--out",
+                &o,
+                "--hosts",
+                &p,
+                "--chaos",
+                "kill host b at 3s",
+            ]);
+            util::run_watched(c, Duration::from_secs(120))
+        }
+    });
+    // The daemon exits by itself when the fault lands.
+    let t = Instant::now();
+    while hosts.daemon_alive() {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "kill host b never landed"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let killed = hosts
+        .daemon
+        .as_mut()
+        .expect("started")
+        .wait()
+        .expect("wait");
+    assert_eq!(killed.code(), Some(137), "the daemon's exit: {killed:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    hosts.start_daemon();
+    let r = runner.join().expect("runner");
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    let m = util::metrics(&out);
+    let faults = m["faults"].as_array().expect("faults");
+    assert_eq!(faults.len(), 1, "one fault, agent 2's: {faults:?}");
+    let f = &faults[0];
+    assert_eq!(
+        (f["kind"].as_str(), f["target"].as_str()),
+        (Some("kill"), Some("agent 2")),
+        "{f}"
+    );
+    assert!(
+        f["rejoined_s"].is_number() && f["recovered_s"].is_number(),
+        "{f}"
+    );
+    assert_nothing_left(&hosts, &out);
+}
