@@ -245,7 +245,16 @@ fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_
     args.extend(extra);
     let r = hosts.formica(&args, Duration::from_secs(300));
     assert!(r.status.success(), "{}", util::stderr(&r));
-    assert_eq!(sha(&out), in_process_sha(scenario, extra));
+    let m = util::metrics(&out);
+    assert_eq!(
+        sha(&out),
+        in_process_sha(scenario, extra),
+        "faults {}, deadline misses {}, stale {}, rejected {}",
+        m["faults"],
+        m["deadline_misses"],
+        m["stale_setpoints"],
+        m["rejected_samples"]
+    );
     // The remote agents' own histograms came home, named by their host.
     let files: Vec<String> = std::fs::read_dir(out.join("latency"))
         .expect("latency dir")
@@ -257,7 +266,7 @@ fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_
     assert!(files.iter().any(|f| f.starts_with(&there)), "{files:?}");
     assert!(!files.iter().any(|f| f.starts_with(&here)), "{files:?}");
     assert_nothing_left(&hosts, &out);
-    util::metrics(&out)
+    m
 }
 
 #[test]

@@ -601,6 +601,7 @@ fn home_out(
     let mut packers: Vec<Packer> = hosts.iter().map(|_| Packer::default()).collect();
     let mut pending_since: Vec<Option<Instant>> = vec![None; hosts.len()];
     let mut ready_count = vec![0usize; hosts.len()];
+    let mut measurements: Vec<Measurement> = Vec::with_capacity(4);
     while !signals::terminated() {
         let wait = pending_since
             .iter()
@@ -631,6 +632,15 @@ fn home_out(
             let _ = wake_plant.notify_with_custom_event_id(EventId::new(WAKE_HELLO));
         }
         for r in &mut remote {
+            // Measurements first, camera frames second, packed the other
+            // way round: a frame the detector published before a
+            // measurement (in lockstep, frame k-1 before measurement k) is
+            // then always in this pass and ahead of it in the batch, even
+            // if both arrived between the two receives.
+            measurements.clear();
+            while let Ok(Some(sample)) = r.measurements.receive() {
+                measurements.push(*sample.payload());
+            }
             let p = &mut packers[r.host];
             if let Some(os) = &r.obstacles {
                 while let Ok(Some(sample)) = os.receive() {
@@ -641,8 +651,7 @@ fn home_out(
                     pending_since[r.host].get_or_insert_with(Instant::now);
                 }
             }
-            while let Ok(Some(sample)) = r.measurements.receive() {
-                let m = *sample.payload();
+            for m in measurements.drain(..) {
                 r.tick = Some(r.tick.map_or(m.header.tick, |t| t.max(m.header.tick)));
                 p.push(r.agent as u32, &Record::Measurement(m));
                 pending_since[r.host].get_or_insert_with(Instant::now);

@@ -22,8 +22,11 @@ pub enum Mode {
 }
 
 /// Lease of a link in ms: a silent peer is gone after this (keep-alives go
-/// 4 times per lease).
-pub const LEASE_MS: u64 = 1000;
+/// 4 times per lease). A host that dies closes its connections and is seen
+/// at once; the lease only bounds a host that goes silent (power, cable).
+/// 1 s was too short on a loaded machine: a gateway starved of CPU for a
+/// second lost its link and the ticks in flight with it.
+pub const LEASE_MS: u64 = 3000;
 
 pub fn open(mode: Mode, listen: &[String], connect: &[String]) -> Result<zenoh::Session> {
     let mut c = Config::default();
