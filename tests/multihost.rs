@@ -187,6 +187,37 @@ impl TwoHosts {
     }
 }
 
+impl TwoHosts {
+    /// `formica run scenarios/paper-test1.toml` in realtime for `seconds`
+    /// with `chaos`, on host a, in a thread (the test acts on the hosts
+    /// meanwhile).
+    fn fly_realtime(
+        &self,
+        out: &Path,
+        seconds: &str,
+        chaos: &str,
+    ) -> std::thread::JoinHandle<Output> {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.a])
+            .arg(util::formica())
+            .args([
+                "run",
+                "scenarios/paper-test1.toml",
+                "-q",
+                "--clock",
+                "realtime",
+                "--duration",
+                seconds,
+                "--hosts",
+            ]);
+        c.arg(&self.placement)
+            .arg("--out")
+            .arg(out)
+            .args(["--chaos", chaos]);
+        std::thread::spawn(move || util::run_watched(c, Duration::from_secs(180)))
+    }
+}
+
 impl Drop for TwoHosts {
     fn drop(&mut self) {
         if let Some(mut d) = self.daemon.take() {
@@ -315,8 +346,6 @@ fn a_realtime_swarm_across_hosts_survives_a_remote_kill_a_partition_and_a_lost_h
     hosts.start_daemon();
     let dir = TempDir::new("mh-rt-run");
     let out = dir.join("run");
-    let o = out.display().to_string();
-    let p = hosts.placement.display().to_string();
     let killer = {
         let out = out.clone();
         let pid = hosts.daemon.as_ref().expect("started").id() as i32;
@@ -327,33 +356,11 @@ fn a_realtime_swarm_across_hosts_survives_a_remote_kill_a_partition_and_a_lost_h
             unsafe { libc::kill(pid, libc::SIGKILL) };
         })
     };
-    let runner = std::thread::spawn({
-        let a = hosts.a.clone();
-        move || {
-            Command::new("ip")
-                .args(["netns", "exec", &a])
-                .arg(util::formica())
-                .args([
-                    "run",
-                    "scenarios/paper-test1.toml",
-                    "-q",
-                    "--clock",
-                    "realtime",
-                    "--duration",
-                    "18",
-                    "--out",
-                    &o,
-                    "--hosts",
-                    &p,
-                    "--chaos",
-                    "kill agent 2 at 3s; partition host b at 5s for 2s",
-                ])
-                .current_dir(util::root())
-                .stdin(Stdio::null())
-                .output()
-                .expect("run formica")
-        }
-    });
+    let runner = hosts.fly_realtime(
+        &out,
+        "18",
+        "kill agent 2 at 3s; partition host b at 5s for 2s",
+    );
     killer.join().expect("killer");
     let t = Instant::now();
     while hosts.daemon_alive() {
@@ -486,30 +493,7 @@ fn a_host_killed_on_purpose_rejoins_when_its_daemon_is_back() {
     hosts.start_daemon();
     let dir = TempDir::new("mh-kill-run");
     let out = dir.join("run");
-    let o = out.display().to_string();
-    let p = hosts.placement.display().to_string();
-    let runner = std::thread::spawn({
-        let a = hosts.a.clone();
-        move || {
-            let mut c = Command::new("ip");
-            c.args(["netns", "exec", &a]).arg(util::formica()).args([
-                "run",
-                "scenarios/paper-test1.toml",
-                "-q",
-                "--clock",
-                "realtime",
-                "--duration",
-                "12",
-                "--out",
-                &o,
-                "--hosts",
-                &p,
-                "--chaos",
-                "kill host b at 3s",
-            ]);
-            util::run_watched(c, Duration::from_secs(120))
-        }
-    });
+    let runner = hosts.fly_realtime(&out, "12", "kill host b at 3s");
     // The daemon exits by itself when the fault lands.
     let t = Instant::now();
     while hosts.daemon_alive() {

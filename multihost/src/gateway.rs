@@ -600,7 +600,6 @@ fn home_out(
     }
     let mut packers: Vec<Packer> = hosts.iter().map(|_| Packer::default()).collect();
     let mut pending_since: Vec<Option<Instant>> = vec![None; hosts.len()];
-    let mut ready_count = vec![0usize; hosts.len()];
     let mut measurements: Vec<Measurement> = Vec::with_capacity(4);
     while !signals::terminated() {
         let wait = pending_since
@@ -624,7 +623,6 @@ fn home_out(
                     .create()
                     .with_context(|| ctx(&format!("agent/{i}/wake listener")))?;
                 bells.add(i, l);
-                ready_count[r.host] += 1;
                 hello = true;
             }
         }
@@ -662,11 +660,17 @@ fn home_out(
                 continue;
             }
             let tick = p.tick();
-            let complete = ready_count[k] > 0
-                && remote
-                    .iter()
-                    .filter(|r| r.host == k && bells.has(r.agent))
-                    .all(|r| r.tick == Some(tick));
+            // Every agent of that host that is ready (listened for) has its
+            // measurement of the tick, and there is at least one.
+            let mut any = false;
+            let complete = remote
+                .iter()
+                .filter(|r| r.host == k && bells.has(r.agent))
+                .all(|r| {
+                    any = true;
+                    r.tick == Some(tick)
+                })
+                && any;
             let due = pending_since[k].is_some_and(|t| t.elapsed() >= h.flush);
             if !(complete || due) {
                 continue;
