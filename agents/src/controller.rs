@@ -35,6 +35,7 @@ use crate::avoidance::{
 };
 use crate::formation::{FormationSchedule, Trigger};
 use crate::memory::{MAX_REMEMBERED, ObstacleMemory};
+use crate::progress::{ProgressWatch, Verdict};
 use crate::route::{RouteStatus, RouteTracker};
 use crate::safety::{Disc, MAX_CONSTRAINTS, SafetyFilter, SafetyParams};
 
@@ -260,6 +261,8 @@ struct Avoid {
     /// kept while its obstacle is in the way).
     master_planner: MasterPlanner,
     slave_planner: SlavePlanner,
+    /// Master: the watch for a planner that gets nowhere.
+    progress: ProgressWatch,
 }
 
 impl Avoid {
@@ -344,8 +347,15 @@ impl Guard {
             dt_s: s.dt_s,
             horizon_s: 1.0,
         };
+        // The master goes somewhere and slides round what blocks it; a
+        // slave holds a slot, which must not be orbited.
+        let filter = SafetyFilter::new(params);
         Self {
-            filter: SafetyFilter::new(params),
+            filter: if id == s.master {
+                filter.sliding()
+            } else {
+                filter
+            },
             memory: ObstacleMemory::new(s.sensing.fov, 0.0),
             safe: ObstacleMemory::new(s.sensing.fov, s.sensing.proximity_m),
             range_m: s.sensing.fov.range_m(),
@@ -560,6 +570,7 @@ impl NiController {
                 enter_rate_mps: 0.5 * a.max_speed_mps,
                 transition_s: s.transition_s,
                 master_planner: MasterPlanner::default(),
+                progress: ProgressWatch::default(),
                 slave_planner: SlavePlanner::default(),
             }
         });
@@ -679,7 +690,20 @@ impl NiController {
                     {
                         av.course = c;
                     }
-                    if !done {
+                    let verdict = av.progress.update(
+                        obs.t_s,
+                        target_index,
+                        to_waypoint.length(),
+                        !done,
+                    );
+                    if let Verdict::Escape { side } = verdict {
+                        // Straight for the waypoint, the filter sliding round
+                        // what is in the way, the formation in single file.
+                        self.guard.filter.slide_side(side);
+                        av.master_planner = MasterPlanner::default();
+                        mode = Mode::Queue;
+                    } else if !done {
+                        self.guard.filter.slide_side(0.0);
                         let layout = FormationLayout::new(&av.phase_positions[phase], av.course);
                         let plan = av.master_planner.plan(
                             &av.params,

@@ -6,6 +6,7 @@
 //! - [`route`]: the master's waypoints, laps and goal;
 //! - [`avoidance`]: obstacle avoidance by reshaping the formation (paper
 //!   section VIII, generalised to N slaves) — pure geometry;
+//! - [`progress`]: the master's watch for a planner that gets nowhere;
 //! - [`faults`]: sensor faults on what the agent receives (chaos);
 //! - [`node`]: the [`Controller`] trait every control law implements (the NI
 //!   law and a user's alike) and the [`AgentNode`] that steps one: which
@@ -19,6 +20,7 @@ pub mod faults;
 pub mod formation;
 pub mod memory;
 pub mod node;
+pub mod progress;
 pub mod route;
 pub mod safety;
 

@@ -128,8 +128,22 @@ pub struct SafetyFilter {
     look_s: f64,
     beta_look: f64,
     planes: [HalfPlane; MAX_CONSTRAINTS],
+    /// Which plane came from an obstacle (not a robot).
+    obstacle: [bool; MAX_CONSTRAINTS],
     len: usize,
+    /// Slide along an obstacle that blocks the command (see [`Self::sliding`]).
+    slide: bool,
+    /// The side being slid round (+1 left of the blocking normal, −1 right,
+    /// 0 none): kept while the slide lasts, so that a nominal wobbling about
+    /// the obstacle's centre line does not turn the robot back and forth.
+    side: f64,
+    /// The side asked for by [`Self::slide_side`] (0: the nominal's lean).
+    prefer: f64,
 }
+
+/// A filtered command slower than this share of the nominal's speed, held
+/// back by an obstacle, is a robot pressed against it: the slide takes over.
+const SLIDE_BELOW: f64 = 0.5;
 
 impl SafetyFilter {
     pub fn new(p: SafetyParams) -> Self {
@@ -138,7 +152,38 @@ impl SafetyFilter {
             look_s: LOOK_AHEAD_S.max(p.dt_s),
             beta_look: 1.0 - (-LOOK_AHEAD_S.max(p.dt_s) / p.tau_s).exp(),
             planes: [HalfPlane::default(); MAX_CONSTRAINTS],
+            obstacle: [false; MAX_CONSTRAINTS],
             len: 0,
+            slide: false,
+            side: 0.0,
+            prefer: 0.0,
+        }
+    }
+
+    /// A filter that slides along an obstacle pressing the command to a
+    /// crawl, at the nominal speed, instead of creeping along its barrier.
+    ///
+    /// A least-squares filter keeps only the nominal's component along the
+    /// barrier: a robot heading for a point behind an obstacle's centre
+    /// crawls round it at a few cm/s, and a goal behind it is not reached
+    /// in the run (seen: generated seed 9100, 20 s at 0.02 m/s). For a robot
+    /// going somewhere (the master) the slide keeps the nominal's speed
+    /// along the barrier, on the side the nominal leans to (right if it
+    /// leans to neither: a deterministic tie-break), and keeps that side
+    /// until nothing blocks it. A robot holding a slot must not slide: a
+    /// slot behind an obstacle is held at the nearest safe point, not
+    /// orbited.
+    pub fn sliding(mut self) -> Self {
+        self.slide = true;
+        self
+    }
+
+    /// Slide on this side (+1 left of the blocking normal, −1 right) from
+    /// now on, or (0) on the side the nominal leans to.
+    pub fn slide_side(&mut self, side: f64) {
+        if side != self.prefer {
+            self.prefer = side;
+            self.side = side;
         }
     }
 
@@ -231,6 +276,7 @@ impl SafetyFilter {
                     target += right * excess.min(u_max) * 0.5;
                 }
                 self.planes[self.len] = h;
+                self.obstacle[self.len] = !d.robot;
                 self.len += 1;
             }
         }
@@ -238,21 +284,63 @@ impl SafetyFilter {
         // The speed limit alone is the vehicle's (it saturates): a command
         // that breaks no barrier is passed on untouched.
         if planes.iter().all(|h| h.n.dot(nominal) <= h.b) {
+            self.side = 0.0;
             return Filtered {
                 velocity_mps: nominal,
                 correction_mps: 0.0,
                 feasible: true,
             };
         }
-        let (u, feasible) = match solve(planes, target, u_max) {
+        let (mut u, feasible) = match solve(planes, target, u_max) {
             Some(u) => (u, true),
-            None => (least_violating(planes, u_max), false),
+            None => (least_violating(planes, &self.obstacle[..self.len], u_max), false),
         };
+        if feasible && self.slide {
+            if let Some(slid) = self.slid(nominal, u) {
+                u = slid;
+            }
+        } else {
+            self.side = 0.0;
+        }
         Filtered {
             velocity_mps: u,
             correction_mps: (u - nominal).length(),
             feasible,
         }
+    }
+}
+
+impl SafetyFilter {
+    /// The slide (see [`Self::sliding`]) when an obstacle holds `u` to a
+    /// crawl: the nominal's speed along the most-blocking obstacle's
+    /// barrier, made safe by the same solve. `None` leaves `u` as it is.
+    fn slid(&mut self, nominal: DVec2, u: DVec2) -> Option<DVec2> {
+        let planes = &self.planes[..self.len];
+        let speed = nominal.length().min(self.p.max_speed_mps);
+        let blocking = planes
+            .iter()
+            .zip(&self.obstacle[..self.len])
+            .filter(|(_, o)| **o)
+            .map(|(h, _)| (h, h.n.dot(nominal) - h.b))
+            .filter(|&(_, excess)| excess > 0.0)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((h, _)) = blocking else {
+            self.side = 0.0;
+            return None;
+        };
+        if u.length() >= SLIDE_BELOW * speed {
+            return None;
+        }
+        let left = DVec2::new(-h.n.y, h.n.x);
+        if self.side == 0.0 && self.prefer != 0.0 {
+            self.side = self.prefer;
+        } else if self.side == 0.0 {
+            let lean = left.dot(nominal);
+            self.side = if lean > 1e-9 * speed { 1.0 } else { -1.0 };
+        }
+        let along = left * (self.side * speed);
+        let slid = solve(planes, along, self.p.max_speed_mps)?;
+        (slid.length() > u.length()).then_some(slid)
     }
 }
 
@@ -303,13 +391,27 @@ fn solve(planes: &[HalfPlane], target: DVec2, r: f64) -> Option<DVec2> {
 }
 
 /// When nothing meets every constraint: the command, among standing still
-/// and fixed directions at full speed, whose worst violation is least.
-fn least_violating(planes: &[HalfPlane], r: f64) -> DVec2 {
+/// and fixed directions at half and full speed, that breaks the obstacles'
+/// barriers least, and among those the robots' least.
+///
+/// Obstacles come first: another robot takes its own share of keeping a
+/// pair apart (each filter assumes the other does nothing, so the pair has
+/// twice the room it needs), an obstacle takes none. Judged together, a
+/// robot wedged between a moving obstacle and its neighbours stood still
+/// and was run over (generated seed 7062).
+fn least_violating(planes: &[HalfPlane], obstacle: &[bool], r: f64) -> DVec2 {
+    // Violations within this of each other count as equal (m/s).
+    const TIE_MPS: f64 = 1e-3;
     let worst = |u: DVec2| {
-        planes
-            .iter()
-            .map(|h| h.n.dot(u) - h.b)
-            .fold(f64::NEG_INFINITY, f64::max)
+        let mut by = [0.0_f64; 2];
+        for (h, &o) in planes.iter().zip(obstacle) {
+            let k = usize::from(!o);
+            by[k] = by[k].max(h.n.dot(u) - h.b);
+        }
+        by
+    };
+    let better = |a: [f64; 2], b: [f64; 2]| {
+        a[0] < b[0] - TIE_MPS || (a[0] <= b[0] + TIE_MPS && a[1] < b[1])
     };
     let mut best = DVec2::ZERO;
     let mut best_v = worst(best);
@@ -318,7 +420,7 @@ fn least_violating(planes: &[HalfPlane], r: f64) -> DVec2 {
         for frac in [0.5, 1.0] {
             let u = DVec2::from_angle(a) * (r * frac);
             let v = worst(u);
-            if v < best_v {
+            if better(v, best_v) {
                 best = u;
                 best_v = v;
             }

@@ -19,6 +19,7 @@
 use std::f64::consts::PI;
 use std::fmt::Write as _;
 
+use glam::DVec2;
 use protocol::rng::Rng;
 use protocol::scenario::Scenario;
 
@@ -72,6 +73,9 @@ pub fn generate(seed: u64) -> Result<Generated, String> {
     for draw in 0..MAX_DRAWS {
         let (shape, text) = draw_text(seed, draw);
         match crate::validate::parse(&format!("generated-{seed}.toml"), &text) {
+            Ok(scenario) if walks_into_another(&scenario) => {
+                last_error = "a moving obstacle walks into another obstacle".into();
+            }
             Ok(scenario) => {
                 return Ok(Generated {
                     shape,
@@ -86,6 +90,64 @@ pub fn generate(seed: u64) -> Result<Generated, String> {
     Err(format!(
         "seed {seed}: every one of {MAX_DRAWS} draws was refused; the last: {last_error}"
     ))
+}
+
+/// The circle enclosing an obstacle's footprint at its own position.
+fn bounding_circle(shape: &protocol::obstacles::Shape) -> (DVec2, f64) {
+    use protocol::obstacles::Shape as S;
+    let around = |c: DVec2, points: &mut dyn Iterator<Item = DVec2>| {
+        (c, points.map(|v| (v - c).length()).fold(0.0, f64::max))
+    };
+    match shape {
+        S::Circle { center_m, radius_m } => (DVec2::from_array(*center_m), *radius_m),
+        S::Box {
+            center_m, size_m, ..
+        } => (
+            DVec2::from_array(*center_m),
+            0.5 * size_m[0].hypot(size_m[1]),
+        ),
+        S::Polygon { vertices_m } => {
+            let n = vertices_m.len().max(1) as f64;
+            let c = vertices_m
+                .iter()
+                .map(|v| DVec2::from_array(*v))
+                .sum::<DVec2>()
+                / n;
+            around(c, &mut vertices_m.iter().map(|v| DVec2::from_array(*v)))
+        }
+    }
+}
+
+/// Whether a moving obstacle's walk takes it through another obstacle, or
+/// so near one that no robot fits between them. No real obstacle walks
+/// through another, and a robot caught between the two is crushed whatever
+/// it does: such a draw is not a reasonable scenario (seed 1326 of the first
+/// generator walked an L through a box the formation was passing).
+fn walks_into_another(s: &Scenario) -> bool {
+    let room = 2.0 * (s.sensing.robot_radius_m + s.sensing.margin_m);
+    let circles: Vec<(DVec2, f64)> = s
+        .obstacles
+        .iter()
+        .map(|o| bounding_circle(&o.shape))
+        .collect();
+    s.obstacles.iter().enumerate().any(|(i, o)| {
+        let Some(m) = &o.motion else { return false };
+        // One period of the walk (there and back when it repeats).
+        let length: f64 = m
+            .points_m
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .sum();
+        let period_s = if m.repeat { 2.0 } else { 1.0 } * length / m.speed_mps;
+        let steps = (period_s / 0.1).ceil() as usize;
+        (0..=steps).any(|k| {
+            let at = circles[i].0 + DVec2::from_array(o.offset_at(k as f64 * 0.1));
+            circles.iter().enumerate().any(|(j, &(c, r))| {
+                let other = c + DVec2::from_array(s.obstacles[j].offset_at(k as f64 * 0.1));
+                j != i && (at - other).length() - circles[i].1 - r < room
+            })
+        })
+    })
 }
 
 /// A formation: per robot its leader and its offset from it, in the
