@@ -201,7 +201,15 @@ impl SafetyFilter {
         let clear = d.radius_m + p.radius_m + p.margin_m;
         let gap = rho - clear;
         let v_n = n.dot(v);
-        let w_n = n.dot(d.velocity_mps);
+        // An obstacle walking away is not banked on: it may stop or turn
+        // back at any moment (a walk that repeats turns back at its end, and
+        // a robot following it closely was caught by the turn: generated
+        // seed 1053). A robot's own filter keeps its share of the pair.
+        let w_n = if d.robot {
+            n.dot(d.velocity_mps)
+        } else {
+            n.dot(d.velocity_mps).min(0.0)
+        };
         let s = v_n - w_n;
         // An other closing faster than we can flee leaves only the floor.
         let a = (p.gain_min * p.max_speed_mps + w_n).max(1e-3);
