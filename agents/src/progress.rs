@@ -25,7 +25,7 @@
 /// Progress smaller than this does not count (m).
 pub const PROGRESS_M: f64 = 0.25;
 /// Simulated time without progress that calls an escape (s).
-pub const STALL_S: f64 = 8.0;
+pub const STALL_S: f64 = 5.0;
 /// How much nearer the escape must bring the master (m).
 pub const ESCAPE_M: f64 = 1.0;
 /// Nearer than this to its waypoint, the master is arriving, not stalled:
