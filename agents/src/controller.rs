@@ -690,12 +690,9 @@ impl NiController {
                     {
                         av.course = c;
                     }
-                    let verdict = av.progress.update(
-                        obs.t_s,
-                        target_index,
-                        to_waypoint.length(),
-                        !done,
-                    );
+                    let verdict =
+                        av.progress
+                            .update(obs.t_s, target_index, to_waypoint.length(), !done);
                     if let Verdict::Escape { side } = verdict {
                         // Straight for the waypoint, the filter sliding round
                         // what is in the way, the formation in single file.

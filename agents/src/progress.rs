@@ -117,7 +117,13 @@ mod tests {
     #[test]
     fn a_stall_escapes_after_the_stall_time_and_ends_once_nearer() {
         // Stuck at 6 m for 20 s, then closing at 0.2 m/s.
-        let v = verdicts(40.0, |t| if t < 20.0 { 6.0 } else { 6.0 - 0.2 * (t - 20.0) });
+        let v = verdicts(40.0, |t| {
+            if t < 20.0 {
+                6.0
+            } else {
+                6.0 - 0.2 * (t - 20.0)
+            }
+        });
         let first = v.iter().find(|(_, v)| *v != Verdict::Plan).unwrap();
         assert!((first.0 - STALL_S).abs() < 0.15, "escaped at {}", first.0);
         assert_eq!(first.1, Verdict::Escape { side: 0.0 });

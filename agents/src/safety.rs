@@ -301,7 +301,10 @@ impl SafetyFilter {
         }
         let (mut u, feasible) = match solve(planes, target, u_max) {
             Some(u) => (u, true),
-            None => (least_violating(planes, &self.obstacle[..self.len], u_max), false),
+            None => (
+                least_violating(planes, &self.obstacle[..self.len], u_max),
+                false,
+            ),
         };
         if feasible && self.slide {
             if let Some(slid) = self.slid(nominal, u) {
@@ -418,9 +421,8 @@ fn least_violating(planes: &[HalfPlane], obstacle: &[bool], r: f64) -> DVec2 {
         }
         by
     };
-    let better = |a: [f64; 2], b: [f64; 2]| {
-        a[0] < b[0] - TIE_MPS || (a[0] <= b[0] + TIE_MPS && a[1] < b[1])
-    };
+    let better =
+        |a: [f64; 2], b: [f64; 2]| a[0] < b[0] - TIE_MPS || (a[0] <= b[0] + TIE_MPS && a[1] < b[1]);
     let mut best = DVec2::ZERO;
     let mut best_v = worst(best);
     for k in 0..FALLBACK_DIRECTIONS {
@@ -543,6 +545,124 @@ mod tests {
         assert!(out.correction_mps > 0.0);
         assert!(out.velocity_mps.x < 0.6);
         assert!(out.velocity_mps.y > 0.0, "slides to the free side: {out:?}");
+    }
+
+    /// Fly the lag model from the origin toward `goal` past static
+    /// obstacles for `secs`: the time the goal was reached (within 0.1 m)
+    /// and the smallest gap to any obstacle.
+    fn fly_to(
+        mut f: SafetyFilter,
+        goal: DVec2,
+        obstacles: &[Disc],
+        secs: f64,
+    ) -> (Option<f64>, f64) {
+        let p = params();
+        let beta = 1.0 - (-p.dt_s / p.tau_s).exp();
+        let (mut pos, mut v) = (DVec2::ZERO, DVec2::ZERO);
+        let mut gap = f64::MAX;
+        let mut rel = [obstacle(0.0, 0.0, 0.0); 4];
+        for k in 0..(secs / p.dt_s) as usize {
+            if (goal - pos).length() < 0.1 {
+                return (Some(k as f64 * p.dt_s), gap);
+            }
+            for (r, o) in rel.iter_mut().zip(obstacles) {
+                *r = Disc {
+                    center_m: o.center_m - pos,
+                    ..*o
+                };
+            }
+            let nominal = ((goal - pos) * 0.5).clamp_length_max(p.max_speed_mps);
+            let u = f.filter(nominal, v, &rel[..obstacles.len()]).velocity_mps;
+            let v_next = v + (u * p.gain_max - v) * beta;
+            pos += (v + v_next) * 0.5 * p.dt_s;
+            v = v_next;
+            for o in obstacles {
+                gap = gap.min((o.center_m - pos).length() - o.radius_m - p.radius_m);
+            }
+        }
+        (None, gap)
+    }
+
+    #[test]
+    fn a_sliding_robot_goes_round_an_obstacle_dead_ahead_where_a_plain_one_stalls() {
+        // The goal straight behind a circle: least squares keeps only the
+        // nominal's tiny component along the barrier.
+        let obstacles = [obstacle(2.0, 0.0, 0.4)];
+        let goal = DVec2::new(4.0, 0.0);
+        let (plain, _) = fly_to(SafetyFilter::new(params()), goal, &obstacles, 60.0);
+        let (slid, gap) = fly_to(
+            SafetyFilter::new(params()).sliding(),
+            goal,
+            &obstacles,
+            60.0,
+        );
+        assert_eq!(
+            plain, None,
+            "the plain filter reached the goal: the test shows nothing"
+        );
+        let t = slid.expect("the sliding filter reached the goal");
+        assert!(t < 40.0, "slid round in {t} s");
+        assert!(gap > 0.0, "touched while sliding: gap {gap}");
+    }
+
+    #[test]
+    fn a_slide_keeps_its_side_while_the_nominal_wobbles_across_the_centre_line() {
+        // Pressed against the barrier: the plain filter would crawl.
+        let mut f = SafetyFilter::new(params()).sliding();
+        let o = [obstacle(0.56, 0.0, 0.3)];
+        let v = DVec2::ZERO;
+        let sides: Vec<f64> = (0..20)
+            .map(|k| {
+                // Leans left, then right, then left, by a hair.
+                let lean = if k % 2 == 0 { 0.01 } else { -0.01 };
+                f.filter(DVec2::new(0.6, lean), v, &o)
+                    .velocity_mps
+                    .y
+                    .signum()
+            })
+            .collect();
+        assert!(
+            sides.iter().all(|&s| s == sides[0]),
+            "side flipped: {sides:?}"
+        );
+        // Forced to the other side, it goes there.
+        f.slide_side(-sides[0]);
+        let u = f.filter(DVec2::new(0.6, 0.01), v, &o).velocity_mps;
+        assert_eq!(u.y.signum(), -sides[0], "{u:?}");
+    }
+
+    #[test]
+    fn boxed_in_the_obstacle_is_kept_before_the_robots() {
+        // Inside an obstacle's margin, with a robot where fleeing goes: the
+        // least-bad command still backs away from the obstacle.
+        let mut f = SafetyFilter::new(params());
+        let wall = obstacle(0.5, 0.0, 0.28);
+        let robot = Disc {
+            robot: true,
+            ..obstacle(-0.42, 0.0, 0.2)
+        };
+        let out = f.filter(DVec2::new(0.3, 0.0), DVec2::ZERO, &[wall, robot]);
+        assert!(!out.feasible, "not boxed in: {out:?}");
+        assert!(
+            out.velocity_mps.x < 0.0,
+            "did not back away from the obstacle: {out:?}"
+        );
+    }
+
+    #[test]
+    fn an_obstacle_walking_away_is_not_banked_on_but_a_robot_is() {
+        // Closing at 0.3 m/s on something walking away at 0.3 m/s, 0.1 m off.
+        let v = DVec2::new(0.3, 0.0);
+        let away = |robot| Disc {
+            velocity_mps: DVec2::new(0.3, 0.0),
+            robot,
+            ..obstacle(0.6, 0.0, 0.25)
+        };
+        let mut f = SafetyFilter::new(params());
+        let obstacle_out = f.filter(v, v, &[away(false)]);
+        let robot_out = f.filter(v, v, &[away(true)]);
+        assert!(obstacle_out.velocity_mps.x < 0.3, "{obstacle_out:?}");
+        assert_eq!(robot_out.velocity_mps, v);
     }
 
     #[test]

@@ -566,6 +566,63 @@ mod tests {
         );
     }
 
+    /// Seeds of the long mode that once failed, each for its own reason,
+    /// flown on every `cargo test` so that none comes back: 9100 (the
+    /// master crawled round a circle at 2 cm/s), 7046 (the master stepped
+    /// round one obstacle and back for 60 s), 1053 (a slave caught by a
+    /// repeating walk turning back), 7062 (a master wedged between a
+    /// moving obstacle and its slaves stood still and was run over), 7010
+    /// (a moving S-shaped polygon on its second pass).
+    #[test]
+    fn seeds_that_once_failed_stay_clean() {
+        let failed: Vec<String> = [9100, 7046, 1053, 7062, 7010]
+            .into_iter()
+            .flat_map(|seed| fly_suite(seed..seed + 1).unwrap().0)
+            .filter(|f| !f.tally.clean())
+            .map(|f| f.describe())
+            .collect();
+        assert!(failed.is_empty(), "failed again:\n{}", failed.join("\n"));
+    }
+
+    /// A scenario with one circle and one box at `box_x`, walking
+    /// `walk_y` metres across (no walk for 0).
+    fn two_obstacles(box_x: f64, walk_y: f64) -> Scenario {
+        let motion = if walk_y == 0.0 {
+            String::new()
+        } else {
+            format!("motion = {{ waypoints_m = [[0.0, {walk_y}]], speed_mps = 0.1 }}")
+        };
+        let text = format!(
+            r#"
+name = "walk"
+dt_s = 0.01
+duration_s = 10
+[[agents]]
+id = 0
+kind = "ugv"
+start_m = [0.0, 0.0]
+[goal]
+position_m = [1.0, 0.0]
+[[obstacles]]
+circle = {{ center_m = [5.0, 2.0], radius_m = 0.3 }}
+[[obstacles]]
+box = {{ center_m = [{box_x}, -2.0], size_m = [0.4, 0.4] }}
+{motion}
+"#
+        );
+        crate::validate::parse("walk.toml", &text).unwrap()
+    }
+
+    #[test]
+    fn a_walk_through_another_obstacle_is_refused_and_one_clear_of_it_is_not() {
+        // Straight up through the circle's centre.
+        assert!(walks_into_another(&two_obstacles(5.0, 4.0)));
+        // Up a line 1.5 m to the side: room for a robot between them.
+        assert!(!walks_into_another(&two_obstacles(6.5, 4.0)));
+        // Standing still where the walk would have gone: no walk, no refusal.
+        assert!(!walks_into_another(&two_obstacles(5.0, 0.0)));
+    }
+
     /// Scenarios the property test flies on every `cargo test`.
     const CI_SCENARIOS: u64 = 50;
 }
