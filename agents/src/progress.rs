@@ -127,7 +127,7 @@ mod tests {
         let first = v.iter().find(|(_, v)| *v != Verdict::Plan).unwrap();
         assert!((first.0 - STALL_S).abs() < 0.15, "escaped at {}", first.0);
         assert_eq!(first.1, Verdict::Escape { side: 0.0 });
-        // Still stalled 8 s into the escape: the other side.
+        // Still stalled a stall time into the escape: the other side.
         assert!(v.iter().any(|(_, v)| *v == Verdict::Escape { side: -1.0 }));
         // Back to planning once 1 m nearer than the stall (at t = 25 s).
         let back = v
@@ -150,11 +150,13 @@ mod tests {
     #[test]
     fn a_new_waypoint_starts_afresh() {
         let mut w = ProgressWatch::default();
-        for k in 0..70 {
+        // Stalled on waypoint 0 for all but a tick of the stall time...
+        let ticks = (STALL_S * 10.0) as usize - 1;
+        for k in 0..ticks {
             w.update(k as f64 * 0.1, 0, 5.0, true);
         }
-        // 7 s stalled on waypoint 0; waypoint 1 resets the clock.
-        for k in 70..140 {
+        // ...then waypoint 1 resets the clock: as long again is no stall.
+        for k in ticks..2 * ticks {
             assert_eq!(w.update(k as f64 * 0.1, 1, 5.0, true), Verdict::Plan);
         }
     }
