@@ -319,9 +319,7 @@ impl SafetyFilter {
             feasible,
         }
     }
-}
 
-impl SafetyFilter {
     /// The slide (see [`Self::sliding`]) when an obstacle holds `u` to a
     /// crawl: the nominal's speed along the most-blocking obstacle's
     /// barrier, made safe by the same solve. `None` leaves `u` as it is.

@@ -19,9 +19,10 @@
 use std::f64::consts::PI;
 use std::fmt::Write as _;
 
-use glam::DVec2;
 use protocol::rng::Rng;
 use protocol::scenario::Scenario;
+use sensing::footprint::PreparedFootprint;
+use sensing::scene::Scene;
 
 /// Formation shapes the generator draws from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,60 +93,52 @@ pub fn generate(seed: u64) -> Result<Generated, String> {
     ))
 }
 
-/// The circle enclosing an obstacle's footprint at its own position.
-fn bounding_circle(shape: &protocol::obstacles::Shape) -> (DVec2, f64) {
-    use protocol::obstacles::Shape as S;
-    let around = |c: DVec2, points: &mut dyn Iterator<Item = DVec2>| {
-        (c, points.map(|v| (v - c).length()).fold(0.0, f64::max))
+/// The gap between two footprints (negative: they overlap). Between two
+/// polygons that do not cross, the nearest points include a vertex of one
+/// of them, so each outline's vertices are measured against the other.
+fn footprint_gap(a: &PreparedFootprint, b: &PreparedFootprint) -> f64 {
+    let one_way = |p: &PreparedFootprint, q: &PreparedFootprint| {
+        p.ring()
+            .iter()
+            .map(|&v| q.signed_distance(v))
+            .fold(f64::INFINITY, f64::min)
     };
-    match shape {
-        S::Circle { center_m, radius_m } => (DVec2::from_array(*center_m), *radius_m),
-        S::Box {
-            center_m, size_m, ..
-        } => (
-            DVec2::from_array(*center_m),
-            0.5 * size_m[0].hypot(size_m[1]),
-        ),
-        S::Polygon { vertices_m } => {
-            let n = vertices_m.len().max(1) as f64;
-            let c = vertices_m
-                .iter()
-                .map(|v| DVec2::from_array(*v))
-                .sum::<DVec2>()
-                / n;
-            around(c, &mut vertices_m.iter().map(|v| DVec2::from_array(*v)))
-        }
-    }
+    one_way(a, b).min(one_way(b, a))
 }
 
 /// Whether a moving obstacle's walk takes it through another obstacle, or
 /// so near one that no robot fits between them. No real obstacle walks
 /// through another, and a robot caught between the two is crushed whatever
 /// it does: such a draw is not a reasonable scenario (seed 1326 of the first
-/// generator walked an L through a box the formation was passing).
+/// generator walked an L through a box the formation was passing). The
+/// walk is followed through the plant's own [`Scene`], every 0.1 s of one
+/// period (there and back when it repeats).
 fn walks_into_another(s: &Scenario) -> bool {
+    let Ok(mut scene) = Scene::new(s) else {
+        return false;
+    };
     let room = 2.0 * (s.sensing.robot_radius_m + s.sensing.margin_m);
-    let circles: Vec<(DVec2, f64)> = s
+    let period_s = s
         .obstacles
         .iter()
-        .map(|o| bounding_circle(&o.shape))
-        .collect();
-    s.obstacles.iter().enumerate().any(|(i, o)| {
-        let Some(m) = &o.motion else { return false };
-        // One period of the walk (there and back when it repeats).
-        let length: f64 = m
-            .points_m
-            .windows(2)
-            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-            .sum();
-        let period_s = if m.repeat { 2.0 } else { 1.0 } * length / m.speed_mps;
-        let steps = (period_s / 0.1).ceil() as usize;
-        (0..=steps).any(|k| {
-            let at = circles[i].0 + DVec2::from_array(o.offset_at(k as f64 * 0.1));
-            circles.iter().enumerate().any(|(j, &(c, r))| {
-                let other = c + DVec2::from_array(s.obstacles[j].offset_at(k as f64 * 0.1));
-                j != i && (at - other).length() - circles[i].1 - r < room
-            })
+        .filter_map(|o| o.motion.as_ref())
+        .map(|m| {
+            let length: f64 = m
+                .points_m
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum();
+            let legs = if m.repeat { 2.0 } else { 1.0 };
+            legs * length / m.speed_mps
+        })
+        .fold(0.0, f64::max);
+    let stride = (0.1 / s.dt_s).round().max(1.0) as u64;
+    let ticks = (period_s / s.dt_s).ceil() as u64;
+    (0..=ticks).step_by(stride as usize).any(|tick| {
+        let at = scene.at_tick(tick);
+        s.obstacles.iter().enumerate().any(|(i, o)| {
+            o.motion.is_some()
+                && (0..at.len()).any(|j| j != i && footprint_gap(&at[i], &at[j]) < room)
         })
     })
 }
