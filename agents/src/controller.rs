@@ -26,8 +26,8 @@
 use glam::DVec2;
 use protocol::scenario::{Kind, Scenario};
 use protocol::wire::{
-    AgentState, Header, MAX_NEARBY, Measurement, Mode, Nearby, ObstacleCircle, Obstacles,
-    SENSOR_CAMERA, SENSOR_RING, Setpoint, Slot,
+    AgentState, Header, MAX_NEARBY, Measurement, Mode, NEARBY_STALE, Nearby, ObstacleCircle,
+    Obstacles, SENSOR_CAMERA, SENSOR_RING, Setpoint, Slot,
 };
 
 use crate::avoidance::{
@@ -37,7 +37,7 @@ use crate::formation::{FormationSchedule, Trigger};
 use crate::memory::{MAX_REMEMBERED, ObstacleMemory};
 use crate::progress::{ProgressWatch, Verdict};
 use crate::route::{RouteStatus, RouteTracker};
-use crate::safety::{Disc, MAX_CONSTRAINTS, SafetyFilter, SafetyParams};
+use crate::safety::{Disc, MAX_CONSTRAINTS, SafetyFilter, SafetyParams, Way};
 
 pub use protocol::limits::MAX_YAW_RATE_RADPS;
 
@@ -263,6 +263,8 @@ struct Avoid {
     slave_planner: SlavePlanner,
     /// Master: the watch for a planner that gets nowhere.
     progress: ProgressWatch,
+    /// An escape was under way last tick.
+    escaping: bool,
 }
 
 impl Avoid {
@@ -315,6 +317,12 @@ struct Guard {
     /// Own velocity last tick (odometry integrates by the trapezoid rule).
     last_velocity: Option<DVec2>,
     discs: [Disc; MAX_CONSTRAINTS],
+    /// Per agent id: runs the built-in controller, whose filter gives way
+    /// (a user's program may not).
+    built_in: Vec<bool>,
+    /// This agent and the master's ids: who gives way (see [`Way`]).
+    id: usize,
+    master: usize,
 }
 
 /// How far ahead a moving obstacle's path is swept for the planner (s): it
@@ -365,7 +373,11 @@ impl Guard {
                 radius_m: 0.0,
                 velocity_mps: DVec2::ZERO,
                 robot: false,
+                way: Way::Shared,
             }; MAX_CONSTRAINTS],
+            built_in: s.agents.iter().map(|a| a.program.is_none()).collect(),
+            id,
+            master: s.master,
         }
     }
 
@@ -425,6 +437,21 @@ impl Guard {
         (out, n)
     }
 
+    /// Who gives way between this agent and robot `nb`: the master has the
+    /// right of way over a live built-in slave; a slave gives way to the
+    /// master; anyone else shares it.
+    fn way_with(&self, nb: &Nearby) -> Way {
+        let other = nb.agent as usize;
+        let gives_way = nb.flags & NEARBY_STALE == 0 && self.built_in.get(other) == Some(&true);
+        if self.id == self.master && gives_way {
+            Way::Ours
+        } else if other == self.master {
+            Way::Theirs
+        } else {
+            Way::Shared
+        }
+    }
+
     /// The planner's velocity, made safe.
     fn filter(&mut self, nominal: DVec2, obs: &Observation) -> (DVec2, f64) {
         let here = self.safe.position();
@@ -440,6 +467,7 @@ impl Guard {
                 radius_m: nb.radius_m,
                 velocity_mps: v + DVec2::from_array(nb.rel_velocity_mps),
                 robot: true,
+                way: self.way_with(nb),
             };
             n += 1;
         }
@@ -452,6 +480,7 @@ impl Guard {
                 radius_m: r.radius_m,
                 velocity_mps: ObstacleMemory::velocity_of(r),
                 robot: false,
+                way: Way::Shared,
             };
             n += 1;
         }
@@ -571,6 +600,7 @@ impl NiController {
                 transition_s: s.transition_s,
                 master_planner: MasterPlanner::default(),
                 progress: ProgressWatch::default(),
+                escaping: false,
                 slave_planner: SlavePlanner::default(),
             }
         });
@@ -693,13 +723,21 @@ impl NiController {
                     let verdict =
                         av.progress
                             .update(obs.t_s, target_index, to_waypoint.length(), !done);
-                    if let Verdict::Escape { side } = verdict {
+                    if let Verdict::Escape { turn_back } = verdict {
                         // Straight for the waypoint, the filter sliding round
                         // what is in the way, the formation in single file.
-                        self.guard.filter.slide_side(side);
+                        // A new escape chooses its way afresh: a way kept
+                        // from a slide of the planner's took the master the
+                        // long way round (the queue scenario).
+                        if !av.escaping {
+                            self.guard.filter.forget_slide();
+                        }
+                        av.escaping = true;
+                        self.guard.filter.escape(turn_back);
                         av.master_planner = MasterPlanner::default();
                         mode = Mode::Queue;
                     } else if !done {
+                        av.escaping = false;
                         self.guard.filter.slide_side(0.0);
                         let layout = FormationLayout::new(&av.phase_positions[phase], av.course);
                         let plan = av.master_planner.plan(

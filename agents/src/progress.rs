@@ -14,11 +14,18 @@
 //! [`PROGRESS_M`] in [`STALL_S`] of simulated time and calls an escape:
 //! the master heads straight for its waypoint and its safety filter slides
 //! it round whatever is in the way ([`crate::safety::SafetyFilter::sliding`]:
-//! it follows the obstacle's barrier at the nominal speed, keeping one side,
-//! the way a bug algorithm follows a wall), with the formation in single
-//! file behind it. The escape ends once the master is [`ESCAPE_M`] nearer
-//! than where it stalled; the planner then takes over again, afresh. An
-//! escape that itself stalls is given up for the other side.
+//! it turns its heading one way until it is free, so it follows the walls
+//! in its way on one hand, as a bug algorithm does), with the formation in
+//! single file behind it. The escape ends once the master is [`ESCAPE_M`]
+//! nearer than where it stalled; the planner then takes over again, afresh.
+//!
+//! An escape that itself stalls turns the other way, and each such turn
+//! is given twice as long as the last. Going round a wide obstacle takes the
+//! master away from its waypoint for a while; with a fixed budget it gave up
+//! each way before it came round the end and swung between the two for the
+//! rest of the run (independent seed 251: a circle joined to an L, 1.8 m
+//! wide). Doubling makes the sweep an iterative deepening: some attempt is
+//! long enough to come round on the side that is open.
 //!
 //! Pure: time is the observation's simulated time, passed in.
 
@@ -31,16 +38,32 @@ pub const ESCAPE_M: f64 = 1.0;
 /// Nearer than this to its waypoint, the master is arriving, not stalled:
 /// the reference gain slows it down there (m).
 pub const ARRIVING_M: f64 = 1.0;
+/// The first escape attempt's budget (s). Following a wall to a gap makes
+/// little progress at first: with the stall time alone, the queue
+/// scenario's master (0.15 m/s) turned back 0.2 m short of the gap it was
+/// sliding to.
+pub const FIRST_ATTEMPT_S: f64 = 2.0 * STALL_S;
+/// Longest budget an escape attempt is given (s): the doubling stops here.
+pub const LONGEST_ATTEMPT_S: f64 = 80.0;
 
 /// What the watch says for this tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Verdict {
     /// Let the planner plan.
     Plan,
-    /// Head straight for the waypoint; slide round obstacles on this side
-    /// (+1 left, −1 right of the blocking obstacle's normal; 0: as the
-    /// filter chooses).
-    Escape { side: f64 },
+    /// Head straight for the waypoint, sliding round what is in the way.
+    /// `turn_back` is true on the one tick an attempt is given up: slide
+    /// the other way from now on.
+    Escape { turn_back: bool },
+}
+
+/// An escape under way.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Escape {
+    /// The distance to the waypoint that ends it.
+    until_m: f64,
+    /// How long the current attempt may go without progress.
+    budget_s: f64,
 }
 
 /// The watch's memory.
@@ -51,8 +74,7 @@ pub struct ProgressWatch {
     best_m: f64,
     /// When `best_m` last improved by [`PROGRESS_M`].
     since_s: f64,
-    /// The escape under way: the distance that ends it, and the side.
-    escape: Option<(f64, f64)>,
+    escape: Option<Escape>,
 }
 
 impl ProgressWatch {
@@ -72,22 +94,33 @@ impl ProgressWatch {
             self.best_m = self.best_m.min(distance_m);
             self.since_s = t_s;
         }
-        if let Some((until_m, _)) = self.escape
-            && (distance_m < until_m || !moving || distance_m < ARRIVING_M)
+        if let Some(e) = self.escape
+            && (distance_m < e.until_m || !moving || distance_m < ARRIVING_M)
         {
             self.escape = None;
             self.since_s = t_s;
         }
-        if t_s - self.since_s > STALL_S {
+        let budget_s = self.escape.map_or(STALL_S, |e| e.budget_s);
+        let mut turn_back = false;
+        if t_s - self.since_s > budget_s {
             self.since_s = t_s;
             self.escape = Some(match self.escape {
-                // Stalled again on the way out: try the other side.
-                Some((until_m, side)) => (until_m, if side == 0.0 { -1.0 } else { -side }),
-                None => (self.best_m - ESCAPE_M, 0.0),
+                // Stalled on the way out: the other way, for longer.
+                Some(e) => {
+                    turn_back = true;
+                    Escape {
+                        budget_s: (2.0 * e.budget_s).min(LONGEST_ATTEMPT_S),
+                        ..e
+                    }
+                }
+                None => Escape {
+                    until_m: self.best_m - ESCAPE_M,
+                    budget_s: FIRST_ATTEMPT_S,
+                },
             });
         }
         match self.escape {
-            Some((_, side)) => Verdict::Escape { side },
+            Some(_) => Verdict::Escape { turn_back },
             None => Verdict::Plan,
         }
     }
@@ -126,15 +159,42 @@ mod tests {
         });
         let first = v.iter().find(|(_, v)| *v != Verdict::Plan).unwrap();
         assert!((first.0 - STALL_S).abs() < 0.15, "escaped at {}", first.0);
-        assert_eq!(first.1, Verdict::Escape { side: 0.0 });
-        // Still stalled a stall time into the escape: the other side.
-        assert!(v.iter().any(|(_, v)| *v == Verdict::Escape { side: -1.0 }));
+        assert_eq!(first.1, Verdict::Escape { turn_back: false });
+        // Still stalled a stall time into the escape: the other way.
+        let turned = v
+            .iter()
+            .find(|(_, v)| *v == Verdict::Escape { turn_back: true })
+            .unwrap();
+        assert!(
+            (turned.0 - STALL_S - FIRST_ATTEMPT_S).abs() < 0.25,
+            "turned at {}",
+            turned.0
+        );
         // Back to planning once 1 m nearer than the stall (at t = 25 s).
         let back = v
             .iter()
             .find(|(t, v)| *t > 20.0 && *v == Verdict::Plan)
             .unwrap();
         assert!((back.0 - 25.0).abs() < 0.15, "planning again at {}", back.0);
+    }
+
+    #[test]
+    fn each_attempt_that_stalls_is_given_twice_as_long_up_to_the_longest() {
+        let v = verdicts(400.0, |_| 6.0);
+        let turns: Vec<f64> = v
+            .iter()
+            .filter(|(_, v)| *v == Verdict::Escape { turn_back: true })
+            .map(|(t, _)| *t)
+            .collect();
+        // Escaped at the stall time, then each attempt twice the last.
+        let gaps: Vec<f64> = std::iter::once(turns[0] - STALL_S)
+            .chain(turns.windows(2).map(|w| w[1] - w[0]))
+            .collect();
+        let want = [FIRST_ATTEMPT_S, 20.0, 40.0, 80.0, 80.0];
+        assert!(gaps.len() >= want.len(), "turns at {turns:?}");
+        for (got, want) in gaps.iter().zip(want) {
+            assert!((got - want).abs() < 0.25, "attempt gaps {gaps:?}");
+        }
     }
 
     #[test]

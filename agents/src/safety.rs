@@ -39,6 +39,8 @@
 //!
 //! Each robot takes full responsibility for every pair (assuming the other
 //! keeps its velocity), so a dead or misbehaving neighbour is avoided too.
+//! Between the master and a slave the way is not shared ([`Way`]): the
+//! master has the right of way and the slave gives way.
 //!
 //! Pure: no IPC, no clock; `dt` is a parameter.
 
@@ -83,6 +85,33 @@ pub struct Disc {
     pub velocity_mps: DVec2,
     /// A robot (gets the right-hand tie-break) or an obstacle.
     pub robot: bool,
+    /// Between two robots, who gives way (obstacles: [`Way::Shared`]).
+    pub way: Way,
+}
+
+/// Who gives way between this robot and another.
+///
+/// Shared, each robot takes the whole pair, assuming the other keeps its
+/// velocity. That pushed a master near its goal about by its own slaves
+/// closing up, and it never got there (generated seeds 10005, 10172,
+/// 10442). So the master has the right of way over its slaves: it does not
+/// flee one closing on it, only keeps its own motion from closing on it,
+/// banking on its speed away ([`Way::Ours`]); the slave gives way, and does
+/// not bank on the master moving away from it, since the master may stop
+/// or turn at any moment ([`Way::Theirs`], as for a moving obstacle).
+/// Banking on each other's speed away, a sliding master turned into a slave
+/// pulling away from it (independent seed 28: −1 mm).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Way {
+    /// Each takes the whole pair (any robot not known to give way: a
+    /// user's program, a dead or late agent; two slaves).
+    #[default]
+    Shared,
+    /// We have the right of way: the other, a live built-in agent, gives
+    /// way; its speed closing on us is not fled.
+    Ours,
+    /// The other has the right of way: its speed away is not banked on.
+    Theirs,
 }
 
 /// One constraint `n·u ≤ b` on the command.
@@ -133,17 +162,37 @@ pub struct SafetyFilter {
     len: usize,
     /// Slide along an obstacle that blocks the command (see [`Self::sliding`]).
     slide: bool,
-    /// The side being slid round (+1 left of the blocking normal, −1 right,
-    /// 0 none): kept while the slide lasts, so that a nominal wobbling about
+    /// The way the slide turns the nominal (+1 left, counter-clockwise; −1
+    /// right; 0 none): kept while the slide lasts, so that a nominal wobbling about
     /// the obstacle's centre line does not turn the robot back and forth.
     side: f64,
     /// The side asked for by [`Self::slide_side`] (0: the nominal's lean).
     prefer: f64,
+    /// How long nothing has blocked the nominal (s).
+    clear_s: f64,
+    /// Own velocity, smoothed (see [`Self::smoothed`]).
+    v_smooth: Option<DVec2>,
+    /// The slide's last turn from the nominal (rad), while sliding.
+    last_turn: Option<f64>,
 }
 
 /// A filtered command slower than this share of the nominal's speed, held
 /// back by an obstacle, is a robot pressed against it: the slide takes over.
 const SLIDE_BELOW: f64 = 0.5;
+
+/// A way this close to the nominal at a quarter of its speed means the way
+/// on is open, if tight: no slide (rad).
+const OPEN_AHEAD_RAD: f64 = 0.35;
+
+/// How fast a slide's way may turn back towards the nominal (rad/s).
+const RETURN_RADPS: f64 = 3.0;
+
+/// Time constant of the own-velocity low-pass the barriers are built on (s).
+const SMOOTHING_S: f64 = 0.1;
+
+/// How long nothing must block the nominal before a slide's way is given
+/// up (s).
+const RELEASE_S: f64 = 1.0;
 
 impl SafetyFilter {
     pub fn new(p: SafetyParams) -> Self {
@@ -157,6 +206,9 @@ impl SafetyFilter {
             slide: false,
             side: 0.0,
             prefer: 0.0,
+            clear_s: 0.0,
+            v_smooth: None,
+            last_turn: None,
         }
     }
 
@@ -178,12 +230,38 @@ impl SafetyFilter {
         self
     }
 
-    /// Slide on this side (+1 left of the blocking normal, −1 right) from
-    /// now on, or (0) on the side the nominal leans to.
+    /// Slide turning this way (+1 left, −1 right) from now on, or (0) the
+    /// way that turns the nominal least.
     pub fn slide_side(&mut self, side: f64) {
         if side != self.prefer {
             self.prefer = side;
             self.side = side;
+            self.last_turn = None;
+        }
+    }
+
+    /// Forget the slide under way, and any way asked for.
+    pub fn forget_slide(&mut self) {
+        self.side = 0.0;
+        self.prefer = 0.0;
+        self.last_turn = None;
+        self.clear_s = 0.0;
+    }
+
+    /// An escape is under way: keep the way the slide turns once chosen,
+    /// and (`turn_back`) turn the other way from now on.
+    pub fn escape(&mut self, turn_back: bool) {
+        if self.prefer == 0.0 && self.side != 0.0 {
+            self.prefer = self.side;
+        }
+        if turn_back {
+            self.prefer = if self.prefer == 0.0 {
+                1.0
+            } else {
+                -self.prefer
+            };
+            self.side = self.prefer;
+            self.last_turn = None;
         }
     }
 
@@ -204,11 +282,13 @@ impl SafetyFilter {
         // An obstacle walking away is not banked on: it may stop or turn
         // back at any moment (a walk that repeats turns back at its end, and
         // a robot following it closely was caught by the turn: generated
-        // seed 1053). A robot's own filter keeps its share of the pair.
-        let w_n = if d.robot {
-            n.dot(d.velocity_mps)
-        } else {
-            n.dot(d.velocity_mps).min(0.0)
+        // seed 1053). Nor is a robot with the right of way; one that gives
+        // way is not fled (see [`Way`]).
+        let w = n.dot(d.velocity_mps);
+        let w_n = match (d.robot, d.way) {
+            (true, Way::Shared) => w,
+            (true, Way::Ours) => w.max(0.0),
+            (false, _) | (true, Way::Theirs) => w.min(0.0),
         };
         let s = v_n - w_n;
         // An other closing faster than we can flee leaves only the floor.
@@ -267,6 +347,7 @@ impl SafetyFilter {
         } else {
             DVec2::ZERO
         };
+        let v = self.smoothed(v);
         self.len = 0;
         let mut target = nominal;
         for d in discs {
@@ -292,7 +373,7 @@ impl SafetyFilter {
         // The speed limit alone is the vehicle's (it saturates): a command
         // that breaks no barrier is passed on untouched.
         if planes.iter().all(|h| h.n.dot(nominal) <= h.b) {
-            self.side = 0.0;
+            self.let_go();
             return Filtered {
                 velocity_mps: nominal,
                 correction_mps: 0.0,
@@ -306,12 +387,11 @@ impl SafetyFilter {
                 false,
             ),
         };
-        if feasible && self.slide {
-            if let Some(slid) = self.slid(nominal, u) {
-                u = slid;
-            }
-        } else {
-            self.side = 0.0;
+        if feasible
+            && self.slide
+            && let Some(slid) = self.slid(nominal, u)
+        {
+            u = slid;
         }
         Filtered {
             velocity_mps: u,
@@ -320,37 +400,182 @@ impl SafetyFilter {
         }
     }
 
+    /// Own velocity through a low-pass of [`SMOOTHING_S`]. Close to a
+    /// barrier its bound moves about 20 times as much as the velocity along
+    /// it (the lag model lets a command move the velocity only a little in
+    /// the look-ahead), and the plants' velocity has a fast part that
+    /// follows each set point within a tick. Unsmoothed, that closes a loop:
+    /// a command flips the velocity by 0.01 m/s, which flips the bound,
+    /// which flips the command, tick by tick (independent seed 251, a
+    /// master shaking in place at ±0.2 m/s for 40 s). The smoothing lags a
+    /// real change by at most the acceleration times 0.1 s, about 0.02 m/s
+    /// for these vehicles, which the margin covers.
+    fn smoothed(&mut self, v: DVec2) -> DVec2 {
+        if !v.is_finite() {
+            return self.v_smooth.unwrap_or(DVec2::ZERO);
+        }
+        let a = self.p.dt_s / (self.p.dt_s + SMOOTHING_S);
+        let s = match self.v_smooth {
+            Some(s) => s + (v - s) * a,
+            None => v,
+        };
+        self.v_smooth = Some(s);
+        s
+    }
+
+    /// Nothing blocks the nominal this tick: the slide's way is given up
+    /// once nothing has blocked it for [`RELEASE_S`]. Along a wall of
+    /// several circles (a polygon seen by the ring) the nominal is free for
+    /// a tick or two between them; choosing afresh each time, the robot
+    /// went back and forth along the wall (independent seed 251).
+    fn let_go(&mut self) {
+        self.clear_s += self.p.dt_s;
+        if self.clear_s >= RELEASE_S {
+            self.side = 0.0;
+            self.last_turn = None;
+        }
+    }
+
     /// The slide (see [`Self::sliding`]) when an obstacle holds `u` to a
-    /// crawl: the nominal's speed along the most-blocking obstacle's
-    /// barrier, made safe by the same solve. `None` leaves `u` as it is.
+    /// crawl: the nominal's speed, turned one way until every barrier lets
+    /// it through ([`free_turn`]), made safe by the same solve. `None`
+    /// leaves `u` as it is.
     fn slid(&mut self, nominal: DVec2, u: DVec2) -> Option<DVec2> {
         let planes = &self.planes[..self.len];
         let speed = nominal.length().min(self.p.max_speed_mps);
-        let blocking = planes
+        let blocked = planes
             .iter()
             .zip(&self.obstacle[..self.len])
-            .filter(|(_, o)| **o)
-            .map(|(h, _)| (h, h.n.dot(nominal) - h.b))
-            .filter(|&(_, excess)| excess > 0.0)
-            .max_by(|a, b| a.1.total_cmp(&b.1));
-        let Some((h, _)) = blocking else {
-            self.side = 0.0;
-            return None;
-        };
-        if u.length() >= SLIDE_BELOW * speed {
+            .any(|(h, &obstacle)| obstacle && h.n.dot(nominal) > h.b);
+        if !blocked {
+            self.let_go();
             return None;
         }
-        let left = DVec2::new(-h.n.y, h.n.x);
+        self.clear_s = 0.0;
+        // Once sliding, slide while blocked: in a nook the plain solve's
+        // speed swings about the threshold with every ripple of the measured
+        // velocity, and a slide taken on every other tick only shakes the
+        // robot in place (generated seed 10097: ±0.2 m/s tick by tick).
+        let sliding = self.side != 0.0;
+        if !sliding && u.length() >= SLIDE_BELOW * speed {
+            return None;
+        }
+        let heading = nominal.try_normalize()?;
+        // Slow is not blocked: where a quarter of the speed finds a way
+        // within OPEN_AHEAD_RAD of the nominal, the way on is open, only
+        // tight (a gap single file can pass), and the robot creeps on
+        // through it; sliding off along a wall of it there, the queue
+        // scenario's master wandered 30 s before the gap.
+        if !sliding
+            && [1.0, -1.0].into_iter().any(|side| {
+                free_turn(planes, heading, 0.25 * speed, side, 0.0)
+                    .is_some_and(|t| t < OPEN_AHEAD_RAD)
+            })
+        {
+            return None;
+        }
         if self.side == 0.0 && self.prefer != 0.0 {
             self.side = self.prefer;
         } else if self.side == 0.0 {
-            let lean = left.dot(nominal);
-            self.side = if lean > 1e-9 * speed { 1.0 } else { -1.0 };
+            // The side that turns the nominal less; right on a tie.
+            let left = free_turn(planes, heading, speed, 1.0, 0.0);
+            let right = free_turn(planes, heading, speed, -1.0, 0.0);
+            self.side = match (left, right) {
+                (Some(l), Some(r)) if l < r - 1e-9 => 1.0,
+                (Some(_), None) => 1.0,
+                _ => -1.0,
+            };
         }
-        let along = left * (self.side * speed);
+        // No way free at the planner's speed (pressed close, every barrier
+        // tight): the first free way at half or a quarter of it. Without,
+        // the plain solve took every other tick and the robot shook in
+        // place (independent seed 251).
+        // The search starts where the last tick's way was, turned back
+        // towards the nominal by at most RETURN_RADPS·dt: where the free
+        // ways are two windows, one closing and opening with every ripple
+        // of a barrier, the way found first jumped between them and the
+        // robot stood still (independent seed 251); kept continuous, it
+        // follows the wall it is on, and comes back to the nominal once
+        // the wall ends.
+        let from = self
+            .last_turn
+            .map_or(0.0, |t| (t - RETURN_RADPS * self.p.dt_s).max(0.0));
+        let (turn, speed) = [1.0, 0.5, 0.25].into_iter().find_map(|k| {
+            free_turn(planes, heading, k * speed, self.side, from).map(|t| (t, k * speed))
+        })?;
+        self.last_turn = Some(turn);
+        let along = DVec2::from_angle(self.side * turn).rotate(heading) * speed;
         let slid = solve(planes, along, self.p.max_speed_mps)?;
-        (slid.length() > u.length()).then_some(slid)
+        // Sliding, the slide's way is kept even when the plain solve is as
+        // fast this tick: taking whichever was faster, the robot swung
+        // between the two tick by tick as the barrier moved with its
+        // velocity (independent seed 251: ±0.2 m/s).
+        (sliding || slid.length() > u.length()).then_some(slid)
     }
+}
+
+/// The least turn of `heading` towards `side` (+1 counter-clockwise, −1
+/// clockwise) that makes `speed` along it meet every constraint, in
+/// [0, 2π), or `None` if no direction at that speed does.
+///
+/// This is the slide's wall-following rule: turn from the way you want to
+/// go, always the same way, until the way is free. Sliding along one
+/// obstacle's tangent is not enough among several: in the nook between two
+/// obstacles the most-blocking one changes from tick to tick, its tangent
+/// swings from one wall to the other and the robot stands still (generated
+/// seeds 10097, 10323). Turning one way past every blocked direction picks
+/// one wall and follows it out of the nook. Each constraint blocks the arc
+/// of directions `|θ − α| < β` (`α` its normal's angle from `heading`,
+/// `cos β = b / speed`); the free turn is found by stepping past the arcs,
+/// at most once each: allocation-free, exact.
+fn free_turn(
+    planes: &[HalfPlane],
+    heading: DVec2,
+    speed: f64,
+    side: f64,
+    from: f64,
+) -> Option<f64> {
+    use std::f64::consts::{PI, TAU};
+    // A hair inside each arc's edge, so the direction found meets it.
+    const EDGE: f64 = 1e-9;
+    let arc = |h: &HalfPlane| -> Option<(f64, f64)> {
+        let n = h.n.try_normalize()?;
+        let c = h.b / (speed * h.n.length());
+        if c >= 1.0 {
+            return None;
+        }
+        let alpha = side * heading.perp_dot(n).atan2(heading.dot(n));
+        Some((alpha, c.max(-1.0).acos() + EDGE))
+    };
+    // θ only grows and leaves each arc at its far edge, so it can meet an
+    // arc again only after a full turn: at most one move per arc, and one
+    // pass more to see that none is met.
+    let mut theta = from;
+    for _ in 0..=planes.len() {
+        let mut moved = false;
+        for h in planes {
+            let Some((alpha, beta)) = arc(h) else {
+                continue;
+            };
+            if beta >= PI {
+                return None;
+            }
+            // θ − α wrapped into (−π, π].
+            let d = (theta - alpha + PI).rem_euclid(TAU) - PI;
+            if d.abs() < beta {
+                // Past its edge by a hair, so that it is not met again.
+                theta += beta - d + EDGE;
+                moved = true;
+            }
+        }
+        if theta >= from + TAU {
+            return None;
+        }
+        if !moved {
+            return Some(theta.rem_euclid(TAU));
+        }
+    }
+    None
 }
 
 /// The point of `{n·u ≤ b for all planes} ∩ {|u| ≤ r}` nearest `target`, or
@@ -440,6 +665,7 @@ fn least_violating(planes: &[HalfPlane], obstacle: &[bool], r: f64) -> DVec2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
     fn params() -> SafetyParams {
         SafetyParams {
@@ -460,6 +686,7 @@ mod tests {
             radius_m: r,
             velocity_mps: DVec2::ZERO,
             robot: false,
+            way: Way::Shared,
         }
     }
 
@@ -604,10 +831,74 @@ mod tests {
     }
 
     #[test]
+    fn a_sliding_robot_comes_out_of_a_nook_between_two_obstacles() {
+        // Two circles too close to pass between, the goal behind the gap:
+        // the robot drives into the nook. Sliding along the most-blocking
+        // tangent swung from wall to wall there and stood still (generated
+        // seed 10097); turning one way past every blocked direction follows
+        // one wall out and round.
+        let obstacles = [obstacle(1.5, 0.36, 0.3), obstacle(1.5, -0.36, 0.3)];
+        let goal = DVec2::new(3.5, 0.05);
+        let (plain, _) = fly_to(SafetyFilter::new(params()), goal, &obstacles, 90.0);
+        let (slid, gap) = fly_to(
+            SafetyFilter::new(params()).sliding(),
+            goal,
+            &obstacles,
+            90.0,
+        );
+        assert_eq!(
+            plain, None,
+            "the plain filter got out: the test shows nothing"
+        );
+        let t = slid.expect("the sliding filter came out of the nook");
+        assert!(gap > 0.0, "touched on the way out: gap {gap}");
+        assert!(t < 60.0, "out and round in {t} s");
+    }
+
+    #[test]
+    fn the_free_turn_is_the_least_turn_past_every_blocked_arc() {
+        let speed = 0.5;
+        // Dead ahead, b = 0: the directions within 90° of it are blocked.
+        let ahead = HalfPlane {
+            n: DVec2::X,
+            b: 0.0,
+        };
+        let left = free_turn(&[ahead], DVec2::X, speed, 1.0, 0.0).unwrap();
+        assert!((left - FRAC_PI_2).abs() < 1e-6, "{left}");
+        // A second wall 45° to the left, tighter (cos β = −0.5: β = 120°),
+        // pushes the left turn on to 165°; the right turn stays at 90°.
+        let wall = HalfPlane {
+            n: DVec2::from_angle(FRAC_PI_4),
+            b: -0.5 * speed,
+        };
+        let l = free_turn(&[ahead, wall], DVec2::X, speed, 1.0, 0.0).unwrap();
+        assert!((l - (FRAC_PI_4 + 2.0 * PI / 3.0)).abs() < 1e-6, "{l}");
+        let r = free_turn(&[ahead, wall], DVec2::X, speed, -1.0, 0.0).unwrap();
+        assert!((r - FRAC_PI_2).abs() < 1e-6, "{r}");
+        // What it finds meets every constraint.
+        for (turn, side) in [(l, 1.0), (r, -1.0)] {
+            let u = DVec2::from_angle(side * turn) * speed;
+            assert!(u.dot(ahead.n) <= ahead.b + 1e-9 && u.dot(wall.n) <= wall.b + 1e-9);
+        }
+        // Searched from a later turn: a free one is kept as it is; a
+        // blocked one moves on, round past a full turn if need be.
+        let kept = free_turn(&[ahead], DVec2::X, speed, 1.0, 2.0).unwrap();
+        assert!((kept - 2.0).abs() < 1e-9, "{kept}");
+        let round = free_turn(&[ahead], DVec2::X, speed, 1.0, 5.0).unwrap();
+        assert!((round - FRAC_PI_2).abs() < 1e-6, "{round}");
+        // A wall that blocks every direction at this speed: none.
+        let shut = HalfPlane {
+            n: DVec2::Y,
+            b: -speed,
+        };
+        assert_eq!(free_turn(&[ahead, shut], DVec2::X, speed, 1.0, 0.0), None);
+    }
+
+    #[test]
     fn a_slide_keeps_its_side_while_the_nominal_wobbles_across_the_centre_line() {
         // Pressed against the barrier: the plain filter would crawl.
         let mut f = SafetyFilter::new(params()).sliding();
-        let o = [obstacle(0.56, 0.0, 0.3)];
+        let o = [obstacle(0.55, 0.0, 0.3)];
         let v = DVec2::ZERO;
         let sides: Vec<f64> = (0..20)
             .map(|k| {
@@ -637,6 +928,7 @@ mod tests {
         let wall = obstacle(0.5, 0.0, 0.28);
         let robot = Disc {
             robot: true,
+            way: Way::Shared,
             ..obstacle(-0.42, 0.0, 0.2)
         };
         let out = f.filter(DVec2::new(0.3, 0.0), DVec2::ZERO, &[wall, robot]);
@@ -664,6 +956,44 @@ mod tests {
     }
 
     #[test]
+    fn with_the_right_of_way_a_robot_closing_is_not_fled_but_none_is_driven_into() {
+        let robot = |x: f64, y: f64, w: DVec2, way: Way| Disc {
+            center_m: DVec2::new(x, y),
+            radius_m: 0.2,
+            velocity_mps: w,
+            robot: true,
+            way,
+        };
+        // A robot cutting across from the left at 0.5 m/s.
+        let cutting = |way| [robot(0.0, 0.7, DVec2::new(0.0, -0.5), way)];
+        let (nominal, v) = (DVec2::new(0.3, 0.0), DVec2::new(0.3, 0.0));
+        let shared = SafetyFilter::new(params()).filter(nominal, v, &cutting(Way::Shared));
+        assert!(
+            shared.correction_mps > 0.01,
+            "shared, it is fled: {shared:?}"
+        );
+        let ours = SafetyFilter::new(params()).filter(nominal, v, &cutting(Way::Ours));
+        assert_eq!(ours.velocity_mps, nominal, "ours: the way is kept");
+        // A robot standing in the way is not driven into.
+        let ahead = [robot(0.75, 0.0, DVec2::ZERO, Way::Ours)];
+        let (nominal, v) = (DVec2::new(0.6, 0.0), DVec2::new(0.6, 0.0));
+        let out = SafetyFilter::new(params()).filter(nominal, v, &ahead);
+        assert!(out.velocity_mps.x < 0.3, "it brakes for it: {out:?}");
+        // One pulling away is banked on, shared or ours, but not when it has
+        // the right of way: it may stop at any moment.
+        let pulling = |way| [robot(0.75, 0.0, DVec2::new(0.6, 0.0), way)];
+        for way in [Way::Shared, Way::Ours] {
+            let out = SafetyFilter::new(params()).filter(nominal, v, &pulling(way));
+            assert_eq!(out.velocity_mps, nominal, "{way:?}: banked on");
+        }
+        let theirs = SafetyFilter::new(params()).filter(nominal, v, &pulling(Way::Theirs));
+        assert!(
+            theirs.velocity_mps.x < 0.3,
+            "theirs: not banked on: {theirs:?}"
+        );
+    }
+
+    #[test]
     fn two_robots_head_on_pass_each_other() {
         let p = params();
         let beta = 1.0 - (-p.dt_s / p.tau_s).exp();
@@ -684,6 +1014,7 @@ mod tests {
                         radius_m: 0.2,
                         velocity_mps: vb,
                         robot: true,
+                        way: Way::Shared,
                     }],
                 )
                 .velocity_mps;
@@ -696,6 +1027,7 @@ mod tests {
                         radius_m: 0.2,
                         velocity_mps: va,
                         robot: true,
+                        way: Way::Shared,
                     }],
                 )
                 .velocity_mps;

@@ -565,16 +565,40 @@ mod tests {
     /// round one obstacle and back for 60 s), 1053 (a slave caught by a
     /// repeating walk turning back), 7062 (a master wedged between a
     /// moving obstacle and its slaves stood still and was run over), 7010
-    /// (a moving S-shaped polygon on its second pass).
+    /// (a moving S-shaped polygon on its second pass), 10097 (a master
+    /// shaking in the nook between two circles), 10172 (a master pushed
+    /// past its goal by its own slaves closing up).
     #[test]
     fn seeds_that_once_failed_stay_clean() {
-        let failed: Vec<String> = [9100, 7046, 1053, 7062, 7010]
+        let failed: Vec<String> = [9100, 7046, 1053, 7062, 7010, 10097, 10172]
             .into_iter()
             .flat_map(|seed| fly_suite(seed..seed + 1).unwrap().0)
             .filter(|f| !f.tally.clean())
             .map(|f| f.describe())
             .collect();
         assert!(failed.is_empty(), "failed again:\n{}", failed.join("\n"));
+    }
+
+    /// Scenarios of the independent generator (`tools/independent-scenarios.py`)
+    /// that once failed: 28 (a sliding master turned into a slave pulling
+    /// away from it, −1 mm, when each banked on the other's velocity) and
+    /// 149 (a master near its goal fled its own slaves and never got there).
+    #[test]
+    fn independent_scenarios_that_once_failed_stay_clean() {
+        for (name, text) in [
+            (
+                "s28",
+                include_str!("../../tools/independent-regression/s28.toml"),
+            ),
+            (
+                "s149",
+                include_str!("../../tools/independent-regression/s149.toml"),
+            ),
+        ] {
+            let s = Scenario::parse(name, text).unwrap();
+            let t = crate::inprocess::fly_tally(&s).unwrap();
+            assert!(t.clean(), "{name} failed again: {t:?}");
+        }
     }
 
     /// A scenario with one circle and one box at `box_x`, walking

@@ -97,7 +97,7 @@ pub fn types() -> Vec<Type> {
         }),
         layout!(Nearby {
             agent,
-            _pad,
+            flags,
             rel_position_m,
             rel_velocity_mps,
             radius_m

@@ -14,7 +14,8 @@
 
 use protocol::scenario::{Clock, Scenario};
 use protocol::wire::{
-    AgentState, Header, MEAS_HAS_LEADER_STATE, Measurement, RobotState, Setpoint, WorldState,
+    AgentState, Header, MEAS_HAS_LEADER_STATE, Measurement, NEARBY_STALE, RobotState, Setpoint,
+    WorldState,
 };
 use serde::Serialize;
 
@@ -191,6 +192,18 @@ impl PlantNode {
         if let Some(b) = self.leader[i].and_then(|l| self.relayed[l]) {
             m.leader_state = b;
             m.flags |= MEAS_HAS_LEADER_STATE;
+        }
+        // A robot driven on a stale set point last tick has no controller
+        // to give way with: the master must not count on it.
+        let len = (m.nearby_len as usize).min(m.nearby.len());
+        for nb in &mut m.nearby[..len] {
+            if self
+                .applied
+                .get(nb.agent as usize)
+                .is_some_and(|a| a.flags & FLAG_STALE != 0)
+            {
+                nb.flags |= NEARBY_STALE;
+            }
         }
         m
     }
@@ -385,6 +398,40 @@ mod tests {
             (p.stats.deadline_misses, p.stats.stale_setpoints),
             (1, n as u64 - 1)
         );
+    }
+
+    /// A robot driven on a stale set point is marked so in the others'
+    /// nearby lists the tick after: it has no controller to give way with.
+    #[test]
+    fn a_robot_on_a_stale_set_point_is_marked_stale_to_its_neighbours() {
+        let s = scenario();
+        let n = s.n_agents();
+        let mut p = PlantNode::new(&s, Clock::Lockstep).unwrap();
+        let stale_to = |p: &PlantNode, i: usize| -> Vec<(u32, bool)> {
+            let m = p.measurement(i, Header::default());
+            m.nearby[..m.nearby_len as usize]
+                .iter()
+                .map(|nb| (nb.agent, nb.flags & NEARBY_STALE != 0))
+                .collect()
+        };
+        p.begin(0);
+        for i in 0..n {
+            p.offer(i, &sp(0, 0.0), None);
+        }
+        p.end(true);
+        p.step(0);
+        p.begin(1);
+        assert!(stale_to(&p, 1).iter().all(|&(_, stale)| !stale));
+        // Agent 0 goes quiet in tick 1.
+        for i in 1..n {
+            p.offer(i, &sp(1, 0.0), None);
+        }
+        p.end(false);
+        p.step(0);
+        p.begin(2);
+        let seen = stale_to(&p, 1);
+        assert!(seen.contains(&(0, true)), "{seen:?}");
+        assert!(seen.iter().all(|&(j, stale)| stale == (j == 0)), "{seen:?}");
     }
 
     /// A follower's tick-k measurement carries its leader's broadcast of

@@ -102,7 +102,7 @@ impl Proximity {
             let o = &states[j as usize];
             *slot = Nearby {
                 agent: j,
-                _pad: 0,
+                flags: 0,
                 rel_position_m: [
                     o.position_m[0] - me.position_m[0],
                     o.position_m[1] - me.position_m[1],

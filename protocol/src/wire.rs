@@ -181,7 +181,8 @@ const _: () = assert!(core::mem::size_of::<Neighbour>() == 32);
 #[repr(C)]
 pub struct Nearby {
     pub agent: u32,
-    pub _pad: u32,
+    /// [`NEARBY_STALE`], or 0.
+    pub flags: u32,
     /// Its position minus own position, world axes.
     pub rel_position_m: [f64; 2],
     /// Its velocity minus own velocity, world axes.
@@ -190,6 +191,11 @@ pub struct Nearby {
     pub radius_m: f64,
 }
 const _: () = assert!(core::mem::size_of::<Nearby>() == 48);
+
+/// Nearby flag: the plant drove this robot on a stale set point (held or
+/// braked) last tick, so its controller is dead, hung or late and cannot be
+/// counted on to give way.
+pub const NEARBY_STALE: u32 = 1 << 0;
 
 /// Measurement flag: `absolute_position_m` is valid (the agent is on Q_r).
 pub const MEAS_HAS_ABSOLUTE: u32 = 1 << 0;

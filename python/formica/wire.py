@@ -23,6 +23,8 @@ MAX_NEARBY = 8
 MEAS_HAS_ABSOLUTE = 1 << 0
 MEAS_HAS_LEADER = 1 << 1
 MEAS_HAS_LEADER_STATE = 1 << 2
+# Nearby.flags: the plant drove that robot on a stale set point last tick.
+NEARBY_STALE = 1 << 0
 SENSOR_CAMERA = 0
 SENSOR_RING = 1
 PUBLISHER_PLANT = 0xFFFF_FFFF
@@ -112,7 +114,7 @@ class Neighbour(_Wire):
 class Nearby(_Wire):
     _fields_ = [
         ("agent", _u32),
-        ("_pad", _u32),
+        ("flags", _u32),
         ("rel_position_m", _PAIR),
         ("rel_velocity_mps", _PAIR),
         ("radius_m", _f64),
