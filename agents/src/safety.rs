@@ -408,8 +408,11 @@ impl SafetyFilter {
     /// a command flips the velocity by 0.01 m/s, which flips the bound,
     /// which flips the command, tick by tick (independent seed 251, a
     /// master shaking in place at ±0.2 m/s for 40 s). The smoothing lags a
-    /// real change by at most the acceleration times 0.1 s, about 0.02 m/s
-    /// for these vehicles, which the margin covers.
+    /// real change by about the acceleration times 0.1 s, and that is not
+    /// free: two slaves turning together in single file came within 6 mm
+    /// (generated seed 10133; 0.045 m unsmoothed). It is kept because the
+    /// 1000 fresh generated seeds fly better with it (1000/1000, closest
+    /// pair 0.006 m) than without (999/1000, closest pair 0.000 m).
     fn smoothed(&mut self, v: DVec2) -> DVec2 {
         if !v.is_finite() {
             return self.v_smooth.unwrap_or(DVec2::ZERO);
