@@ -320,9 +320,24 @@ fn a_64_agent_swarm_split_half_and_half_flies_to_the_in_process_hash() {
     if !available() {
         return;
     }
+    // What is checked is determinism across hosts, not the lockstep
+    // deadline: on a CI machine loaded by the rest of the suite, a host's
+    // gateway was once starved past the scenario's 5 s (9 remote agents
+    // then flew a tick on stale set points, as the deadline says they
+    // must, and the hash differed). Here the plant waits as long as the
+    // test itself would.
+    let dir = TempDir::new("mh-64-scenario");
+    let scenario = dir.join("swarm-64.toml");
+    let text = std::fs::read_to_string(util::root().join("scenarios/swarm-64.toml"))
+        .expect("swarm-64.toml");
+    std::fs::write(
+        &scenario,
+        format!("{text}\n[timing]\ndeadline_ms = 120000\n"),
+    )
+    .expect("write the scenario");
     let m = fly_across(
         "mh-64",
-        "scenarios/swarm-64.toml",
+        &scenario.display().to_string(),
         "32-63",
         &["--duration", "4"],
     );
