@@ -24,9 +24,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use formica_node::bell::Bells as Doorbells;
 use formica_node::clock::monotonic_ns;
 use formica_node::latency::{LatencyBook, Link};
-use formica_node::services::{self, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
+use formica_node::services::{self, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO};
 use formica_node::signals;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -806,6 +807,13 @@ fn away_in(
                 .with_context(|| ctx(&format!("agent/{i}/wake notifier")))?,
         });
     }
+    // The local Rust agents wait on their doorbells; the rest on their
+    // listeners (`Doorbells::ring` picks).
+    let doorbells = Doorbells::open(&spec).with_context(|| ctx("doorbells"))?;
+    // No plant here: the outbound half waits on every agent's notify, so
+    // the agents must always send it (a plant would rather find their
+    // answers in the ready set while it is busy, and say when it sleeps).
+    doorbells.plant_waiting(true);
     let mut woken = vec![false; n];
     while !signals::terminated() {
         match rx.recv_timeout(Duration::from_millis(100)) {
@@ -850,21 +858,18 @@ fn away_in(
                     if std::mem::take(w)
                         && let Some(l) = &local[i]
                     {
-                        let _ = l
-                            .wake
-                            .notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+                        doorbells.ring(i, &l.wake);
                     }
                 }
             }
             Ok(AwayIn::Reconnect) => {
-                for l in local.iter().flatten() {
+                for (i, l) in local.iter().enumerate() {
+                    let Some(l) = l else { continue };
                     let _ = l.measurements.update_connections();
                     if let Some(p) = &l.obstacles {
                         let _ = p.update_connections();
                     }
-                    let _ = l
-                        .wake
-                        .notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+                    doorbells.ring(i, &l.wake);
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}

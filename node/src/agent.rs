@@ -1,7 +1,7 @@
 //! The `formica agent --id I` process, and a user's own agent binary
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
-//! Transport only. Wait (one `ppoll`, see [`crate::wake`]) for the plant's
+//! Transport only. Wait (one futex wait, see [`crate::bell`]) for the plant's
 //! wake-up; drain the measurement (which carries the leader's broadcast,
 //! relayed by the plant) and the camera's obstacles into the [`AgentNode`],
 //! which decides what counts and steps the control law (see `agents::node`:
@@ -17,6 +17,7 @@ use crate::run_dir::RunDir;
 use agents::node::News;
 use agents::{AgentNode, Controller};
 use anyhow::{Context, Result};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -24,11 +25,11 @@ use iceoryx2::prelude::*;
 use protocol::scenario::Scenario;
 use protocol::wire::{Measurement, Mode, Obstacles, Setpoint};
 
+use crate::bell::Bells;
 use crate::clock::monotonic_ns;
 use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::services::{self, Ipc, RunSpec};
 use crate::signals;
-use crate::wake::Doorbell;
 
 /// What one agent process is asked to do.
 #[derive(Debug, Clone)]
@@ -82,7 +83,10 @@ struct Ports {
     setpoints: Publisher<Ipc, Setpoint, ()>,
     obstacles: Option<Subscriber<Ipc, Obstacles, ()>>,
     wake_plant: Notifier<Ipc>,
-    wake_me: Doorbell,
+    /// Held, not waited on: its existence is what the plant's start-up
+    /// barrier counts. The plant wakes this agent through `bells`.
+    _listener: Listener<Ipc>,
+    bells: Bells,
 }
 
 impl Ports {
@@ -117,12 +121,12 @@ impl Ports {
             setpoints,
             obstacles,
             wake_plant,
-            wake_me: Doorbell::new(
-                spec.agent_wake(node, id)?
-                    .listener_builder()
-                    .create()
-                    .with_context(|| ctx("wake listener"))?,
-            ),
+            bells: Bells::open(spec).with_context(|| ctx("doorbell"))?,
+            _listener: spec
+                .agent_wake(node, id)?
+                .listener_builder()
+                .create()
+                .with_context(|| ctx("wake listener"))?,
         })
     }
 
@@ -172,6 +176,9 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
     let spec = RunSpec::new(&cfg.run_id, s.n_agents())?;
     let bus = spec.node(&format!("agent-{id}"))?;
     let ports = Ports::open(&spec, &bus, s, id)?;
+    // From here on the plant rings the doorbell; what it rang before is in
+    // the first drain.
+    let mut seen = ports.bells.listen(id);
     // Every port exists now: tell the plant, whose start-up barrier waits
     // for each agent's wake-up listener before it publishes tick 0.
     let _ = ports
@@ -210,8 +217,12 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
                 .setpoints
                 .send_copy(answer.setpoint)
                 .with_context(|| format!("agent {id}: publish setpoint"))?;
-            let wake = EventId::new(services::WAKE_AGENT_BASE + id);
-            let _ = ports.wake_plant.notify_with_custom_event_id(wake);
+            // A plant still busy finds the answer in the ready set; only a
+            // sleeping one is woken.
+            if ports.bells.answered(id) {
+                let wake = EventId::new(services::WAKE_AGENT_BASE + id);
+                let _ = ports.wake_plant.notify_with_custom_event_id(wake);
+            }
             if let Some(c) = checkpoints.as_mut() {
                 c.maybe_write(&book, now)
                     .with_context(|| format!("agent {id}: checkpoint latency histograms"))?;
@@ -220,7 +231,7 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         // Wait for the next wake-up (and consume it); the timeout only
         // bounds how long a termination request can go unnoticed if no
         // signal interrupts us.
-        ports.wake_me.wait(Duration::from_millis(200), |_| {});
+        ports.bells.wait(id, &mut seen, Duration::from_millis(200));
     }
     if let Some(dir) = &cfg.out_dir {
         book.write(&dir.latency_dir(), &format!("agent-{id}"))

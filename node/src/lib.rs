@@ -5,8 +5,8 @@
 //!   both ends agree on limits and QoS; [`signals`]: termination requests;
 //!   [`clock`]: CLOCK_MONOTONIC stamps; [`latency`]: each process's latency
 //!   histograms and their checkpoints; [`log`]: logging set-up; [`exit`]:
-//!   the exit codes every formica process shares; [`wake`]: waiting on a
-//!   wake-up listener with one `ppoll`;
+//!   the exit codes every formica process shares; [`bell`]: the futex
+//!   doorbells the plant wakes Rust agents with, and their ready set;
 //! - [`identity`]: the environment variables a spawned agent finds its run
 //!   in, and [`run_agent`]: a user's own Rust agent program joins that run;
 //! - [`agent`], [`plant`], [`sense`]: the `formica agent`, `formica plant` and
@@ -14,6 +14,7 @@
 //!   waits, and hands samples to the pure code of `agents`, `plant-sim` and
 //!   `sensing`, which know nothing of IPC.
 pub mod agent;
+pub mod bell;
 pub mod clock;
 pub mod exit;
 pub mod identity;
@@ -25,7 +26,6 @@ pub mod run_dir;
 pub mod sense;
 pub mod services;
 pub mod signals;
-pub mod wake;
 
 use std::process::ExitCode;
 

@@ -10,11 +10,12 @@
 
 use std::time::Duration;
 
+use crate::bell::Bells;
 use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::plain;
 use crate::run_dir::RunDir;
-use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO, WAKE_MEASUREMENT};
+use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO};
 use crate::signals;
 use anyhow::{Context, Result};
 use iceoryx2::port::listener::Listener;
@@ -22,7 +23,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{EventId, PortFactory};
+use iceoryx2::prelude::PortFactory;
 use protocol::scenario::{Clock, Scenario};
 use protocol::wire::{
     Header, LiveStatus, Measurement, NEVER, PUBLISHER_PLANT, PlantStatus, SenseDone, Setpoint,
@@ -57,7 +58,10 @@ struct Ports {
     world: Publisher<Ipc, WorldState, ()>,
     measurements: Vec<Publisher<Ipc, Measurement, ()>>,
     setpoints: Vec<Subscriber<Ipc, Setpoint, ()>>,
+    /// Each agent's iceoryx2 wake-up, for one that does not wait on its
+    /// doorbell (`bells`).
     wake_agents: Vec<Notifier<Ipc>>,
+    bells: Bells,
     /// The agents' wake-up services, to see who is listening (start-up).
     agent_wake_services: Vec<Event>,
     wake_sense: Notifier<Ipc>,
@@ -65,7 +69,8 @@ struct Ports {
     sense: Option<SensePorts>,
     /// Waited on with its own `timed_wait`, not a `poll` of its socket:
     /// with N notifiers its state can say "notified" with no datagram left
-    /// (see `crate::wake`), which only the listener's own wait sees.
+    /// (a notifier that finds it notified sends none, and a drain racing
+    /// two can take the second's), which only the listener's own wait sees.
     wake_me: Listener<Ipc>,
     status: Publisher<Ipc, PlantStatus, ()>,
     live: Publisher<Ipc, LiveStatus, ()>,
@@ -403,6 +408,7 @@ fn open_ports(
         measurements,
         setpoints,
         wake_agents,
+        bells: Bells::open(spec).context("plant: doorbells")?,
         agent_wake_services,
         wake_sense,
         sense,
@@ -479,8 +485,8 @@ fn reconnect(ports: &Ports) {
     }
     let _ = ports.world.update_connections();
     let _ = ports.status.update_connections();
-    for w in &ports.wake_agents {
-        let _ = w.notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+    for (i, w) in ports.wake_agents.iter().enumerate() {
+        ports.bells.ring(i, w);
     }
     let _ = ports.wake_sense.notify();
 }
@@ -558,8 +564,7 @@ fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> 
         publisher
             .send_copy(*m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
-        // A wake-up lost to a dead agent is not an error: it is restarted.
-        let _ = ports.wake_agents[i].notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
+        ports.bells.ring(i, &ports.wake_agents[i]);
     }
     let mut sample = plain::loan(&ports.world).context("plant: loan world sample")?;
     *seq += 1;
@@ -582,9 +587,12 @@ fn collect(
     clock: Clock,
     meters: &mut Meters,
 ) -> bool {
-    // The first pass looks at everyone; later ones only at who woke us.
+    // The first pass looks at everyone; later ones only at who answered
+    // (marked in the doorbells' ready set, or a notify's event id).
     ports.ready.iter_mut().for_each(|r| *r = true);
     loop {
+        let ready = &mut ports.ready;
+        ports.bells.take_answers(|i| ready[i] = true);
         for (i, sub) in ports.setpoints.iter().enumerate() {
             if !std::mem::take(&mut ports.ready[i]) {
                 continue;
@@ -619,8 +627,15 @@ fn collect(
             return false;
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
-        let mut hello = false;
+        // Agents notify only while we say we wait: one that answered after
+        // the drain but before the flag went up is in the ready set.
         let ready = &mut ports.ready;
+        ports.bells.plant_waiting(true);
+        if ports.bells.take_answers(|i| ready[i] = true) {
+            ports.bells.plant_waiting(false);
+            continue;
+        }
+        let mut hello = false;
         let _ = ports.wake_me.timed_wait(
             |e| {
                 let id = e.id.as_value();
@@ -634,6 +649,7 @@ fn collect(
             },
             Duration::from_nanos(until_ns - now),
         );
+        ports.bells.plant_waiting(false);
         if hello {
             reconnect(ports);
         }
