@@ -95,7 +95,14 @@ impl Bells {
         let p = path(spec)?;
         Self::open_at(&p, spec.agents()).map_err(|e| ServiceError::Open {
             name: format!("doorbells {}", p.display()),
-            reason: e.to_string(),
+            reason: match e.raw_os_error() {
+                Some(libc::ENOSPC) => {
+                    format!(
+                        "{e}: /dev/shm is full; remove leftovers (`formica clean`) or enlarge it"
+                    )
+                }
+                _ => e.to_string(),
+            },
         })
     }
 
@@ -125,9 +132,17 @@ impl Bells {
             ));
         }
         // The first opener sizes it (two at once size it the same); a file
-        // of another size is another swarm's.
+        // of another size is another swarm's. Allocated, not just sized: a
+        // page of a full /dev/shm first touched through the mapping would
+        // be a SIGBUS in the middle of a run instead of this error now.
         match meta.len() {
-            0 => file.set_len(bytes as u64)?,
+            0 => {
+                // SAFETY: a valid descriptor; offset and length in range.
+                let e = unsafe { libc::posix_fallocate(file.as_raw_fd(), 0, bytes as libc::off_t) };
+                if e != 0 {
+                    return Err(Error::from_raw_os_error(e));
+                }
+            }
             l if l == bytes as u64 => {}
             l => {
                 return Err(Error::new(
