@@ -215,14 +215,33 @@ pub fn iceoryx2_root() -> Result<std::path::PathBuf, ServiceError> {
 /// machine), "does not exist", "already exists" or "in flux": the same.
 const CREATION_WAIT: std::time::Duration = std::time::Duration::from_secs(30);
 
+/// How long a service may hang in creation, on top of iceoryx2's own
+/// second, before its static config is taken for a dead creator's (see
+/// [`RunSpec::remove_abandoned`]).
+const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(3);
+
 fn retry_in_creation<T, E: core::fmt::Debug>(
     name: &str,
     mut open: impl FnMut() -> Result<T, E>,
     transient: impl Fn(&E) -> bool,
+    hangs: impl Fn(&E) -> bool,
+    remove_abandoned: impl Fn(),
 ) -> Result<T, ServiceError> {
     let start = std::time::Instant::now();
+    let mut hanging_since = None;
     loop {
-        match open() {
+        let tried = open();
+        match &tried {
+            Err(e) if hangs(e) => {
+                let since = *hanging_since.get_or_insert_with(std::time::Instant::now);
+                if since.elapsed() >= ABANDONED_AFTER {
+                    remove_abandoned();
+                    hanging_since = None;
+                }
+            }
+            _ => hanging_since = None,
+        }
+        match tried {
             Ok(t) => return Ok(t),
             // Out of descriptors is not transient: waiting only hangs.
             Err(e)
@@ -347,7 +366,16 @@ impl RunSpec {
                 .enable_safe_overflow(true)
                 .open_or_create()
         };
-        retry_in_creation(&name, open, |e| {
+        let hangs = |e: &PublishSubscribeOpenOrCreateError| {
+            matches!(
+                e,
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::HangsInCreation
+                )
+            )
+        };
+        let abandoned = || self.remove_abandoned(&service_name, MessagingPattern::PublishSubscribe);
+        let transient = |e: &PublishSubscribeOpenOrCreateError| {
             matches!(
                 e,
                 PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
@@ -359,7 +387,8 @@ impl RunSpec {
                         | PublishSubscribeCreateError::IsBeingCreatedByAnotherInstance
                 ) | PublishSubscribeOpenOrCreateError::SystemInFlux
             )
-        })
+        };
+        retry_in_creation(&name, open, transient, hangs, abandoned)
     }
 
     fn event(
@@ -381,7 +410,14 @@ impl RunSpec {
                 .event_id_max_value(max_event_id)
                 .open_or_create()
         };
-        retry_in_creation(&name, open, |e| {
+        let hangs = |e: &EventOpenOrCreateError| {
+            matches!(
+                e,
+                EventOpenOrCreateError::EventOpenError(EventOpenError::HangsInCreation)
+            )
+        };
+        let abandoned = || self.remove_abandoned(&service_name, MessagingPattern::Event);
+        let transient = |e: &EventOpenOrCreateError| {
             matches!(
                 e,
                 EventOpenOrCreateError::EventOpenError(
@@ -393,7 +429,37 @@ impl RunSpec {
                         | EventCreateError::IsBeingCreatedByAnotherInstance
                 ) | EventOpenOrCreateError::SystemInFlux
             )
-        })
+        };
+        retry_in_creation(&name, open, transient, hangs, abandoned)
+    }
+
+    /// A process SIGKILLed while it created a service (a plant killed at
+    /// start-up, on purpose or not) leaves its static config behind without
+    /// the dynamic one: every later open of that service "hangs in
+    /// creation", for good, and the run with it. Once it has hung for
+    /// [`ABANDONED_AFTER`] beyond iceoryx2's own wait, and the static config
+    /// is at least that old, it is taken for abandoned and removed, so the
+    /// next attempt creates the service afresh. (A live creator writes its
+    /// dynamic config microseconds after its static one.)
+    fn remove_abandoned(&self, name: &ServiceName, pattern: MessagingPattern) {
+        let hash = iceoryx2::testing::generate_service_hash::<Ipc>(name, pattern);
+        let Ok(root) = iceoryx2_root() else { return };
+        let path = root.join("services").join(format!(
+            "{FILE_PREFIX}{}_{}.service",
+            self.run_id,
+            hash.as_str()
+        ));
+        let old = std::fs::symlink_metadata(&path)
+            .ok()
+            .filter(|m| m.is_file())
+            .and_then(|m| m.modified().ok())
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age >= ABANDONED_AFTER);
+        if old && std::fs::remove_file(&path).is_ok() {
+            tracing::warn!(
+                "{name}: abandoned in creation by a process that died; removed its static config to create it again"
+            );
+        }
     }
 
     /// True poses of every robot, per tick. Plant → detector, recorder, and the
@@ -758,6 +824,66 @@ mod tests {
         ] {
             remove_prefixed(&root, &format!("{FILE_PREFIX}{id}_"));
         }
+    }
+
+    /// A creator SIGKILLed between its static and its dynamic config left
+    /// every later open hanging; now the service is created again.
+    #[test]
+    fn a_service_abandoned_in_creation_is_created_again() {
+        quiet_iceoryx2();
+        let id = format!("a{}", std::process::id());
+        let prefix = format!("{FILE_PREFIX}{id}_");
+        struct Sweep(String);
+        impl Drop for Sweep {
+            fn drop(&mut self) {
+                for root in [
+                    std::path::PathBuf::from("/dev/shm"),
+                    iceoryx2_root().unwrap(),
+                ] {
+                    remove_prefixed(&root, &self.0);
+                }
+            }
+        }
+        let _sweep = Sweep(prefix.clone());
+        let spec = RunSpec::new(&id, 1).unwrap();
+        // The creator "dies": nothing of it is dropped, and its dynamic
+        // config is gone as if it never got that far.
+        let creator = spec.node("creator").unwrap();
+        let service = spec.plant_status(&creator).unwrap();
+        std::mem::forget(service);
+        std::mem::forget(creator);
+        let mut removed = 0;
+        for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+            let n = e.file_name().to_string_lossy().to_string();
+            if n.starts_with(&prefix) && n.ends_with(".dynamic") {
+                std::fs::remove_file(e.path()).unwrap();
+                removed += 1;
+            }
+        }
+        assert_eq!(removed, 1, "the service's dynamic config");
+        // Its static config is old (a live creator's is microseconds old).
+        let services = iceoryx2_root().unwrap().join("services");
+        for e in std::fs::read_dir(&services).unwrap().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let then = libc::timespec {
+                    tv_sec: 1_000_000_000,
+                    tv_nsec: 0,
+                };
+                let times = [then, then];
+                let c = std::ffi::CString::new(e.path().as_os_str().as_encoded_bytes()).unwrap();
+                // SAFETY: a valid path and two valid timespecs.
+                assert_eq!(
+                    unsafe { libc::utimensat(libc::AT_FDCWD, c.as_ptr(), times.as_ptr(), 0) },
+                    0
+                );
+            }
+        }
+        let t = std::time::Instant::now();
+        let node = spec.node("successor").unwrap();
+        let service = spec.plant_status(&node).expect("created again");
+        let publisher = service.publisher_builder().create().unwrap();
+        drop(publisher);
+        assert!(t.elapsed() < CREATION_WAIT, "{:?}", t.elapsed());
     }
 
     fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
