@@ -58,6 +58,8 @@ struct Head {
     plant_waiting: AtomicU32,
 }
 
+const HEAD: usize = std::mem::size_of::<Head>();
+
 /// The run's doorbells, mapped shared: the head, the ready set (a bit per
 /// agent, whole cache lines), one slot per agent.
 #[derive(Debug)]
@@ -74,7 +76,7 @@ pub struct Bells {
 fn layout(n: usize) -> (usize, usize) {
     let words = n.div_ceil(64).max(1);
     let ready = (words * 8).div_ceil(SLOT) * SLOT;
-    (words, SLOT + ready + n * SLOT)
+    (words, HEAD + ready + n * SLOT)
 }
 
 // SAFETY: the mapping is shared memory that every user of it touches only
@@ -186,7 +188,7 @@ impl Bells {
         // SAFETY: `words` u64 atomics right after the head, inside the
         // mapping (see `layout`), 64-byte aligned.
         unsafe {
-            std::slice::from_raw_parts(self.base.as_ptr().add(SLOT).cast::<AtomicU64>(), self.words)
+            std::slice::from_raw_parts(self.base.as_ptr().add(HEAD).cast::<AtomicU64>(), self.words)
         }
     }
 
@@ -210,11 +212,17 @@ impl Bells {
     /// through its iceoryx2 listener (`listener`). A dead agent's wake-up is
     /// not an error: it is restarted.
     pub fn ring(&self, i: usize, listener: &Notifier<Ipc>) {
-        let s = self.slot(i);
-        if s.listens.load(SeqCst) == 0 {
+        if self.slot(i).listens.load(SeqCst) == 0 {
             let _ = listener.notify_with_custom_event_id(EventId::new(WAKE_MEASUREMENT));
             return;
         }
+        self.ring_bell(i);
+    }
+
+    /// The doorbell half of [`Bells::ring`]: bump the sequence, and wake the
+    /// agent only if it sleeps.
+    fn ring_bell(&self, i: usize) {
+        let s = self.slot(i);
         s.seq.fetch_add(1, SeqCst);
         if s.sleeping.load(SeqCst) != 0 {
             futex(&s.seq, libc::FUTEX_WAKE, 1, None);
@@ -327,13 +335,9 @@ mod tests {
         (p, b)
     }
 
-    /// The futex half only: ring without a listener fallback.
+    /// The doorbell half only (no iceoryx2 listener in these tests).
     fn ring(b: &Bells, i: usize) {
-        let s = b.slot(i);
-        s.seq.fetch_add(1, SeqCst);
-        if s.sleeping.load(SeqCst) != 0 {
-            futex(&s.seq, libc::FUTEX_WAKE, 1, None);
-        }
+        b.ring_bell(i);
     }
 
     #[test]

@@ -442,6 +442,8 @@ impl RunSpec {
     /// next attempt creates the service afresh. (A live creator writes its
     /// dynamic config microseconds after its static one.)
     fn remove_abandoned(&self, name: &ServiceName, pattern: MessagingPattern) {
+        // iceoryx2's own name for the file (its `testing` module is where
+        // it makes the service hash public; nothing else exposes it).
         let hash = iceoryx2::testing::generate_service_hash::<Ipc>(name, pattern);
         let Ok(root) = iceoryx2_root() else { return };
         let path = root.join("services").join(format!(
