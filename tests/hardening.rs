@@ -237,6 +237,36 @@ fn an_exhausted_restart_budget_still_writes_the_record() {
     assert!(m["restarts"].as_u64() > Some(0));
 }
 
+/// A full /dev/shm (a tmpfs of its own in a mount namespace of its own,
+/// filled to the last block): iceoryx2 would take a SIGBUS writing its
+/// first segment; formica refuses in one line and exits 1.
+#[test]
+fn a_full_dev_shm_is_refused_in_one_line_not_a_sigbus() {
+    let dir = TempDir::new("fullshm");
+    let out = dir.join("run");
+    let script = format!(
+        "mount -t tmpfs -o size=2M tmpfs /dev/shm || exit 77; \
+         dd if=/dev/zero of=/dev/shm/filler bs=64k 2>/dev/null; \
+         exec {} run {SCENARIO} -q --duration 1 --out {}",
+        util::formica().display(),
+        out.display()
+    );
+    let o = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .current_dir(util::root())
+        .output()
+        .expect("run unshare");
+    if o.status.code() == Some(77) || (!o.status.success() && o.stderr.starts_with(b"unshare")) {
+        eprintln!("skipped: cannot make a mount namespace here (needs root)");
+        return;
+    }
+    let err = util::stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].contains("/dev/shm has only"), "{err}");
+}
+
 #[test]
 fn a_full_disk_stops_the_run_at_once_and_keeps_what_was_written() {
     let dir = TempDir::new("enospc");

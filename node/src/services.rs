@@ -334,6 +334,20 @@ impl RunSpec {
     /// A node of this run. Signals are left to [`crate::signals`].
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, ServiceError> {
         let node_name = NodeName::new(name).map_err(|e| open_err(name, e))?;
+        // iceoryx2 sizes its segments with `ftruncate` and then writes them
+        // through the mapping: on a full /dev/shm the first write is a
+        // SIGBUS, not an error (measured: the orchestrator died of it making
+        // its first node). Refuse here, where it can still be said.
+        if let Some(free) = shm_free_bytes().filter(|&b| b < SHM_LOW_BYTES) {
+            return Err(ServiceError::Open {
+                name: format!("node {name}"),
+                reason: format!(
+                    "/dev/shm has only {} kB free (at least {} kB needed); remove leftovers (`formica clean`) or enlarge it",
+                    free >> 10,
+                    SHM_LOW_BYTES >> 10
+                ),
+            });
+        }
         NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
