@@ -321,11 +321,13 @@ fn a_64_agent_swarm_split_half_and_half_flies_to_the_in_process_hash() {
         return;
     }
     // What is checked is determinism across hosts, not the lockstep
-    // deadline: on a CI machine loaded by the rest of the suite, a host's
-    // gateway was once starved past the scenario's 5 s (9 remote agents
-    // then flew a tick on stale set points, as the deadline says they
-    // must, and the hash differed). Here the plant waits as long as the
-    // test itself would.
+    // deadline, so the plant waits as long as the test itself would. (Two
+    // CI failures here, first at the scenario's 5 s and then at 120 s,
+    // had the signature of one bug, not of a slow machine: the away
+    // gateway's wait for a batch already due was a zero timeout, which
+    // iceoryx2 takes as "forever". `services::wait_at_most` is the fix;
+    // under two busy loops this test failed 3 times in 23, and passed
+    // 25 of 25 after it.)
     let dir = TempDir::new("mh-64-scenario");
     let scenario = dir.join("swarm-64.toml");
     let text = std::fs::read_to_string(util::root().join("scenarios/swarm-64.toml"))

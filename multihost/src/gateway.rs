@@ -931,7 +931,7 @@ fn away_out(
             .map(|t| a.flush.saturating_sub(t.elapsed()))
             .unwrap_or(Duration::from_millis(50));
         let mut hello = false;
-        let _ = listener.timed_wait(|e| hello |= e.id.as_value() == WAKE_HELLO, wait);
+        services::wait_at_most(&listener, wait, |e| hello |= e.id.as_value() == WAKE_HELLO);
         // Who is up: after a hello, and now and then (a hello can be lost,
         // and a dead agent stops listening once its node is cleaned up).
         if hello || look.elapsed() >= Duration::from_millis(50) {

@@ -15,7 +15,7 @@ use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::latency::{Checkpoints, LatencyBook, Link};
 use crate::plain;
 use crate::run_dir::RunDir;
-use crate::services::{Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO};
+use crate::services::{self, Event, Ipc, RunSpec, WAKE_AGENT_BASE, WAKE_HELLO};
 use crate::signals;
 use anyhow::{Context, Result};
 use iceoryx2::port::listener::Listener;
@@ -471,7 +471,7 @@ fn wait_for_agents(ports: &Ports, timeout: Duration) -> Result<Option<u64>> {
         }
         // Woken by each agent's hello; the bound only covers a lost one.
         let wait = Duration::from_nanos(until - now).min(Duration::from_millis(50));
-        let _ = ports.wake_me.timed_wait(|_| {}, wait);
+        services::wait_at_most(&ports.wake_me, wait, |_| {});
     }
 }
 
@@ -577,6 +577,11 @@ fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> 
     Ok(())
 }
 
+/// How many agents have answered tick `k`.
+fn answered_now(plant: &PlantNode, k: u64) -> usize {
+    plant.last_answers().filter(|t| *t == Some(k)).count()
+}
+
 /// Drain set points until every agent answered tick `k` (in lockstep, and
 /// the detector too) or `until_ns`. Returns whether every agent answered.
 fn collect(
@@ -588,8 +593,10 @@ fn collect(
     meters: &mut Meters,
 ) -> bool {
     // The first pass looks at everyone; later ones only at who answered
-    // (marked in the doorbells' ready set, or a notify's event id).
+    // (marked in the doorbells' ready set, or a notify's event id); at the
+    // deadline everyone is looked at once more.
     ports.ready.iter_mut().for_each(|r| *r = true);
+    let mut last_look: Option<usize> = None;
     loop {
         let ready = &mut ports.ready;
         ports.bells.take_answers(|i| ready[i] = true);
@@ -619,12 +626,24 @@ fn collect(
                 clock == Clock::Realtime || p.answered.is_some_and(|a| a >= k)
             }
         };
+        if let Some(before) = last_look {
+            // Every answer is announced (ready bit or event id) right after
+            // it is sent, so this look rarely finds one: an agent caught
+            // between the two, or a lost wake-up (a bug).
+            let late = answered_now(plant, k) - before;
+            if late > 0 {
+                tracing::debug!("plant: tick {k}: {late} answer(s) found by the deadline's look");
+            }
+            return plant.all_answered() && sense_ok;
+        }
         if plant.all_answered() && sense_ok {
             return true;
         }
         let now = monotonic_ns();
         if now >= until_ns || signals::terminated() {
-            return false;
+            last_look = Some(answered_now(plant, k));
+            ports.ready.iter_mut().for_each(|r| *r = true);
+            continue;
         }
         // Sleep until an agent wakes us (or the deadline); drain the events.
         // Agents notify only while we say we wait: one that answered after
@@ -636,19 +655,16 @@ fn collect(
             continue;
         }
         let mut hello = false;
-        let _ = ports.wake_me.timed_wait(
-            |e| {
-                let id = e.id.as_value();
-                hello |= id == WAKE_HELLO;
-                if let Some(r) = id
-                    .checked_sub(WAKE_AGENT_BASE)
-                    .and_then(|i| ready.get_mut(i))
-                {
-                    *r = true;
-                }
-            },
-            Duration::from_nanos(until_ns - now),
-        );
+        services::wait_at_most(&ports.wake_me, Duration::from_nanos(until_ns - now), |e| {
+            let id = e.id.as_value();
+            hello |= id == WAKE_HELLO;
+            if let Some(r) = id
+                .checked_sub(WAKE_AGENT_BASE)
+                .and_then(|i| ready.get_mut(i))
+            {
+                *r = true;
+            }
+        });
         ports.bells.plant_waiting(false);
         if hello {
             reconnect(ports);

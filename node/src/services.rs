@@ -12,7 +12,11 @@
 //! must not ask for more than the creator made, so both ends compute the
 //! limits here from the same [`RunSpec`].
 
+use std::time::Duration;
+
 use iceoryx2::config::Config;
+use iceoryx2::port::EventActivation;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
@@ -746,6 +750,27 @@ pub fn waitset() -> Result<WaitSet<Ipc>, ServiceError> {
         .map_err(|e| open_err("waitset", e))
 }
 
+/// Wait on `listener` for at most `timeout`, handing each event to
+/// `on_event`; a timeout under a microsecond only looks.
+///
+/// iceoryx2 0.10 passes the timeout to `SO_RCVTIMEO` as a timeval, where
+/// zero means *block forever*, and truncates to whole microseconds. A wait
+/// computed as "until the deadline" is zero (or under 1 µs) exactly when
+/// the deadline is due: `Listener::timed_wait` then sleeps until some
+/// notifier happens to ring, which in lockstep may be never. Every bounded
+/// wait on a listener goes through here.
+pub fn wait_at_most(
+    listener: &Listener<Ipc>,
+    timeout: Duration,
+    on_event: impl FnMut(EventActivation),
+) {
+    let _ = if timeout < Duration::from_micros(1) {
+        listener.try_wait(on_event)
+    } else {
+        listener.timed_wait(on_event, timeout)
+    };
+}
+
 /// A fresh run id: time and pid based, short, valid as a file prefix.
 pub fn new_run_id() -> String {
     let ns = crate::clock::monotonic_ns();
@@ -807,6 +832,53 @@ mod tests {
             let e = open_err("formica/r1/chaos", raw).to_string();
             assert!(e.contains("retry") && e.contains(raw), "{e}");
         }
+    }
+
+    /// A wait whose deadline is due returns: iceoryx2 alone would block
+    /// until the next notify (a zero `SO_RCVTIMEO` is "forever"), which
+    /// once stalled a lockstep swarm across hosts until its deadline.
+    #[test]
+    fn a_wait_with_no_time_left_returns_at_once() {
+        quiet_iceoryx2();
+        let id = format!("w{}", std::process::id());
+        let (tx, rx) = std::sync::mpsc::channel();
+        let waiter = {
+            let id = id.clone();
+            std::thread::spawn(move || {
+                let spec = RunSpec::new(&id, 1).unwrap();
+                let node = spec.node("wait-test").unwrap();
+                let wake = spec.plant_wake(&node).unwrap();
+                let listener = wake.listener_builder().create().unwrap();
+                let notifier = wake.notifier_builder().create().unwrap();
+                for timeout in [Duration::ZERO, Duration::from_nanos(500)] {
+                    wait_at_most(&listener, timeout, |_| panic!("nothing was sent"));
+                    tx.send(timeout).unwrap();
+                }
+                // What was sent is still handed over when there is no time.
+                notifier
+                    .notify_with_custom_event_id(EventId::new(WAKE_HELLO))
+                    .unwrap();
+                let mut got = Vec::new();
+                wait_at_most(&listener, Duration::ZERO, |e| got.push(e.id.as_value()));
+                assert_eq!(got, [WAKE_HELLO]);
+                tx.send(Duration::MAX).unwrap();
+            })
+        };
+        // A hang shows as the first missing step (the rest are not waited for).
+        let outcome: Vec<_> = (0..3)
+            .map_while(|_| rx.recv_timeout(Duration::from_secs(30)).ok())
+            .collect();
+        let finished = waiter.is_finished();
+        if finished {
+            waiter.join().expect("the waiting thread");
+        }
+        for root in [
+            std::path::PathBuf::from("/dev/shm"),
+            iceoryx2_root().unwrap(),
+        ] {
+            remove_prefixed(&root, &format!("{FILE_PREFIX}{id}_"));
+        }
+        assert_eq!(outcome.len(), 3, "a wait hung after {outcome:?}");
     }
 
     /// Headers survive the trip through shared memory: what the receiver
