@@ -52,6 +52,13 @@ pub struct PlantConfig {
     /// held, before it is published, until the orchestrator says the fault
     /// was carried out, so the fault lands on the same tick in every run.
     pub hold_ticks: Vec<u64>,
+    /// The agents are pinned to the plant's CPU: after waking each, the
+    /// plant yields it, so the agent answers while the others are still
+    /// being woken and its answer is taken at once. Otherwise the plant,
+    /// which owes the scheduler the time it spent publishing, only gets
+    /// the CPU back after every agent ran, and each answer waits for the
+    /// slowest of the swarm.
+    pub share_cpu: bool,
 }
 
 struct Ports {
@@ -228,7 +235,14 @@ pub fn run(cfg: PlantConfig) -> Result<PlantStats> {
             Clock::Lockstep => monotonic_ns() + deadline.as_nanos() as u64,
         };
         plant.begin(k);
-        publish_tick(&mut ports, &plant, k, &mut seq)?;
+        publish_tick(
+            &mut ports,
+            &mut plant,
+            k,
+            &mut seq,
+            cfg.share_cpu,
+            &mut meters,
+        )?;
         let complete = collect(&mut ports, &mut plant, k, until, cfg.clock, &mut meters);
         let (states, applied) = plant.end(complete);
         recorder
@@ -549,7 +563,14 @@ fn publish_status(ports: &Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Re
     Ok(())
 }
 
-fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> Result<()> {
+fn publish_tick(
+    ports: &mut Ports,
+    plant: &mut PlantNode,
+    k: u64,
+    seq: &mut u64,
+    share_cpu: bool,
+    meters: &mut Meters,
+) -> Result<()> {
     // Every measurement first, then send them back to back: what an agent
     // waits for between its wake-up and the plant's collection of its
     // answer is the sending of the others, so that loop does nothing else.
@@ -559,12 +580,20 @@ fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> 
         let m = plant.measurement(i, Header::new(k, *seq, PUBLISHER_PLANT, 0));
         ports.outbox.push(m);
     }
-    for (i, (publisher, m)) in ports.measurements.iter().zip(&mut ports.outbox).enumerate() {
+    for i in 0..ports.outbox.len() {
+        let m = &mut ports.outbox[i];
         m.header.publish_ns = monotonic_ns();
-        publisher
+        ports.measurements[i]
             .send_copy(*m)
             .with_context(|| format!("plant: publish agent/{i}/measurement"))?;
         ports.bells.ring(i, &ports.wake_agents[i]);
+        if share_cpu {
+            // SAFETY: sched_yield has no preconditions.
+            unsafe { libc::sched_yield() };
+            // Whoever answered meanwhile is in the ready set (it did not
+            // notify: we were not waiting).
+            drain_ready(ports, plant, meters);
+        }
     }
     let mut sample = plain::loan(&ports.world).context("plant: loan world sample")?;
     *seq += 1;
@@ -575,6 +604,28 @@ fn publish_tick(ports: &mut Ports, plant: &PlantNode, k: u64, seq: &mut u64) -> 
     sample.send().context("plant: publish world")?;
     let _ = ports.wake_sense.notify();
     Ok(())
+}
+
+/// Take the set points of every agent marked ready (by its doorbell's
+/// ready bit, a notify's event id, or a look at everyone), and unmark it.
+fn drain_ready(ports: &mut Ports, plant: &mut PlantNode, meters: &mut Meters) {
+    let ready = &mut ports.ready;
+    ports.bells.take_answers(|i| ready[i] = true);
+    for (i, sub) in ports.setpoints.iter().enumerate() {
+        if !std::mem::take(&mut ports.ready[i]) {
+            continue;
+        }
+        while let Ok(Some(sample)) = sub.receive() {
+            let sp = sample.payload();
+            let now = monotonic_ns();
+            meters
+                .book
+                .record(Link::Setpoint, sp.header.publish_ns, now);
+            meters.book.record(Link::Loop, sp.answers_ns, now);
+            meters.live.record(i, sp.answers_ns, now);
+            plant.offer(i, sp, Some(now));
+        }
+    }
 }
 
 /// How many agents have answered tick `k`.
@@ -598,23 +649,7 @@ fn collect(
     ports.ready.iter_mut().for_each(|r| *r = true);
     let mut last_look: Option<usize> = None;
     loop {
-        let ready = &mut ports.ready;
-        ports.bells.take_answers(|i| ready[i] = true);
-        for (i, sub) in ports.setpoints.iter().enumerate() {
-            if !std::mem::take(&mut ports.ready[i]) {
-                continue;
-            }
-            while let Ok(Some(sample)) = sub.receive() {
-                let sp = sample.payload();
-                let now = monotonic_ns();
-                meters
-                    .book
-                    .record(Link::Setpoint, sp.header.publish_ns, now);
-                meters.book.record(Link::Loop, sp.answers_ns, now);
-                meters.live.record(i, sp.answers_ns, now);
-                plant.offer(i, sp, Some(now));
-            }
-        }
+        drain_ready(ports, plant, meters);
         let sense_ok = match &mut ports.sense {
             None => true,
             Some(p) => {

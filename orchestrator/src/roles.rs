@@ -33,6 +33,9 @@ pub struct PlantArgs {
     /// holds the ticks process faults are due on until they are carried out.
     #[arg(long)]
     pub chaos: Option<String>,
+    /// The agents run on the plant's CPU: hand it to each as it is woken.
+    #[arg(long)]
+    pub share_cpu: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -84,6 +87,7 @@ pub fn plant(a: &PlantArgs) -> Result<ExitCode> {
             .map_err(|e| exit::bad_input(format!("--startup-timeout: {e}")))?,
         resume: a.resume,
         hold_ticks,
+        share_cpu: a.share_cpu,
     })?;
     Ok(ExitCode::SUCCESS)
 }

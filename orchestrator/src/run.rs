@@ -365,6 +365,11 @@ fn run_processes(
             // The plant holds the ticks these faults are due on (lockstep).
             plant_args.extend(["--chaos".into(), c.clone()]);
         }
+        // formica's own plant only (a user's plant is given the arguments
+        // it is documented to take).
+        if s.programs.plant.is_none() && args.placement.plant_shares_cpu(s.n_agents()) {
+            plant_args.push("--share-cpu".into());
+        }
         let mut agent_common = common("agent");
         agent_common.extend(["--out".into(), out.display().to_string()]);
         let chaos_arg = args.chaos.clone();

@@ -196,6 +196,15 @@ impl Placement {
     }
 }
 
+impl Placement {
+    /// Whether every agent of an `agents`-agent run is pinned to the
+    /// plant's CPU (then the plant hands it to each agent it wakes).
+    pub fn plant_shares_cpu(self, agents: usize) -> bool {
+        let plant = self.cpu_of(Role::Plant, agents);
+        plant.is_some() && (0..agents).all(|i| self.cpu_of(Role::Agent(i), agents) == plant)
+    }
+}
+
 fn online_cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -475,4 +484,19 @@ pub fn stop_all(procs: &mut [Proc], grace: Duration) -> Vec<Role> {
 /// The executable children are started from.
 pub fn self_exe() -> Result<PathBuf> {
     std::env::current_exe().context("cannot find the formica executable (current_exe)")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plant_shares_its_cpu_only_when_every_agent_is_pinned_to_it() {
+        assert!(Placement::SameCore.plant_shares_cpu(64));
+        assert!(Placement::Auto.plant_shares_cpu(8));
+        // Left to the kernel: nobody is pinned, nothing is shared.
+        assert!(!Placement::Auto.plant_shares_cpu(9));
+        // Spread puts agent 0 on another CPU, where there is one.
+        assert_eq!(Placement::Spread.plant_shares_cpu(3), online_cpus() == 1);
+    }
 }
