@@ -161,7 +161,8 @@ fn signal_name(s: i32) -> &'static str {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Placement {
     /// Every process on CPU 0: a wake-up stays on one core (~8 µs here,
-    /// against ~80 µs across cores), but one core does all the work.
+    /// against ~80 µs across cores), but one core does all the work (the
+    /// plant yields it to each agent it wakes).
     SameCore,
     /// The plant and detector on CPU 0, agents round-robin over the others
     /// and CPU 0: all cores work, every wake-up crosses cores.
