@@ -197,12 +197,26 @@ impl TwoHosts {
         seconds: &str,
         chaos: &str,
     ) -> std::thread::JoinHandle<Output> {
+        // What these tests check is recovery from the faults they cause,
+        // so agent 2 gets 3 s, not 1 s, before silence counts as a hang:
+        // once, under two busy loops with the other multi-host tests
+        // running, the restarted remote agent went more than 1 s of wall
+        // time without an answer reaching home, and the supervisor added
+        // a hang of its own to the expected faults.
+        let scenario = self._dir.join("paper-test1-rt.toml");
+        let text = std::fs::read_to_string(util::root().join("scenarios/paper-test1.toml"))
+            .expect("paper-test1.toml");
+        std::fs::write(
+            &scenario,
+            format!("{text}\n[supervision]\nhang_timeout_ms = 3000\n"),
+        )
+        .expect("write the scenario");
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.a])
             .arg(util::formica())
+            .args(["run"])
+            .arg(&scenario)
             .args([
-                "run",
-                "scenarios/paper-test1.toml",
                 "-q",
                 "--clock",
                 "realtime",
