@@ -71,22 +71,30 @@ impl Header {
 }
 
 /// Which of one publisher's samples are new to a receiver: those of a tick
-/// after the last one it took — or, once the publisher's sequence number
-/// goes back (the publisher restarted and resumes at a tick already seen),
-/// that tick too.
+/// after the last one it took — or, once the publisher has restarted (and
+/// resumes at a tick already seen), that tick too.
+///
+/// A restart shows as a sequence number that goes back, or that repeats
+/// with another publish time: a plant killed just after it sent tick 0 and
+/// started again from the scenario sends tick 0 with the very same
+/// sequence numbers, and only the time tells the two apart (a sample seen
+/// twice has both the same).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Freshness {
     last_tick: Option<u64>,
     last_seq: u64,
+    last_publish_ns: u64,
 }
 
 impl Freshness {
     /// Look at a received header: whether its sample is new.
     pub fn is_new(&mut self, h: &Header) -> bool {
-        if h.seq < self.last_seq {
+        let again = h.seq == self.last_seq && h.publish_ns != self.last_publish_ns;
+        if h.seq < self.last_seq || again {
             self.last_tick = h.tick.checked_sub(1);
         }
         self.last_seq = h.seq;
+        self.last_publish_ns = h.publish_ns;
         self.last_tick.is_none_or(|t| h.tick > t)
     }
 
@@ -899,6 +907,17 @@ mod tests {
         f.take(1);
         assert!(!f.is_new(&h(1, 2)));
         assert_eq!(f.last_tick(), Some(1));
+        // Killed right after sending tick 0 and started again from the
+        // scenario: tick 0 with the same sequence number, sent later. A
+        // sample seen twice (same time too) stays old.
+        let at = |tick, seq, ns| Header::new(tick, seq, 0, ns);
+        let mut f = Freshness::default();
+        assert!(f.is_new(&at(0, 1, 100)));
+        f.take(0);
+        assert!(!f.is_new(&at(0, 1, 100)));
+        assert!(f.is_new(&at(0, 1, 900)));
+        f.take(0);
+        assert!(!f.is_new(&at(0, 1, 900)));
     }
 
     #[test]

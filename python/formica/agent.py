@@ -49,12 +49,16 @@ class Freshness:
     def __init__(self):
         self.last_tick: Optional[int] = None
         self.last_seq = 0
+        self.last_publish_ns = 0
 
     def is_new(self, h: wire.Header) -> bool:
-        if h.seq < self.last_seq:
-            # The publisher restarted and resumes at a tick maybe already seen.
+        # The publisher restarted and resumes at a tick maybe already seen:
+        # its sequence goes back, or repeats with another publish time.
+        again = h.seq == self.last_seq and h.publish_ns != self.last_publish_ns
+        if h.seq < self.last_seq or again:
             self.last_tick = h.tick - 1 if h.tick > 0 else None
         self.last_seq = h.seq
+        self.last_publish_ns = h.publish_ns
         return self.last_tick is None or h.tick > self.last_tick
 
     def take(self, tick: int):
