@@ -79,7 +79,7 @@ struct TwoHosts {
     b_ip: String,
     daemon: Option<Child>,
     placement: PathBuf,
-    _dir: TempDir,
+    dir: TempDir,
 }
 
 impl TwoHosts {
@@ -107,7 +107,7 @@ impl TwoHosts {
             b_ip: b_ip.clone(),
             daemon: None,
             placement,
-            _dir: dir,
+            dir,
         };
         sh(&["ip", "netns", "add", &a]);
         sh(&["ip", "netns", "add", &b]);
@@ -203,14 +203,11 @@ impl TwoHosts {
         // running, the restarted remote agent went more than 1 s of wall
         // time without an answer reaching home, and the supervisor added
         // a hang of its own to the expected faults.
-        let scenario = self._dir.join("paper-test1-rt.toml");
-        let text = std::fs::read_to_string(util::root().join("scenarios/paper-test1.toml"))
-            .expect("paper-test1.toml");
-        std::fs::write(
-            &scenario,
-            format!("{text}\n[supervision]\nhang_timeout_ms = 3000\n"),
-        )
-        .expect("write the scenario");
+        let scenario = shipped_with(
+            &self.dir,
+            "paper-test1.toml",
+            "[supervision]\nhang_timeout_ms = 3000",
+        );
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.a])
             .arg(util::formica())
@@ -241,6 +238,15 @@ impl Drop for TwoHosts {
         let _ = Command::new("ip").args(["netns", "del", &self.a]).status();
         let _ = Command::new("ip").args(["netns", "del", &self.b]).status();
     }
+}
+
+/// A copy of the shipped scenario `name` in `dir`, with `extra` (a table
+/// the shipped file does not have) appended.
+fn shipped_with(dir: &TempDir, name: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(util::root().join("scenarios").join(name)).expect(name);
+    let path = dir.join(name);
+    std::fs::write(&path, format!("{text}\n{extra}\n")).expect("write the scenario");
+    path
 }
 
 fn sha(dir: &Path) -> String {
@@ -343,14 +349,7 @@ fn a_64_agent_swarm_split_half_and_half_flies_to_the_in_process_hash() {
     // under two busy loops this test failed 3 times in 23, and passed
     // 25 of 25 after it.)
     let dir = TempDir::new("mh-64-scenario");
-    let scenario = dir.join("swarm-64.toml");
-    let text = std::fs::read_to_string(util::root().join("scenarios/swarm-64.toml"))
-        .expect("swarm-64.toml");
-    std::fs::write(
-        &scenario,
-        format!("{text}\n[timing]\ndeadline_ms = 120000\n"),
-    )
-    .expect("write the scenario");
+    let scenario = shipped_with(&dir, "swarm-64.toml", "[timing]\ndeadline_ms = 120000");
     let m = fly_across(
         "mh-64",
         &scenario.display().to_string(),
