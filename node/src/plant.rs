@@ -591,8 +591,11 @@ fn publish_tick(
             // SAFETY: sched_yield has no preconditions.
             unsafe { libc::sched_yield() };
             // Whoever answered meanwhile is in the ready set (it did not
-            // notify: we were not waiting).
-            drain_ready(ports, plant, meters);
+            // notify: we were not waiting); only those are looked at.
+            let setpoints = &ports.setpoints;
+            ports
+                .bells
+                .take_answers(|j| take_setpoints(&setpoints[j], j, plant, meters));
         }
     }
     let mut sample = plain::loan(&ports.world).context("plant: loan world sample")?;
@@ -612,19 +615,29 @@ fn drain_ready(ports: &mut Ports, plant: &mut PlantNode, meters: &mut Meters) {
     let ready = &mut ports.ready;
     ports.bells.take_answers(|i| ready[i] = true);
     for (i, sub) in ports.setpoints.iter().enumerate() {
-        if !std::mem::take(&mut ports.ready[i]) {
-            continue;
+        if std::mem::take(&mut ports.ready[i]) {
+            take_setpoints(sub, i, plant, meters);
         }
-        while let Ok(Some(sample)) = sub.receive() {
-            let sp = sample.payload();
-            let now = monotonic_ns();
-            meters
-                .book
-                .record(Link::Setpoint, sp.header.publish_ns, now);
-            meters.book.record(Link::Loop, sp.answers_ns, now);
-            meters.live.record(i, sp.answers_ns, now);
-            plant.offer(i, sp, Some(now));
-        }
+    }
+}
+
+/// Every set point agent `i` has sent since the last look, offered to the
+/// plant and timed.
+fn take_setpoints(
+    sub: &Subscriber<Ipc, Setpoint, ()>,
+    i: usize,
+    plant: &mut PlantNode,
+    meters: &mut Meters,
+) {
+    while let Ok(Some(sample)) = sub.receive() {
+        let sp = sample.payload();
+        let now = monotonic_ns();
+        meters
+            .book
+            .record(Link::Setpoint, sp.header.publish_ns, now);
+        meters.book.record(Link::Loop, sp.answers_ns, now);
+        meters.live.record(i, sp.answers_ns, now);
+        plant.offer(i, sp, Some(now));
     }
 }
 

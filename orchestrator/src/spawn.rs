@@ -184,20 +184,19 @@ impl Placement {
     /// Where child `index` (plant 0, sense 1, agents from 2) of a run with
     /// `agents` agents goes.
     pub fn cpu_of(self, role: Role, agents: usize) -> Option<usize> {
-        let cpus = online_cpus();
         match self {
             Placement::SameCore => Some(0),
             Placement::Auto if agents <= 8 => Some(0),
             Placement::Auto => None,
             Placement::Spread => match role {
                 Role::Plant | Role::Sense => Some(0),
-                Role::Agent(i) => Some((i + 1) % cpus.max(1)),
+                // Asked only here: it reads the affinity mask and cgroup
+                // files, once per child otherwise.
+                Role::Agent(i) => Some((i + 1) % online_cpus().max(1)),
             },
         }
     }
-}
 
-impl Placement {
     /// Whether every agent of an `agents`-agent run is pinned to the
     /// plant's CPU (then the plant hands it to each agent it wakes).
     pub fn plant_shares_cpu(self, agents: usize) -> bool {
