@@ -6,8 +6,9 @@
 //! of the same host) to the moment the receiver takes it — so it includes
 //! the wake-up, which is what a control loop pays. The plant also records
 //! the whole loop: a measurement published → the set point answering it
-//! received. Recording does not allocate and makes no syscall (the clock is
-//! the vDSO); histograms are created once, at start.
+//! received. Recording makes no syscall (the clock is the vDSO), and into
+//! the links a process flies it does not allocate: their histograms are
+//! created at start, whole; any other link's on its first sample.
 
 use std::path::Path;
 
@@ -56,10 +57,14 @@ pub const MAX_NS: u64 = 60_000_000_000;
 /// What a new histogram has room for before it grows.
 const INITIAL_MAX_NS: u64 = 1_000_000;
 
-/// One process's histograms, one per link.
+/// One process's histograms, one per link that has any.
 #[derive(Debug, Clone)]
 pub struct LatencyBook {
-    hists: [Histogram<u64>; Link::ALL.len()],
+    /// `None` until the link's first sample (or, for a link the process
+    /// flies, from the start): an agent records one or two of the five
+    /// links, and four empty histograms were ~400 kB of zeros written at
+    /// its start and walked again at every checkpoint.
+    hists: [Option<Histogram<u64>>; Link::ALL.len()],
 }
 
 impl Default for LatencyBook {
@@ -70,12 +75,9 @@ impl Default for LatencyBook {
 
 impl LatencyBook {
     pub fn new() -> Self {
-        // 1 ns to 60 s at 3 significant digits: ~0.1 % resolution. Sized
-        // for 1 ms and grown (auto-resize) as longer latencies come, up to
-        // MAX_NS: the same buckets, but a process no longer writes 1.1 MB of
-        // zeros before it can fly (its largest single start-up cost, and
-        // the orchestrator's for every file it reads back).
-        Self::sized_for(INITIAL_MAX_NS)
+        Self {
+            hists: std::array::from_fn(|_| None),
+        }
     }
 
     /// A book for a process that records `links` while it flies: those
@@ -93,16 +95,18 @@ impl LatencyBook {
     pub fn for_flight(links: &[Link]) -> Self {
         let mut book = Self::new();
         for &link in links {
-            book.hists[Self::index(link)] = Self::histogram_for(MAX_NS);
+            book.hists[Self::index(link)] = Some(Self::histogram_for(MAX_NS));
         }
         book
     }
 
-    /// Every link's histogram with room for `high_ns` before it grows.
-    fn sized_for(high_ns: u64) -> Self {
-        Self {
-            hists: std::array::from_fn(|_| Self::histogram_for(high_ns)),
-        }
+    /// 1 ns to 60 s at 3 significant digits: ~0.1 % resolution. A link
+    /// not flown starts with room for 1 ms and grows (auto-resize) as
+    /// longer latencies come, up to MAX_NS: the same buckets, without a
+    /// megabyte of zeros for the orchestrator to write for every file it
+    /// reads back.
+    fn compact() -> Histogram<u64> {
+        Self::histogram_for(INITIAL_MAX_NS)
     }
 
     fn histogram_for(high_ns: u64) -> Histogram<u64> {
@@ -119,21 +123,26 @@ impl LatencyBook {
     /// readings are out of order).
     pub fn record(&mut self, link: Link, published_ns: u64, now_ns: u64) {
         let ns = now_ns.saturating_sub(published_ns).clamp(1, MAX_NS);
-        let h = &mut self.hists[Self::index(link)];
+        let h = self.hists[Self::index(link)].get_or_insert_with(Self::compact);
         // Grows the histogram if need be (saturating_record would clamp).
         if h.record(ns).is_err() {
             h.saturating_record(ns);
         }
     }
 
-    pub fn histogram(&self, link: Link) -> &Histogram<u64> {
-        &self.hists[Self::index(link)]
+    /// The link's histogram, if it has had a sample (or is flown).
+    pub fn histogram(&self, link: Link) -> Option<&Histogram<u64>> {
+        self.hists[Self::index(link)].as_ref()
     }
 
     /// Add another book's counts to this one.
     pub fn merge(&mut self, other: &LatencyBook) {
         for (a, b) in self.hists.iter_mut().zip(&other.hists) {
-            a.add(b).expect("same precision; grown as needed");
+            if let Some(b) = b {
+                a.get_or_insert_with(Self::compact)
+                    .add(b)
+                    .expect("same precision; grown as needed");
+            }
         }
     }
 
@@ -141,8 +150,8 @@ impl LatencyBook {
     pub fn summary(&self) -> Vec<(&'static str, LinkSummary)> {
         Link::ALL
             .iter()
-            .filter(|l| !self.histogram(**l).is_empty())
-            .map(|l| (l.name(), LinkSummary::of(self.histogram(*l))))
+            .filter_map(|l| Some((l.name(), self.histogram(*l).filter(|h| !h.is_empty())?)))
+            .map(|(name, h)| (name, LinkSummary::of(h)))
             .collect()
     }
 
@@ -154,12 +163,14 @@ impl LatencyBook {
             links: Link::ALL
                 .iter()
                 .map(|l| {
-                    let h = self.histogram(*l);
+                    let recorded = self.histogram(*l).filter(|h| !h.is_empty());
                     (
                         l.name().to_string(),
-                        h.iter_recorded()
-                            .map(|v| (v.value_iterated_to(), v.count_at_value()))
-                            .collect(),
+                        recorded.map_or_else(Vec::new, |h| {
+                            h.iter_recorded()
+                                .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                                .collect()
+                        }),
                     )
                 })
                 .collect(),
@@ -170,7 +181,10 @@ impl LatencyBook {
         let mut book = Self::new();
         for (name, values) in &f.links {
             if let Some(l) = Link::ALL.iter().find(|l| l.name() == name) {
-                let h = &mut book.hists[Self::index(*l)];
+                if values.is_empty() {
+                    continue;
+                }
+                let h = book.hists[Self::index(*l)].get_or_insert_with(Self::compact);
                 for &(v, n) in values {
                     let v = v.clamp(1, MAX_NS);
                     if h.record_n(v, n).is_err() {
@@ -317,7 +331,7 @@ mod tests {
         for us in 1..=1000u64 {
             b.record(Link::Loop, 0, us * 1000);
         }
-        let s = LinkSummary::of(b.histogram(Link::Loop));
+        let s = LinkSummary::of(b.histogram(Link::Loop).unwrap());
         assert_eq!(s.count, 1000);
         // Three significant digits: within 0.1 % of the exact ranks.
         assert!((s.p50 - 500.0).abs() <= 0.6, "{s:?}");
@@ -341,7 +355,7 @@ mod tests {
             b.record(Link::Obstacles, 0, ns);
             full.saturating_record(ns);
         }
-        let h = b.histogram(Link::Obstacles);
+        let h = b.histogram(Link::Obstacles).unwrap();
         let buckets = |h: &Histogram<u64>| -> Vec<(u64, u64)> {
             h.iter_recorded()
                 .map(|v| (v.value_iterated_to(), v.count_at_value()))
@@ -349,16 +363,26 @@ mod tests {
         };
         assert_eq!(buckets(h), buckets(&full));
         assert_eq!(h.max(), full.max(), "clamped at 60 s like the full one");
-        assert!(LatencyBook::new().histogram(Link::Loop).high() < MAX_NS);
+        let mut compact = LatencyBook::new();
+        assert!(
+            compact.histogram(Link::Loop).is_none(),
+            "nothing until a sample"
+        );
+        compact.record(Link::Loop, 0, 5_000);
+        assert!(compact.histogram(Link::Loop).unwrap().high() < MAX_NS);
         // A flying book has its whole range from the start: nothing grows
         // inside a control loop.
         let mut flying = LatencyBook::for_flight(&[Link::Setpoint, Link::Loop]);
-        assert_eq!(flying.histogram(Link::Loop).high(), MAX_NS);
-        assert_eq!(flying.histogram(Link::Setpoint).high(), MAX_NS);
-        assert!(flying.histogram(Link::Obstacles).high() < MAX_NS);
-        let before = flying.histogram(Link::Loop).distinct_values();
+        let high = |b: &LatencyBook, l| b.histogram(l).map(|h: &Histogram<u64>| h.high());
+        assert_eq!(high(&flying, Link::Loop), Some(MAX_NS));
+        assert_eq!(high(&flying, Link::Setpoint), Some(MAX_NS));
+        assert_eq!(high(&flying, Link::Obstacles), None, "not flown: not made");
+        let before = flying.histogram(Link::Loop).unwrap().distinct_values();
         flying.record(Link::Loop, 0, 30_000_000_000);
-        assert_eq!(flying.histogram(Link::Loop).distinct_values(), before);
+        assert_eq!(
+            flying.histogram(Link::Loop).unwrap().distinct_values(),
+            before
+        );
     }
 
     #[test]
@@ -370,7 +394,7 @@ mod tests {
         }
         b.record(Link::Measurement, 0, 5_000_000);
         a.merge(&b);
-        let s = LinkSummary::of(a.histogram(Link::Measurement));
+        let s = LinkSummary::of(a.histogram(Link::Measurement).unwrap());
         assert_eq!(s.count, 100);
         assert!((s.p50 - 10.0).abs() < 0.1);
         assert!((s.max - 5000.0).abs() < 5.0);
@@ -418,11 +442,15 @@ mod tests {
         let text = serde_json::to_string(&a.to_file("plant", 1.5)).unwrap();
         let back = LatencyBook::from_file(&serde_json::from_str(&text).unwrap());
         assert_eq!(
-            LinkSummary::of(back.histogram(Link::Setpoint)),
-            LinkSummary::of(a.histogram(Link::Setpoint))
+            LinkSummary::of(back.histogram(Link::Setpoint).unwrap()),
+            LinkSummary::of(a.histogram(Link::Setpoint).unwrap())
+        );
+        assert!(
+            back.histogram(Link::Loop).is_none(),
+            "an empty link stays empty"
         );
         // Out of order clocks record the floor, not a wrapped huge value.
         a.record(Link::Obstacles, 10, 5);
-        assert_eq!(a.histogram(Link::Obstacles).max(), 1);
+        assert_eq!(a.histogram(Link::Obstacles).unwrap().max(), 1);
     }
 }
