@@ -720,9 +720,13 @@ impl NiController {
                     {
                         av.course = c;
                     }
-                    let verdict =
-                        av.progress
-                            .update(obs.t_s, target_index, to_waypoint.length(), !done);
+                    let verdict = av.progress.update(
+                        obs.t_s,
+                        target_index,
+                        [p.x, p.y],
+                        to_waypoint.length(),
+                        !done,
+                    );
                     if let Verdict::Escape { turn_back } = verdict {
                         // Straight for the waypoint, the filter sliding round
                         // what is in the way, the formation in single file.

@@ -581,8 +581,10 @@ mod tests {
 
     /// Scenarios of the independent generator (`tools/independent-scenarios.py`)
     /// that once failed: 28 (a sliding master turned into a slave pulling
-    /// away from it, −1 mm, when each banked on the other's velocity) and
-    /// 149 (a master near its goal fled its own slaves and never got there).
+    /// away from it, −1 mm, when each banked on the other's velocity), 149
+    /// (a master near its goal fled its own slaves and never got there) and
+    /// 251 (a 0.2 m/s master whose escape attempts, 10 s and then 20 s,
+    /// each gave up 1–2 m short of coming round a wall of three obstacles).
     #[test]
     fn independent_scenarios_that_once_failed_stay_clean() {
         for (name, text) in [
@@ -593,6 +595,10 @@ mod tests {
             (
                 "s149",
                 include_str!("../../tools/independent-regression/s149.toml"),
+            ),
+            (
+                "s251",
+                include_str!("../../tools/independent-regression/s251.toml"),
             ),
         ] {
             let s = Scenario::parse(name, text).unwrap();
