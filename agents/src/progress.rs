@@ -92,7 +92,8 @@ pub struct ProgressWatch {
     /// The waypoint watched and the nearest the master has come to it.
     waypoint: Option<u32>,
     best_m: f64,
-    /// When `best_m` last improved by [`PROGRESS_M`].
+    /// When `best_m` last improved by [`PROGRESS_M`] (or an escape ended):
+    /// the planner's stall clock, not read during an escape.
     since_s: f64,
     escape: Option<Escape>,
     /// Where the master was last tick (for the ground covered).
@@ -147,7 +148,6 @@ impl ProgressWatch {
         match &mut self.escape {
             None => {
                 if t_s - self.since_s > STALL_S {
-                    self.since_s = t_s;
                     self.still = (position, t_s);
                     self.escape = Some(Escape {
                         until_m: self.best_m - ESCAPE_M,
@@ -166,7 +166,6 @@ impl ProgressWatch {
                     e.budget_m = (2.0 * e.budget_m).min(LONGEST_ATTEMPT_M);
                     e.budget_s = (2.0 * e.budget_s).min(LONGEST_ATTEMPT_S);
                     e.travel_m = 0.0;
-                    self.since_s = t_s;
                     self.still = (position, t_s);
                 }
             }

@@ -81,8 +81,8 @@ impl LatencyBook {
     }
 
     /// A book for a process that records `links` while it flies: those
-    /// sized for the whole 60 s range from the start (the others compact,
-    /// as nothing records them). A compact book grows while it records, and
+    /// sized for the whole 60 s range from the start (the others have no
+    /// histogram until a sample comes). A compact one grows while it records, and
     /// in a realtime swarm every agent's books grew in the same first ticks
     /// (fresh pages for each longer latency), slowing them all at once:
     /// followers of 64- and 256-agent swarms then missed their leader's
