@@ -22,6 +22,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use protocol::scenario::Scenario;
 use protocol::wire::{Measurement, Mode, Obstacles, Setpoint};
 
@@ -140,18 +141,24 @@ impl Ports {
 
     /// Everything that arrived since the last pass into `node` (camera
     /// frames are kept for later ticks); the newest measurement worth
-    /// answering.
+    /// answering, held in the plant's shared memory.
+    ///
+    /// Held, not copied: a measurement is 936 bytes, mostly neighbour and
+    /// nearby slots that are empty, and an agent reads it cold each tick
+    /// (see `Cargo.toml`'s release profile), so copying it out would fetch
+    /// every line where the law reads only the filled ones.
     fn drain<C: Controller>(
         &self,
         node: &mut AgentNode<C>,
         book: &mut LatencyBook,
-    ) -> Result<Option<Measurement>> {
+    ) -> Result<Option<Sample<Ipc, Measurement, ()>>> {
         let mut newest = None;
         while let Some(sample) = self.measurements.receive().context("receive measurement")? {
             book.record(Link::Measurement, sample.header.publish_ns, monotonic_ns());
-            // Newest only: an older one is already answered too late.
+            // Newest only: an older one is already answered too late (and
+            // its chunk goes back to the plant here).
             if node.accepts(sample.payload()) {
-                newest = Some(*sample.payload());
+                newest = Some(sample);
             }
         }
         if let Some(os) = &self.obstacles {
@@ -204,10 +211,12 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         let newest = ports
             .drain(&mut node, &mut book)
             .with_context(|| format!("agent {id}"))?;
-        if let Some(m) = newest {
+        if let Some(sample) = newest {
+            let m = sample.payload();
             let k = m.header.tick;
             misbehave(cfg.fixture, k);
-            let mut answer = node.tick(&m);
+            let mut answer = node.tick(m);
+            drop(sample);
             if let Some(news) = answer.news {
                 tell(id, news);
             }
@@ -233,6 +242,11 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
         // signal interrupts us.
         ports.bells.wait(id, &mut seen, Duration::from_millis(200));
     }
+    // Off the bus before the latency file: the CPU time it records then
+    // includes iceoryx2's teardown of this process's ports and node, as a
+    // parent's `wait4` would (all but the kernel's own exit).
+    drop(ports);
+    drop(bus);
     if let Some(dir) = &cfg.out_dir {
         book.write(&dir.latency_dir(), &format!("agent-{id}"))
             .with_context(|| format!("agent {id}: write latency histograms"))?;

@@ -19,6 +19,14 @@ use clap::{Parser, Subcommand};
     about = "Zero-copy multiprocess runtime for NI consensus formation control"
 )]
 struct Cli {
+    #[command(flatten)]
+    loud: Loudness,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, clap::Args)]
+struct Loudness {
     /// Print less (errors only).
     #[arg(short, long, global = true, conflicts_with = "verbose")]
     quiet: bool,
@@ -26,8 +34,42 @@ struct Cli {
     /// `RUST_LOG` (tracing's filter syntax) overrides both.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     verbose: u8,
+}
+
+/// The command line of the processes `formica run` starts one per robot:
+/// the same `plant` and `agent` subcommands as [`Cli`]'s, parsed without
+/// building every other subcommand's parser (that was ~0.2 ms of CPU in
+/// each agent's start-up, measured with the process CPU clock).
+#[derive(Debug, Parser)]
+#[command(name = "formica")]
+struct RoleCli {
+    #[command(flatten)]
+    loud: Loudness,
     #[command(subcommand)]
-    command: Command,
+    command: RoleCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum RoleCommand {
+    Plant(roles::PlantArgs),
+    Agent(roles::AgentArgs),
+}
+
+impl Cli {
+    fn parse_args() -> Self {
+        let first = std::env::args_os().nth(1);
+        if !first.is_some_and(|a| a == "agent" || a == "plant") {
+            return Self::parse();
+        }
+        let r = RoleCli::parse();
+        Self {
+            loud: r.loud,
+            command: match r.command {
+                RoleCommand::Plant(a) => Command::Plant(a),
+                RoleCommand::Agent(a) => Command::Agent(a),
+            },
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -103,7 +145,7 @@ fn main() -> ExitCode {
     formica_node::services::quiet_iceoryx2();
     // Stop signals end a run cleanly; SIGPIPE is ignored (see signals).
     formica_node::signals::install();
-    let cli = Cli::parse();
+    let cli = Cli::parse_args();
     let role = matches!(
         cli.command,
         Command::Plant(_)
@@ -129,10 +171,10 @@ fn main() -> ExitCode {
         // must end them at once.
         formica_node::signals::restore_default();
     }
-    let verbosity = if cli.quiet {
+    let verbosity = if cli.loud.quiet {
         -1
     } else {
-        cli.verbose.min(3) as i8
+        cli.loud.verbose.min(3) as i8
     };
     let filter = formica_node::log::init(verbosity);
     // SAFETY: still single-threaded here; the processes this one spawns
@@ -149,7 +191,7 @@ fn main() -> ExitCode {
         hygiene::clean_dead_runs();
     }
     let result = match &cli.command {
-        Command::Run(args) => run::run(args, cli.quiet).and_then(|m| {
+        Command::Run(args) => run::run(args, cli.loud.quiet).and_then(|m| {
             // The run flew to its end; did it do its task?
             let why = m.task_failures();
             if why.is_empty() {
@@ -203,5 +245,57 @@ fn main() -> ExitCode {
             ExitCode::from(exit::NO_SPACE)
         }
         Err(e) => exit::report(&e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn both_command_lines_are_well_formed() {
+        Cli::command().debug_assert();
+        RoleCli::command().debug_assert();
+    }
+
+    #[test]
+    fn a_role_parses_the_same_on_its_own_command_line() {
+        let argv = [
+            "formica",
+            "agent",
+            "--run",
+            "r1",
+            "--scenario",
+            "s.toml",
+            "--id",
+            "3",
+            "-v",
+        ];
+        let whole = Cli::try_parse_from(argv).expect("the whole CLI");
+        let role = RoleCli::try_parse_from(argv).expect("the role CLI");
+        let (Command::Agent(a), RoleCommand::Agent(b)) = (whole.command, role.command) else {
+            panic!("not parsed as an agent");
+        };
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        assert_eq!(whole.loud.verbose, 1);
+        assert_eq!(role.loud.verbose, 1);
+        // Bad input is refused by both, naming the argument.
+        let bad = [
+            "formica",
+            "agent",
+            "--run",
+            "r1",
+            "--scenario",
+            "s.toml",
+            "--id",
+            "x",
+        ];
+        for e in [
+            Cli::try_parse_from(bad).map(|_| ()).expect_err("whole"),
+            RoleCli::try_parse_from(bad).map(|_| ()).expect_err("role"),
+        ] {
+            assert!(e.to_string().contains("--id"), "{e}");
+        }
     }
 }
