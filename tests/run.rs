@@ -158,6 +158,72 @@ fn an_agent_that_dies_at_once_stops_the_run() {
 }
 
 #[test]
+fn an_agent_programs_own_children_stop_with_it() {
+    // A wrapper that starts the real agent as its child (not exec) and
+    // waits for it: the orchestrator's stop must reach the child as well.
+    // (The child writes to its own log: one left running would otherwise
+    // hold this test's stderr pipe open, and the test would hang, not fail.)
+    let dir = TempDir::new("wrap");
+    let script = dir.join("wrap.sh");
+    let pids = dir.join("pids");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\n{} \"$@\" 2>> {} &\necho $! >> {}\nwait\n",
+            util::formica().display(),
+            dir.join("agents.log").display(),
+            pids.display()
+        ),
+    )
+    .unwrap();
+    std::process::Command::new("chmod")
+        .arg("+x")
+        .arg(&script)
+        .status()
+        .unwrap();
+    let out = dir.join("run").display().to_string();
+    let o = util::formica_run(
+        &[
+            "run",
+            "scenarios/paper-test1.toml",
+            "--out",
+            &out,
+            "--agent-exe",
+            script.to_str().unwrap(),
+        ],
+        WATCHDOG,
+    );
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let pids: Vec<i32> = std::fs::read_to_string(&pids)
+        .expect("the wrapper started the agents")
+        .split_whitespace()
+        .map(|p| p.parse().expect("a pid"))
+        .collect();
+    assert_eq!(pids.len(), 3, "one agent per robot: {pids:?}");
+    // Gone, or a zombie waiting for init: not running.
+    let running = |pid: i32| {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .ok()
+            .and_then(|s| s.rsplit(')').next().map(|r| r.trim().to_string()))
+            .is_some_and(|r| !r.starts_with('Z'))
+    };
+    let t = std::time::Instant::now();
+    while pids.iter().any(|&p| running(p)) && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left: Vec<i32> = pids.iter().copied().filter(|&p| running(p)).collect();
+    for &p in &left {
+        // SAFETY: kill of a process this test's run started.
+        unsafe { libc::kill(p, libc::SIGKILL) };
+    }
+    assert!(
+        left.is_empty(),
+        "agents left running after the run: {left:?}"
+    );
+    util::assert_clean(std::path::Path::new(&out));
+}
+
+#[test]
 fn children_do_not_inherit_descriptors() {
     // A fake agent reports the descriptors it was started with, then exits
     // (which ends the run with an error; that part is not under test here).

@@ -80,12 +80,19 @@ impl Proc {
         self.exited
     }
 
+    /// Signal it, and every process of its process group: a child leads a
+    /// group of its own (see [`spawn`]), so a user's program that started
+    /// helpers — a shell wrapper that runs the real agent as its child, a
+    /// launcher — is stopped or killed with them, not left running after
+    /// the run. Only while it is unreaped: after that its pid, and so the
+    /// group's id, may belong to another process.
     pub fn signal(&self, sig: i32) {
         if self.exited.is_none() {
             match &self.how {
-                // SAFETY: kill with a pid we own; at worst ESRCH.
+                // SAFETY: kill of a process group this process made (its
+                // leader is our unreaped child); at worst ESRCH.
                 How::Local(c) => unsafe {
-                    libc::kill(c.id() as i32, sig);
+                    libc::kill(-(c.id() as i32), sig);
                 },
                 How::Remote(r) => r.signal(sig),
             }
