@@ -159,6 +159,30 @@ impl TwoHosts {
             .spawn()
             .expect("start formica host");
         self.daemon = Some(child);
+        // Until it listens: in a whole test run on two cores a debug daemon
+        // (Zenoh unoptimised) can take longer to start than the 10 s the
+        // gateway gives a host to answer, and the run would fail on the
+        // test's own race, not on formica.
+        let t = Instant::now();
+        while !self.listening() {
+            assert!(self.daemon_alive(), "formica host exited at start");
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "formica host never listened on {}:7447",
+                self.b_ip
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Whether host b's daemon accepts connections yet.
+    fn listening(&self) -> bool {
+        Command::new("ip")
+            .args([
+                "netns", "exec", &self.b, "ss", "-Hltn", "sport", "=", ":7447",
+            ])
+            .output()
+            .is_ok_and(|o| !o.stdout.is_empty())
     }
 
     /// The daemon's /dev/shm: what the run left there.
