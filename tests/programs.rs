@@ -3,7 +3,6 @@
 //! a killed user plant is restarted through the same program with
 //! `--resume`.
 
-use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -21,8 +20,7 @@ fn wrapper(dir: &TempDir, name: &str, role: &str) -> PathBuf {
         log.display(),
         util::formica().display()
     );
-    std::fs::write(&path, script).unwrap();
-    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    util::executable(&path, &script);
     path
 }
 

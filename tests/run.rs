@@ -166,21 +166,15 @@ fn an_agent_programs_own_children_stop_with_it() {
     let dir = TempDir::new("wrap");
     let script = dir.join("wrap.sh");
     let pids = dir.join("pids");
-    std::fs::write(
+    util::executable(
         &script,
-        format!(
+        &format!(
             "#!/bin/sh\n{} \"$@\" 2>> {} &\necho $! >> {}\nwait\n",
             util::formica().display(),
             dir.join("agents.log").display(),
             pids.display()
         ),
-    )
-    .unwrap();
-    std::process::Command::new("chmod")
-        .arg("+x")
-        .arg(&script)
-        .status()
-        .unwrap();
+    );
     let out = dir.join("run").display().to_string();
     let o = util::formica_run(
         &[
@@ -230,19 +224,13 @@ fn children_do_not_inherit_descriptors() {
     let dir = TempDir::new("fds");
     let script = dir.join("count-fds.py");
     let report = dir.join("fds.txt");
-    std::fs::write(
+    util::executable(
         &script,
-        format!(
+        &format!(
             "#!/usr/bin/env python3\nimport os\nopen({:?}, 'w').write(' '.join(os.listdir('/proc/self/fd')))\n",
             report.display().to_string()
         ),
-    )
-    .unwrap();
-    std::process::Command::new("chmod")
-        .arg("+x")
-        .arg(&script)
-        .status()
-        .unwrap();
+    );
     let out = dir.join("run").display().to_string();
     let _ = util::formica_run(
         &[

@@ -97,6 +97,15 @@ pub fn run_watched(mut c: Command, watchdog: Duration) -> Output {
     }
 }
 
+/// Write `text` to `path` as an executable script (a fake or wrapped
+/// program for `--agent-exe` and `agents[].program`).
+pub fn executable(path: &Path, text: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::write(path, text).expect("write the script");
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o755))
+        .expect("make the script executable");
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }

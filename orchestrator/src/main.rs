@@ -259,19 +259,24 @@ mod tests {
         RoleCli::command().debug_assert();
     }
 
-    #[test]
-    fn a_role_parses_the_same_on_its_own_command_line() {
-        let argv = [
+    /// `formica agent …` with `--id id`.
+    fn agent_argv(id: &str) -> [&str; 9] {
+        [
             "formica",
             "agent",
             "--run",
             "r1",
             "--scenario",
             "s.toml",
-            "--id",
-            "3",
             "-v",
-        ];
+            "--id",
+            id,
+        ]
+    }
+
+    #[test]
+    fn a_role_parses_the_same_on_its_own_command_line() {
+        let argv = agent_argv("3");
         let whole = Cli::try_parse_from(argv).expect("the whole CLI");
         let role = RoleCli::try_parse_from(argv).expect("the role CLI");
         let (Command::Agent(a), RoleCommand::Agent(b)) = (whole.command, role.command) else {
@@ -281,16 +286,7 @@ mod tests {
         assert_eq!(whole.loud.verbose, 1);
         assert_eq!(role.loud.verbose, 1);
         // Bad input is refused by both, naming the argument.
-        let bad = [
-            "formica",
-            "agent",
-            "--run",
-            "r1",
-            "--scenario",
-            "s.toml",
-            "--id",
-            "x",
-        ];
+        let bad = agent_argv("x");
         for e in [
             Cli::try_parse_from(bad).map(|_| ()).expect_err("whole"),
             RoleCli::try_parse_from(bad).map(|_| ()).expect_err("role"),
