@@ -1,8 +1,8 @@
 //! The `formica agent --id I` process, and a user's own agent binary
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
-//! Transport only. Wait (one futex wait, see [`crate::bell`]) for the plant's
-//! wake-up; drain the measurement (which carries the leader's broadcast,
+//! Transport only. Wait (one futex wait without a timeout, see
+//! [`crate::bell`]) for the plant's wake-up; drain the measurement (which carries the leader's broadcast,
 //! relayed by the plant) and the camera's obstacles into the [`AgentNode`],
 //! which decides what counts and steps the control law (see `agents::node`:
 //! one-tick-late peers, resume from the plant's slot echo, leader loss,
@@ -184,8 +184,10 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
     let bus = spec.node(&format!("agent-{id}"))?;
     let ports = Ports::open(&spec, &bus, s, id)?;
     // From here on the plant rings the doorbell; what it rang before is in
-    // the first drain.
+    // the first drain. A stop signal rings it too, so the wait below needs
+    // no timeout.
     let mut seen = ports.bells.listen(id);
+    ports.bells.ring_on_stop(id);
     // Every port exists now: tell the plant, whose start-up barrier waits
     // for each agent's wake-up listener before it publishes tick 0.
     let _ = ports
@@ -237,10 +239,9 @@ pub fn run<C: Controller>(cfg: AgentConfig, controller: C) -> Result<()> {
                     .with_context(|| format!("agent {id}: checkpoint latency histograms"))?;
             }
         }
-        // Wait for the next wake-up (and consume it); the timeout only
-        // bounds how long a termination request can go unnoticed if no
-        // signal interrupts us.
-        ports.bells.wait(id, &mut seen, Duration::from_millis(200));
+        // Wait for the next wake-up (and consume it): the plant's ring, or a
+        // stop signal's (which rings even if it came before the wait).
+        ports.bells.wait(id, &mut seen, None);
     }
     // Off the bus before the latency file: the CPU time it records then
     // includes iceoryx2's teardown of this process's ports and node, as a

@@ -69,6 +69,9 @@ pub struct Bells {
     /// Words in the ready set.
     words: usize,
     bytes: usize,
+    /// Set once a stop signal rings one of these bells
+    /// ([`Bells::ring_on_stop`]): the mapping then outlives this value.
+    handler_holds: std::sync::atomic::AtomicBool,
 }
 
 /// The mapping's layout for `n` agents: (words of the ready set, bytes in
@@ -175,6 +178,7 @@ impl Bells {
             len: n,
             words,
             bytes,
+            handler_holds: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -264,9 +268,29 @@ impl Bells {
         self.head().plant_waiting.store(u32::from(waiting), SeqCst);
     }
 
-    /// Agent `i`: wait until a ring after `seen` or `timeout` (or a
-    /// signal). Returns whether it was rung; `seen` moves to the newest.
-    pub fn wait(&self, i: usize, seen: &mut u32, timeout: Duration) -> bool {
+    /// Agent `i`: a stop signal rings its own bell from now on, so that
+    /// [`Bells::wait`] needs no timeout to notice a termination request
+    /// that came between the caller's last look and its futex wait.
+    ///
+    /// Why no timeout: a futex wait with one arms and cancels a kernel
+    /// timer at every tick, and on the 2-vCPU VM that cost an agent about a
+    /// fifth of its whole-life CPU (see the README's *Benchmarks*; that the
+    /// timer's reprogramming traps to the hypervisor is the likely reason,
+    /// not a measurement).
+    ///
+    /// The mapping then stays until the process exits: the handler may run
+    /// on another thread of a user's agent while this value drops.
+    pub fn ring_on_stop(&self, i: usize) {
+        self.handler_holds.store(true, SeqCst);
+        // SAFETY: the slot is in this mapping, which `handler_holds` now
+        // keeps for the rest of the process's life (see `drop`).
+        unsafe { crate::signals::wake_on_stop(&self.slot(i).seq) };
+    }
+
+    /// Agent `i`: wait until a ring after `seen`, a signal, or `timeout`
+    /// (`None`: no limit; see [`Bells::ring_on_stop`]). Returns whether it
+    /// was rung; `seen` moves to the newest.
+    pub fn wait(&self, i: usize, seen: &mut u32, timeout: Option<Duration>) -> bool {
         let s = self.slot(i);
         let rung = |seen: &mut u32| {
             let v = s.seq.load(SeqCst);
@@ -283,7 +307,7 @@ impl Bells {
         if !rung(seen) {
             // Returns on a wake, a signal, the timeout, or at once if the
             // sequence is no longer `seen`.
-            futex(&s.seq, libc::FUTEX_WAIT, *seen, Some(timeout));
+            futex(&s.seq, libc::FUTEX_WAIT, *seen, timeout);
         }
         s.sleeping.store(0, SeqCst);
         rung(seen)
@@ -292,6 +316,11 @@ impl Bells {
 
 impl Drop for Bells {
     fn drop(&mut self) {
+        if self.handler_holds.load(SeqCst) {
+            // A signal handler may still write here; the process's exit
+            // unmaps it (a few cache lines).
+            return;
+        }
         // SAFETY: the mapping this struct made, of this length.
         unsafe { libc::munmap(self.base.as_ptr().cast(), self.bytes) };
     }
@@ -346,10 +375,10 @@ mod tests {
         let mut seen = b.listen(1);
         ring(&b, 1);
         let t = Instant::now();
-        assert!(b.wait(1, &mut seen, Duration::from_secs(5)));
+        assert!(b.wait(1, &mut seen, Some(Duration::from_secs(5))));
         assert!(t.elapsed() < Duration::from_secs(1));
         // Nothing more rang: the next wait times out.
-        assert!(!b.wait(1, &mut seen, Duration::from_millis(20)));
+        assert!(!b.wait(1, &mut seen, Some(Duration::from_millis(20))));
         let _ = std::fs::remove_file(p);
     }
 
@@ -372,7 +401,7 @@ mod tests {
         let before = seen;
         while seen.wrapping_sub(before) < 500 {
             assert!(
-                b.wait(0, &mut seen, Duration::from_secs(5)),
+                b.wait(0, &mut seen, Some(Duration::from_secs(5))),
                 "a ring was lost after {wakes} wakes"
             );
             wakes += 1;
@@ -380,7 +409,7 @@ mod tests {
         waker.join().expect("waker");
         // Agent 1's bell never moved.
         let mut other = b.listen(1);
-        assert!(!b.wait(1, &mut other, Duration::from_millis(10)));
+        assert!(!b.wait(1, &mut other, Some(Duration::from_millis(10))));
         drop(b);
         let _ = std::fs::remove_file(p);
     }
@@ -400,7 +429,7 @@ mod tests {
         // The slots do not overlap the ready set.
         let mut seen = b.listen(0);
         ring(&b, 0);
-        assert!(b.wait(0, &mut seen, Duration::from_secs(5)));
+        assert!(b.wait(0, &mut seen, Some(Duration::from_secs(5))));
         assert!(!b.take_answers(|_| panic!("a ring is not an answer")));
         let _ = std::fs::remove_file(p);
     }
@@ -411,7 +440,7 @@ mod tests {
         let b = Bells::open_at(&p, 3).expect("second open");
         let mut seen = b.listen(2);
         ring(&a, 2);
-        assert!(b.wait(2, &mut seen, Duration::from_secs(5)));
+        assert!(b.wait(2, &mut seen, Some(Duration::from_secs(5))));
         let e = Bells::open_at(&p, 4).expect_err("another size");
         assert!(e.to_string().contains("not the"), "{e}");
         let _ = std::fs::remove_file(p);

@@ -7,15 +7,46 @@
 //! a blocking wait returns), and every loop asks [`terminated`]. An
 //! interrupted wait is never, by itself, a reason to exit.
 
-use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicPtr, AtomicU32, Ordering};
 
 static TERMINATED: AtomicBool = AtomicBool::new(false);
 static SIGNAL: AtomicI32 = AtomicI32::new(0);
+/// A futex word a stop signal bumps and wakes (see [`wake_on_stop`]).
+static WAKE_WORD: AtomicPtr<AtomicU32> = AtomicPtr::new(std::ptr::null_mut());
 
 extern "C" fn on_signal(sig: libc::c_int) {
-    // Only async-signal-safe work here: two atomic stores.
+    // Only async-signal-safe work here: atomics, and one futex syscall.
     SIGNAL.store(sig, Ordering::SeqCst);
     TERMINATED.store(true, Ordering::SeqCst);
+    let word = WAKE_WORD.load(Ordering::SeqCst);
+    if !word.is_null() {
+        // SAFETY: `wake_on_stop`'s caller keeps the word mapped for the
+        // rest of the process's life; FUTEX_WAKE reads only the address.
+        unsafe {
+            (*word).fetch_add(1, Ordering::SeqCst);
+            libc::syscall(
+                libc::SYS_futex,
+                word,
+                libc::FUTEX_WAKE,
+                i32::MAX,
+                std::ptr::null::<libc::timespec>(),
+                std::ptr::null::<u32>(),
+                0u32,
+            );
+        }
+    }
+}
+
+/// From now on a stop signal also bumps `word` and wakes whoever waits on
+/// it as a futex: a wait on `word` that began just before the signal (after
+/// its last look at [`terminated`]) ends at once instead of sleeping until
+/// someone else moves the word, so such a wait needs no timeout.
+///
+/// # Safety
+/// `word` must stay mapped and writable for the rest of the process's life
+/// (the handler may run on any thread, at any time).
+pub unsafe fn wake_on_stop(word: *const AtomicU32) {
+    WAKE_WORD.store(word.cast_mut(), Ordering::SeqCst);
 }
 
 /// The signals that ask a formica process to stop cleanly: Ctrl-C, kill,
