@@ -40,7 +40,8 @@ extern "C" fn on_signal(sig: libc::c_int) {
 /// From now on a stop signal also bumps `word` and wakes whoever waits on
 /// it as a futex: a wait on `word` that began just before the signal (after
 /// its last look at [`terminated`]) ends at once instead of sleeping until
-/// someone else moves the word, so such a wait needs no timeout.
+/// someone else moves the word, so such a wait needs no timeout. One word
+/// per process (an agent process has one agent): a later call replaces it.
 ///
 /// # Safety
 /// `word` must stay mapped and writable for the rest of the process's life
