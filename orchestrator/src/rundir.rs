@@ -239,12 +239,18 @@ pub fn holder(dir: &Path) -> Option<String> {
 /// Create `path` as a new file (`O_CREAT|O_EXCL`, so never through a link
 /// and never over a file someone else made) with the run's permissions.
 pub fn create_new(path: &Path, sharing: Sharing) -> std::io::Result<File> {
-    OpenOptions::new()
+    let f = OpenOptions::new()
         .write(true)
         .create_new(true)
         .mode(sharing.file_mode())
         .custom_flags(libc::O_NOFOLLOW)
-        .open(path)
+        .open(path)?;
+    // The mode asked for, whatever the umask: a run sets its process's
+    // umask to its sharing, but another thread may have set another since
+    // (a readable run's metrics came out 0600 in a test binary where a
+    // private run was starting at the same time).
+    f.set_permissions(std::fs::Permissions::from_mode(sharing.file_mode()))?;
+    Ok(f)
 }
 
 /// Write `bytes` to `path`, replacing what is there atomically: a new file
