@@ -2,12 +2,12 @@
 //! ([`crate::run_agent`]): one robot's controller on the bus.
 //!
 //! Transport only. Wait (one futex wait without a timeout, see
-//! [`crate::bell`]) for the plant's wake-up; drain the measurement (which carries the leader's broadcast,
-//! relayed by the plant) and the camera's obstacles into the [`AgentNode`],
-//! which decides what counts and steps the control law (see `agents::node`:
-//! one-tick-late peers, resume from the plant's slot echo, leader loss,
-//! sensor faults); stamp and send the set point (with this agent's own
-//! broadcast inside), and wake the plant.
+//! [`crate::bell`]) for the plant's wake-up; drain the measurement (which
+//! carries the leader's broadcast, relayed by the plant) and the camera's
+//! obstacles into the [`AgentNode`], which decides what counts and steps the
+//! control law (see `agents::node`: one-tick-late peers, resume from the
+//! plant's slot echo, leader loss, sensor faults); stamp and send the set
+//! point (with this agent's own broadcast inside), and wake the plant.
 
 use std::time::Duration;
 

@@ -29,7 +29,7 @@ use std::os::fd::AsRawFd;
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 use std::ptr::NonNull;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::SeqCst};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering::SeqCst};
 use std::time::Duration;
 
 use iceoryx2::port::notifier::Notifier;
@@ -71,7 +71,7 @@ pub struct Bells {
     bytes: usize,
     /// Set once a stop signal rings one of these bells
     /// ([`Bells::ring_on_stop`]): the mapping then outlives this value.
-    handler_holds: std::sync::atomic::AtomicBool,
+    handler_holds: AtomicBool,
 }
 
 /// The mapping's layout for `n` agents: (words of the ready set, bytes in
@@ -178,7 +178,7 @@ impl Bells {
             len: n,
             words,
             bytes,
-            handler_holds: std::sync::atomic::AtomicBool::new(false),
+            handler_holds: AtomicBool::new(false),
         })
     }
 
@@ -273,10 +273,11 @@ impl Bells {
     /// that came between the caller's last look and its futex wait.
     ///
     /// Why no timeout: a futex wait with one arms and cancels a kernel
-    /// timer at every tick, and on the 2-vCPU VM that cost an agent about a
-    /// fifth of its whole-life CPU (see the README's *Benchmarks*; that the
-    /// timer's reprogramming traps to the hypervisor is the likely reason,
-    /// not a measurement).
+    /// timer at every tick, and on the 2-vCPU VM that cost an agent up to a
+    /// fifth of its whole-life CPU when the machine was quiet, nothing when
+    /// it was busy (see the README's *Benchmarks*; that arming a timer on an
+    /// idle vCPU traps to the hypervisor is the likely reason, not a
+    /// measurement).
     ///
     /// The mapping then stays until the process exits: the handler may run
     /// on another thread of a user's agent while this value drops.
@@ -327,8 +328,9 @@ impl Drop for Bells {
 }
 
 /// One futex call on a word of shared memory (not FUTEX_PRIVATE: the
-/// waiter and the waker are different processes).
-fn futex(word: &AtomicU32, op: libc::c_int, val: u32, timeout: Option<Duration>) {
+/// waiter and the waker are different processes). Async-signal-safe (no
+/// allocation, one syscall): the stop handler wakes with it too.
+pub(crate) fn futex(word: &AtomicU32, op: libc::c_int, val: u32, timeout: Option<Duration>) {
     let ts = timeout.map(|t| libc::timespec {
         tv_sec: t.as_secs().min(i32::MAX as u64) as libc::time_t,
         tv_nsec: t.subsec_nanos() as libc::c_long,

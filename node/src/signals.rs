@@ -21,19 +21,10 @@ extern "C" fn on_signal(sig: libc::c_int) {
     let word = WAKE_WORD.load(Ordering::SeqCst);
     if !word.is_null() {
         // SAFETY: `wake_on_stop`'s caller keeps the word mapped for the
-        // rest of the process's life; FUTEX_WAKE reads only the address.
-        unsafe {
-            (*word).fetch_add(1, Ordering::SeqCst);
-            libc::syscall(
-                libc::SYS_futex,
-                word,
-                libc::FUTEX_WAKE,
-                i32::MAX,
-                std::ptr::null::<libc::timespec>(),
-                std::ptr::null::<u32>(),
-                0u32,
-            );
-        }
+        // rest of the process's life.
+        let word = unsafe { &*word };
+        word.fetch_add(1, Ordering::SeqCst);
+        crate::bell::futex(word, libc::FUTEX_WAKE, i32::MAX as u32, None);
     }
 }
 
