@@ -974,18 +974,31 @@ mod tests {
         assert!(t.elapsed() < CREATION_WAIT, "{:?}", t.elapsed());
     }
 
-    fn remove_prefixed(dir: &std::path::Path, prefix: &str) {
+    /// Remove everything under `dir` named with `prefix`, and each node
+    /// directory that this left empty (a "dead" node's directory is named by
+    /// its id, not the prefix, and would stay behind in the shared root).
+    /// Whether anything was removed.
+    fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> bool {
         let Ok(rd) = std::fs::read_dir(dir) else {
-            return;
+            return false;
         };
+        let mut removed = false;
         for e in rd.flatten() {
             let p = e.path();
             if e.file_name().to_string_lossy().starts_with(prefix) {
-                let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
-            } else if p.is_dir() {
-                remove_prefixed(&p, prefix);
+                removed |= std::fs::remove_file(&p)
+                    .or_else(|_| std::fs::remove_dir_all(&p))
+                    .is_ok();
+            } else if p.is_dir() && remove_prefixed(&p, prefix) {
+                removed = true;
+                // Not `nodes/` itself, which other tests' nodes need; and
+                // only if nothing of anyone else's is in it.
+                if dir.file_name().is_some_and(|n| n == "nodes") {
+                    let _ = std::fs::remove_dir(&p);
+                }
             }
         }
+        removed
     }
 
     #[test]

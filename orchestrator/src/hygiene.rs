@@ -125,19 +125,38 @@ fn walk(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// Remove every file of a run; returns what was removed.
+/// Remove every file of a run, and the node directories that this left
+/// empty; returns what was removed.
+///
+/// A dead node's directory is named by its node id, not the run's prefix:
+/// without the second step every process of a run that was killed left one
+/// behind (ten a test suite, hundreds after a big swarm) until a `formica
+/// clean` found it old and empty.
 pub fn sweep(run_id: Option<&str>) -> Vec<PathBuf> {
     let files = files_of(run_id);
     let mut removed = Vec::new();
+    let mut emptied = std::collections::BTreeSet::new();
     for f in files {
         let ok = match f.symlink_metadata() {
             Ok(m) if m.is_dir() => std::fs::remove_dir_all(&f).is_ok(),
             _ => std::fs::remove_file(&f).is_ok(),
         };
         if ok {
+            if let Some(dir) = f.parent()
+                && dir.parent().is_some_and(|p| p.ends_with("nodes"))
+            {
+                emptied.insert(dir.to_path_buf());
+            }
             removed.push(f);
         }
     }
+    // rmdir removes only an empty directory: one still holding another
+    // run's files (none should) stays.
+    removed.extend(
+        emptied
+            .into_iter()
+            .filter(|d| std::fs::remove_dir(d).is_ok()),
+    );
     removed
 }
 
@@ -357,8 +376,18 @@ pub fn clean_dead_runs() -> usize {
 mod tests {
     use super::*;
 
+    /// Held by every test that makes a dead run's files or sweeps dead
+    /// runs: `clean_dead_runs` in one would sweep another's files between
+    /// its write and its look.
+    static DEAD_RUNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    fn dead_runs_lock() -> std::sync::MutexGuard<'static, ()> {
+        DEAD_RUNS.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     #[test]
     fn a_run_is_alive_while_its_marker_is_locked_not_while_its_pid_exists() {
+        let _serial = dead_runs_lock();
         let run = format!("rlive{}", std::process::id());
         let marker = LiveMarker::register(&run).unwrap();
         assert_eq!(live_pid(&run), Some(std::process::id() as i32));
@@ -378,6 +407,7 @@ mod tests {
 
     #[test]
     fn a_dead_runs_files_under_the_old_root_on_tmp_are_swept_too() {
+        let _serial = dead_runs_lock();
         let old = formica_node::services::user_dir()
             .unwrap()
             .join("iceoryx2")
@@ -399,6 +429,34 @@ mod tests {
         assert!(kept.exists(), "a live run's file stays");
         drop(marker);
         std::fs::remove_file(&kept).unwrap();
+    }
+
+    #[test]
+    fn a_swept_run_leaves_no_node_directory() {
+        let root = iox_root().expect("this user's iceoryx2 root");
+        let _serial = dead_runs_lock();
+        let run = format!("sweeptest{}", std::process::id());
+        let dead = root.join("nodes").join(format!("9{}", std::process::id()));
+        std::fs::create_dir_all(&dead).unwrap();
+        // Gone even if the test fails.
+        struct Remove(PathBuf);
+        impl Drop for Remove {
+            fn drop(&mut self) {
+                let _ = std::fs::remove_dir_all(&self.0);
+            }
+        }
+        let _remove = Remove(dead.clone());
+        let details = dead.join(format!("{FILE_PREFIX}{run}_node.details"));
+        std::fs::write(&details, "").unwrap();
+        let removed = sweep(Some(&run));
+        assert!(
+            removed.contains(&details) && removed.contains(&dead),
+            "{removed:?}"
+        );
+        assert!(
+            !dead.exists(),
+            "the dead node's directory goes with its files"
+        );
     }
 
     #[test]
