@@ -206,7 +206,13 @@ impl TwoHosts {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.a])
             .arg(util::formica())
-            .args(args);
+            .args(args)
+            // Warnings even with `-q`: a hang's (whose answers the plant
+            // waited for) then reaches a failing test's message.
+            .env(
+                "RUST_LOG",
+                "error,formica=warn,formica_node=warn,formica_multihost=warn",
+            );
         util::run_watched(c, watchdog)
     }
 }
@@ -324,11 +330,12 @@ fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_
     assert_eq!(
         sha(&out),
         in_process_sha(scenario, extra),
-        "faults {}, deadline misses {}, stale {}, rejected {}",
+        "faults {}, deadline misses {}, stale {}, rejected {}; the run said:\n{}",
         m["faults"],
         m["deadline_misses"],
         m["stale_setpoints"],
-        m["rejected_samples"]
+        m["rejected_samples"],
+        util::stderr(&r)
     );
     // The remote agents' own histograms came home, named by their host.
     let files: Vec<String> = std::fs::read_dir(out.join("latency"))
