@@ -646,6 +646,41 @@ fn answered_now(plant: &PlantNode, k: u64) -> usize {
     plant.last_answers().filter(|t| *t == Some(k)).count()
 }
 
+/// The agents that have not answered tick `k`, as "agents [3, 40..=63]".
+fn unanswered(plant: &PlantNode, k: u64) -> String {
+    let late: Vec<usize> = plant
+        .last_answers()
+        .enumerate()
+        .filter(|(_, t)| *t != Some(k))
+        .map(|(i, _)| i)
+        .collect();
+    format!("agents [{}]", id_runs(&late))
+}
+
+/// Sorted ids as runs: `[1, 2, 3, 5]` → "1..=3, 5"; past 16 runs, a count
+/// of the rest.
+fn id_runs(ids: &[usize]) -> String {
+    let mut runs: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < ids.len() {
+        let mut j = i;
+        while j + 1 < ids.len() && ids[j + 1] == ids[j] + 1 {
+            j += 1;
+        }
+        runs.push(match j > i {
+            true => format!("{}..={}", ids[i], ids[j]),
+            false => ids[i].to_string(),
+        });
+        i = j + 1;
+    }
+    let more = runs.len().saturating_sub(16);
+    runs.truncate(16);
+    match more {
+        0 => runs.join(", "),
+        m => format!("{} and {m} more", runs.join(", ")),
+    }
+}
+
 /// Drain set points until every agent answered tick `k` (in lockstep, and
 /// the detector too) or `until_ns`. Returns whether every agent answered.
 fn collect(
@@ -661,6 +696,10 @@ fn collect(
     // deadline everyone is looked at once more.
     ports.ready.iter_mut().for_each(|r| *r = true);
     let mut last_look: Option<usize> = None;
+    // A wait that runs long says whose answers it still lacks (after 1 s,
+    // then 2, 4, … s): a lost answer is then traced to its agent or host.
+    let started_ns = monotonic_ns();
+    let mut tell_after_ns = 1_000_000_000u64;
     loop {
         drain_ready(ports, plant, meters);
         let sense_ok = match &mut ports.sense {
@@ -693,6 +732,17 @@ fn collect(
             ports.ready.iter_mut().for_each(|r| *r = true);
             continue;
         }
+        if now - started_ns >= tell_after_ns {
+            tracing::warn!(
+                "plant: tick {k}: still waiting after {:.0} s for {}{}",
+                (now - started_ns) as f64 * 1e-9,
+                unanswered(plant, k),
+                if sense_ok { "" } else { " and the detector" }
+            );
+            while now - started_ns >= tell_after_ns {
+                tell_after_ns *= 2;
+            }
+        }
         // Sleep until an agent wakes us (or the deadline); drain the events.
         // Agents notify only while we say we wait: one that answered after
         // the drain but before the flag went up is in the ready set.
@@ -703,7 +753,8 @@ fn collect(
             continue;
         }
         let mut hello = false;
-        services::wait_at_most(&ports.wake_me, Duration::from_nanos(until_ns - now), |e| {
+        let wait_ns = (until_ns - now).min(started_ns + tell_after_ns - now);
+        services::wait_at_most(&ports.wake_me, Duration::from_nanos(wait_ns), |e| {
             let id = e.id.as_value();
             hello |= id == WAKE_HELLO;
             if let Some(r) = id
@@ -717,5 +768,19 @@ fn collect(
         if hello {
             reconnect(ports);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn whose_answers_are_missing_reads_as_runs() {
+        assert_eq!(id_runs(&[]), "");
+        assert_eq!(id_runs(&[1, 2, 3, 5]), "1..=3, 5");
+        let every_other: Vec<usize> = (0..40).step_by(2).collect();
+        let said = id_runs(&every_other);
+        assert!(said.ends_with(", 30 and 4 more"), "{said}");
     }
 }

@@ -927,16 +927,8 @@ impl<'a> Swarm<'a> {
             if hung {
                 p.signal(libc::SIGKILL);
                 let role = c.role;
-                // A plant is mostly silent because it waits for answers:
-                // name whose, so a lost one can be traced to its host.
-                let waiting_for = match role {
-                    Role::Plant => {
-                        format!(", waiting at tick {} for {}", self.tick, self.unanswered())
-                    }
-                    _ => String::new(),
-                };
                 tracing::warn!(
-                    "{role} silent for {:.0} ms{waiting_for}: hung, killed (it will be restarted by its policy)",
+                    "{role} silent for {:.0} ms: hung, killed (it will be restarted by its policy)",
                     silent.as_secs_f64() * 1e3
                 );
                 self.children[idx].doomed = true;
@@ -945,13 +937,6 @@ impl<'a> Swarm<'a> {
                 self.outcome.faults.push(rec);
             }
         }
-    }
-
-    /// Whose answers the plant waits for (see [`unanswered`]).
-    fn unanswered(&self) -> String {
-        let st = &self.last_status;
-        let n = (st.len as usize).min(self.s.n_agents());
-        unanswered(&st.last_answer_tick[..n], self.tick)
     }
 
     /// Reap dead children. `Some(Ok)` when the plant finished its ticks.
@@ -1251,38 +1236,6 @@ impl<'a> Swarm<'a> {
     }
 }
 
-/// The agents whose newest answer (`last_answer[i]`, [`NEVER`] for none)
-/// is older than `tick`, as "agents [3, 40..=63]" (the first 16 runs and a
-/// count of the rest), or "no agent".
-fn unanswered(last_answer: &[u64], tick: u64) -> String {
-    let late: Vec<usize> = (0..last_answer.len())
-        .filter(|&i| last_answer[i] == NEVER || last_answer[i] < tick)
-        .collect();
-    if late.is_empty() {
-        return "no agent".into();
-    }
-    let mut runs: Vec<String> = Vec::new();
-    let mut i = 0;
-    while i < late.len() {
-        let mut j = i;
-        while j + 1 < late.len() && late[j + 1] == late[j] + 1 {
-            j += 1;
-        }
-        runs.push(match j > i {
-            true => format!("{}..={}", late[i], late[j]),
-            false => late[i].to_string(),
-        });
-        i = j + 1;
-    }
-    let more = runs.len().saturating_sub(16);
-    runs.truncate(16);
-    let tail = match more {
-        0 => String::new(),
-        m => format!(" and {m} more"),
-    };
-    format!("agents [{}]{tail}", runs.join(", "))
-}
-
 /// `supervision.hang_timeout_ms` as a Duration (bounded by the loader).
 fn hang_timeout(s: &Scenario) -> Duration {
     Duration::try_from_secs_f64(s.supervision.hang_timeout_ms / 1e3).unwrap_or(Duration::MAX)
@@ -1319,18 +1272,6 @@ fn ms(d: Duration) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_hung_plant_names_the_answers_it_waits_for() {
-        assert_eq!(unanswered(&[7, 7, 7], 7), "no agent");
-        // Older answers and none at all, in runs.
-        let last = [7, 6, NEVER, 6, 7, 5];
-        assert_eq!(unanswered(&last, 7), "agents [1..=3, 5]");
-        // Past 16 runs, a count.
-        let every_other: Vec<u64> = (0..40).map(|i| if i % 2 == 0 { 0 } else { 9 }).collect();
-        let said = unanswered(&every_other, 9);
-        assert!(said.ends_with(", 30] and 4 more"), "{said}");
-    }
 
     fn policy() -> Policy {
         Policy {
