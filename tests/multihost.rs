@@ -316,6 +316,18 @@ fn assert_nothing_left(hosts: &TwoHosts, out: &Path) {
 /// Fly `scenario` in lockstep with `agents` on host b; check its hash
 /// against the in-process run and that nothing is left; its metrics.
 fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_json::Value {
+    fly_across_with(tag, scenario, agents, extra, &[])
+}
+
+/// [`fly_across`], with `across` (faults on hosts) added to the run across
+/// hosts only: the in-process run has no hosts to cut.
+fn fly_across_with(
+    tag: &str,
+    scenario: &str,
+    agents: &str,
+    extra: &[&str],
+    across: &[&str],
+) -> serde_json::Value {
     let mut hosts = TwoHosts::new(tag, agents);
     hosts.start_daemon();
     let dir = TempDir::new(&format!("{tag}-run"));
@@ -324,6 +336,7 @@ fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_
     let p = hosts.placement.display().to_string();
     let mut args = vec!["run", scenario, "-q", "--out", &o, "--hosts", &p];
     args.extend(extra);
+    args.extend(across);
     let r = hosts.formica(&args, Duration::from_secs(300));
     assert!(r.status.success(), "{}", util::stderr(&r));
     let m = util::metrics(&out);
@@ -364,6 +377,35 @@ fn paper_test1_with_agent_2_on_another_host_flies_to_the_in_process_hash() {
         Some(10_000),
         "{m}"
     );
+}
+
+/// Lockstep through a partition: what the cut dropped, one way or the
+/// other, is sent again once it is over (`multihost/src/resend.rs`), so the
+/// run flies on to the in-process hash with no deadline missed. Without the
+/// resend the plant waits out its deadline and flies on with a held set
+/// point.
+#[test]
+fn a_lockstep_run_through_a_partition_flies_to_the_in_process_hash() {
+    if !available() {
+        return;
+    }
+    let dir = TempDir::new("mh-cut-scenario");
+    let scenario = shipped_with(&dir, "paper-test1.toml", "[timing]\ndeadline_ms = 60000");
+    let m = fly_across_with(
+        "mh-cut",
+        &scenario.display().to_string(),
+        "2",
+        &["--duration", "3"],
+        &["--chaos", "partition host b at 1s for 0.5s"],
+    );
+    assert_eq!(m["deadline_misses"].as_u64(), Some(0), "{m}");
+    let kinds: Vec<&str> = m["faults"]
+        .as_array()
+        .expect("faults")
+        .iter()
+        .filter_map(|f| f["kind"].as_str())
+        .collect();
+    assert_eq!(kinds, ["partition"], "{m}");
 }
 
 #[test]

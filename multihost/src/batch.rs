@@ -47,6 +47,12 @@ impl Record {
     }
 }
 
+/// A batch's `residence_ns` when it holds only set points the away gateway
+/// answered a repeated measurement with ([`crate::resend`]): the home
+/// gateway takes no hop sample from it (its round trip began with the
+/// first send of that tick, not the repeat).
+pub const REPLAYED: u64 = u64::MAX;
+
 /// A batch as read back.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {

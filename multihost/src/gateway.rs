@@ -43,6 +43,7 @@ use zenoh::sample::SampleKind;
 use crate::batch::{self, Packer, Record};
 use crate::bells::Bells;
 use crate::control::{self, Control, Report};
+use crate::resend::{self, Forwarded};
 use crate::zconf::{self, Mode, key};
 
 /// How long the home gateway waits for a host's daemon to answer at all.
@@ -110,6 +111,9 @@ struct HomeShared {
     cut_until: Mutex<Vec<Option<Instant>>>,
     /// Per host: when each tick's batch went down.
     sent: Mutex<Vec<TickTimes>>,
+    /// Per agent: the newest tick whose set point came home (remote agents
+    /// only), which tells the outbound thread who still owes an answer.
+    answered: Mutex<Vec<Option<u64>>>,
 }
 
 impl HomeShared {
@@ -196,6 +200,7 @@ pub fn run_home(h: Home) -> Result<()> {
     let shared = Arc::new(HomeShared {
         cut_until: Mutex::new(vec![None; h.placement.hosts.len()]),
         sent: Mutex::new(vec![TickTimes::new(); h.placement.hosts.len()]),
+        answered: Mutex::new(vec![None; n]),
     });
     let (ready_tx, ready_rx) = mpsc::channel::<usize>();
     let out = {
@@ -354,6 +359,7 @@ fn home_in(
                 };
                 let now = monotonic_ns();
                 let mut answered = false;
+                let mut newest = shared.answered.lock().expect("not poisoned");
                 for (agent, r) in b.records {
                     let i = agent as usize;
                     if h.placement.host_of[i] != Some(k) {
@@ -362,6 +368,8 @@ fn home_in(
                     match r {
                         Record::Setpoint(mut sp) => {
                             answered = true;
+                            let t = sp.header.tick;
+                            newest[i] = Some(newest[i].map_or(t, |a| a.max(t)));
                             // The home host's clock from here on (the agent's
                             // publish time is in its host's).
                             sp.header.publish_ns = monotonic_ns();
@@ -379,7 +387,8 @@ fn home_in(
                         _ => {}
                     }
                 }
-                if answered {
+                drop(newest);
+                if answered && b.residence_ns != batch::REPLAYED {
                     let sent = shared.sent.lock().expect("not poisoned")[k].of(b.tick);
                     if let Some(sent) = sent {
                         let rtt = now.saturating_sub(sent);
@@ -548,6 +557,10 @@ fn home_out(
         wake: services::Event,
         /// The newest measurement tick in the pending batch.
         tick: Option<u64>,
+        /// The newest measurement and camera frame, sent again while the
+        /// agent owes the answer (`crate::resend`).
+        last: Option<Measurement>,
+        last_frame: Option<Box<Obstacles>>,
     }
     let mut remote = Vec::new();
     for i in 0..n {
@@ -573,6 +586,8 @@ fn home_out(
             },
             wake: spec.agent_wake(&node, i)?,
             tick: None,
+            last: None,
+            last_frame: None,
         });
     }
     let wake_plant = spec
@@ -601,6 +616,9 @@ fn home_out(
     }
     let mut packers: Vec<Packer> = hosts.iter().map(|_| Packer::default()).collect();
     let mut pending_since: Vec<Option<Instant>> = vec![None; hosts.len()];
+    // Per host: when a batch last went there (a resend counts).
+    let mut last_sent: Vec<Instant> = vec![Instant::now(); hosts.len()];
+    let mut again = Packer::default();
     let mut measurements: Vec<Measurement> = Vec::with_capacity(4);
     while !signals::terminated() {
         let wait = pending_since
@@ -643,17 +661,19 @@ fn home_out(
             let p = &mut packers[r.host];
             if let Some(os) = &r.obstacles {
                 while let Ok(Some(sample)) = os.receive() {
-                    p.push(
-                        r.agent as u32,
-                        &Record::Obstacles(Box::new(*sample.payload())),
-                    );
+                    let frame = Record::Obstacles(Box::new(*sample.payload()));
+                    p.push(r.agent as u32, &frame);
                     pending_since[r.host].get_or_insert_with(Instant::now);
+                    if let Record::Obstacles(o) = frame {
+                        r.last_frame = Some(o);
+                    }
                 }
             }
             for m in measurements.drain(..) {
                 r.tick = Some(r.tick.map_or(m.header.tick, |t| t.max(m.header.tick)));
                 p.push(r.agent as u32, &Record::Measurement(m));
                 pending_since[r.host].get_or_insert_with(Instant::now);
+                r.last = Some(m);
             }
         }
         for (k, p) in packers.iter_mut().enumerate() {
@@ -682,12 +702,45 @@ fn home_out(
                 if let Err(e) = downs[k].put(p.seal(now, 0).to_vec()).wait() {
                     tracing::warn!("gateway: to host {}: {e}", hosts[k].name);
                 }
+                last_sent[k] = Instant::now();
             }
             p.clear();
             pending_since[k] = None;
             for r in remote.iter_mut().filter(|r| r.host == k) {
                 r.tick = None;
             }
+        }
+        // A host that has had nothing for a while, and owes answers: what
+        // it owes them for, again (a batch lost, or cut off by a partition
+        // now over; see `crate::resend`).
+        for (k, host) in hosts.iter().enumerate() {
+            if last_sent[k].elapsed() < resend::RESEND || shared.is_cut(k) {
+                continue;
+            }
+            let answered = shared.answered.lock().expect("not poisoned");
+            for r in remote.iter().filter(|r| r.host == k && bells.has(r.agent)) {
+                let Some(m) = &r.last else { continue };
+                if !resend::owes(Some(m.header.tick), answered[r.agent]) {
+                    continue;
+                }
+                if let Some(o) = &r.last_frame {
+                    again.push(r.agent as u32, &Record::Obstacles(o.clone()));
+                }
+                again.push(r.agent as u32, &Record::Measurement(*m));
+            }
+            drop(answered);
+            if !again.is_empty() {
+                tracing::debug!(
+                    "gateway: tick {} sent to host {} again",
+                    again.tick(),
+                    host.name
+                );
+                if let Err(e) = downs[k].put(again.seal(monotonic_ns(), 0).to_vec()).wait() {
+                    tracing::warn!("gateway: to host {}: {e}", host.name);
+                }
+                again.clear();
+            }
+            last_sent[k] = Instant::now();
         }
     }
     Ok(())
@@ -724,6 +777,9 @@ struct AwayShared {
     /// by tick, put back into the set point's `answers_ns` (the plant
     /// measures its loop on its own clock).
     origin_ns: Mutex<Vec<TickTimes>>,
+    /// Per agent: its newest set point, the answer to a repeat of its tick
+    /// (`crate::resend`).
+    answers: Mutex<Vec<Option<Setpoint>>>,
 }
 
 pub fn run_away(a: Away) -> Result<()> {
@@ -746,6 +802,7 @@ pub fn run_away(a: Away) -> Result<()> {
     let shared = Arc::new(AwayShared {
         arrived: Mutex::new(TickTimes::new()),
         origin_ns: Mutex::new(vec![TickTimes::new(); n]),
+        answers: Mutex::new(vec![None; n]),
     });
     let out = {
         let (a, z, shared) = (a.clone(), z.clone(), shared.clone());
@@ -754,7 +811,7 @@ pub fn run_away(a: Away) -> Result<()> {
             .spawn(move || away_out(&a, n, &z, &shared, tx))
             .context("start the gateway's outbound thread")?
     };
-    let result = away_in(&a, n, !s.obstacles.is_empty(), &shared, rx);
+    let result = away_in(&a, n, !s.obstacles.is_empty(), &z, &shared, rx);
     signals::request_termination();
     let out = out
         .join()
@@ -773,6 +830,7 @@ fn away_in(
     a: &Away,
     n: usize,
     obstacles: bool,
+    z: &zenoh::Session,
     shared: &AwayShared,
     rx: Receiver<AwayIn>,
 ) -> Result<()> {
@@ -814,6 +872,16 @@ fn away_in(
     // the agents must always send it (a plant would rather find their
     // answers in the ready set while it is busy, and say when it sleeps).
     doorbells.plant_waiting(true);
+    // Repeats (`crate::resend`): told apart from new samples, answered from
+    // here.
+    let replies = z
+        .declare_publisher(key::up(&a.run, &a.host))
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(z_err)?;
+    let mut replay = Packer::default();
+    let (mut measured, mut framed) = (Forwarded::new(n), Forwarded::new(n));
     let mut woken = vec![false; n];
     while !signals::terminated() {
         match rx.recv_timeout(Duration::from_millis(100)) {
@@ -836,6 +904,14 @@ fn away_in(
                     let Some(l) = &local[i] else { continue };
                     match r {
                         Record::Measurement(mut m) => {
+                            if !measured.is_new(i, &m.header) {
+                                let answers = shared.answers.lock().expect("not poisoned");
+                                if let Some(sp) = resend::replay(answers[i].as_ref(), m.header.tick)
+                                {
+                                    replay.push(agent, &Record::Setpoint(sp));
+                                }
+                                continue;
+                            }
                             shared.origin_ns.lock().expect("not poisoned")[i]
                                 .note(m.header.tick, m.header.publish_ns);
                             // This host's clock: the agent measures its hop
@@ -845,6 +921,9 @@ fn away_in(
                             woken[i] = true;
                         }
                         Record::Obstacles(mut o) => {
+                            if !framed.is_new(i, &o.header) {
+                                continue;
+                            }
                             if let Some(p) = &l.obstacles {
                                 o.header.publish_ns = monotonic_ns();
                                 let _ = p.send_copy(*o);
@@ -860,6 +939,13 @@ fn away_in(
                     {
                         doorbells.ring(i, &l.wake);
                     }
+                }
+                if !replay.is_empty() {
+                    let bytes = replay.seal(monotonic_ns(), batch::REPLAYED);
+                    if let Err(e) = replies.put(bytes.to_vec()).wait() {
+                        tracing::warn!("gateway: to home: {e}");
+                    }
+                    replay.clear();
                 }
             }
             Ok(AwayIn::Reconnect) => {
@@ -951,18 +1037,20 @@ fn away_out(
             }
         }
         let origin = shared.origin_ns.lock().expect("not poisoned");
+        let mut answers = shared.answers.lock().expect("not poisoned");
         for l in &mut local {
             while let Ok(Some(sample)) = l.setpoints.receive() {
                 let mut sp = *sample.payload();
                 if let Some(ns) = origin[l.agent].of(sp.header.tick) {
                     sp.answers_ns = ns;
                 }
+                answers[l.agent] = Some(sp);
                 l.tick = Some(l.tick.map_or(sp.header.tick, |t| t.max(sp.header.tick)));
                 p.push(l.agent as u32, &Record::Setpoint(sp));
                 pending_since.get_or_insert_with(Instant::now);
             }
         }
-        drop(origin);
+        drop((origin, answers));
         if p.is_empty() {
             continue;
         }

@@ -8,6 +8,7 @@ mod bench;
 mod control;
 mod gateway;
 mod host;
+mod resend;
 mod zconf;
 
 use std::path::PathBuf;
