@@ -83,6 +83,17 @@ fn ctx(what: &str) -> String {
     format!("gateway: {what}")
 }
 
+/// A publisher of batches on `key`: never dropped under congestion (a lost
+/// batch stalls lockstep until it is sent again), and sent at once, not
+/// held for Zenoh's own batching (ours is a tick).
+fn batches_to(z: &zenoh::Session, key: String) -> Result<zenoh::pubsub::Publisher<'static>> {
+    z.declare_publisher(key)
+        .congestion_control(CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(z_err)
+}
+
 // ---------------------------------------------------------------- home --
 
 /// What the home gateway needs to know.
@@ -606,13 +617,7 @@ fn home_out(
     );
     let mut downs = Vec::new();
     for host in hosts {
-        downs.push(
-            z.declare_publisher(key::down(&h.run, &host.name))
-                .congestion_control(CongestionControl::Block)
-                .express(true)
-                .wait()
-                .map_err(z_err)?,
-        );
+        downs.push(batches_to(z, key::down(&h.run, &host.name))?);
     }
     let mut packers: Vec<Packer> = hosts.iter().map(|_| Packer::default()).collect();
     let mut pending_since: Vec<Option<Instant>> = vec![None; hosts.len()];
@@ -874,12 +879,7 @@ fn away_in(
     doorbells.plant_waiting(true);
     // Repeats (`crate::resend`): told apart from new samples, answered from
     // here.
-    let replies = z
-        .declare_publisher(key::up(&a.run, &a.host))
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(z_err)?;
+    let replies = batches_to(z, key::up(&a.run, &a.host))?;
     let mut replay = Packer::default();
     let (mut measured, mut framed) = (Forwarded::new(n), Forwarded::new(n));
     let mut woken = vec![false; n];
@@ -1003,12 +1003,7 @@ fn away_out(
         .listener_builder()
         .create()
         .with_context(|| ctx("plant/wake listener"))?;
-    let up = z
-        .declare_publisher(key::up(&a.run, &a.host))
-        .congestion_control(CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(z_err)?;
+    let up = batches_to(z, key::up(&a.run, &a.host))?;
     let mut p = Packer::default();
     let mut pending_since: Option<Instant> = None;
     let mut look = Instant::now();
