@@ -313,20 +313,34 @@ fn assert_nothing_left(hosts: &TwoHosts, out: &Path) {
     assert!(!b_dir.exists(), "{} left", b_dir.display());
 }
 
+/// The same scenario flown by `formica run` on this host alone (its own
+/// processes, as across hosts: what `--in-process` cannot do, such as a
+/// plant killed and restarted).
+fn at_home_sha(scenario: &str, extra: &[&str]) -> String {
+    let dir = TempDir::new("mh-home");
+    let out = dir.join("run");
+    let o = out.display().to_string();
+    let mut args = vec!["run", scenario, "-q", "--out", &o];
+    args.extend(extra);
+    let r = util::formica_run(&args, Duration::from_secs(300));
+    assert!(r.status.success(), "{}", util::stderr(&r));
+    sha(&out)
+}
+
 /// Fly `scenario` in lockstep with `agents` on host b; check its hash
 /// against the in-process run and that nothing is left; its metrics.
 fn fly_across(tag: &str, scenario: &str, agents: &str, extra: &[&str]) -> serde_json::Value {
-    fly_across_with(tag, scenario, agents, extra, &[])
+    let reference = in_process_sha(scenario, extra);
+    fly_across_to(tag, scenario, agents, extra, &reference)
 }
 
-/// [`fly_across`], with `across` (faults on hosts) added to the run across
-/// hosts only: the in-process run has no hosts to cut.
-fn fly_across_with(
+/// [`fly_across`], checked against the hash `reference`.
+fn fly_across_to(
     tag: &str,
     scenario: &str,
     agents: &str,
     extra: &[&str],
-    across: &[&str],
+    reference: &str,
 ) -> serde_json::Value {
     let mut hosts = TwoHosts::new(tag, agents);
     hosts.start_daemon();
@@ -336,13 +350,12 @@ fn fly_across_with(
     let p = hosts.placement.display().to_string();
     let mut args = vec!["run", scenario, "-q", "--out", &o, "--hosts", &p];
     args.extend(extra);
-    args.extend(across);
     let r = hosts.formica(&args, Duration::from_secs(300));
     assert!(r.status.success(), "{}", util::stderr(&r));
     let m = util::metrics(&out);
     assert_eq!(
         sha(&out),
-        in_process_sha(scenario, extra),
+        reference,
         "faults {}, deadline misses {}, stale {}, rejected {}; the run said:\n{}",
         m["faults"],
         m["deadline_misses"],
@@ -391,12 +404,20 @@ fn a_lockstep_run_through_a_partition_flies_to_the_in_process_hash() {
     }
     let dir = TempDir::new("mh-cut-scenario");
     let scenario = shipped_with(&dir, "paper-test1.toml", "[timing]\ndeadline_ms = 60000");
-    let m = fly_across_with(
+    let scenario = scenario.display().to_string();
+    // The in-process run has no hosts to cut.
+    let reference = in_process_sha(&scenario, &["--duration", "3"]);
+    let m = fly_across_to(
         "mh-cut",
-        &scenario.display().to_string(),
+        &scenario,
         "2",
-        &["--duration", "3"],
-        &["--chaos", "partition host b at 1s for 0.5s"],
+        &[
+            "--duration",
+            "3",
+            "--chaos",
+            "partition host b at 1s for 0.5s",
+        ],
+        &reference,
     );
     assert_eq!(m["deadline_misses"].as_u64(), Some(0), "{m}");
     let kinds: Vec<&str> = m["faults"]
@@ -406,6 +427,23 @@ fn a_lockstep_run_through_a_partition_flies_to_the_in_process_hash() {
         .filter_map(|f| f["kind"].as_str())
         .collect();
     assert_eq!(kinds, ["partition"], "{m}");
+}
+
+/// A plant killed in lockstep with agent 2 on host b, restarted, resumed:
+/// the run flies to the hash of the same kill with every agent at home,
+/// with nothing missed (the resend and its repeat detection,
+/// `multihost/src/resend.rs`, change nothing there; what tells a repeat
+/// from a restarted plant's sample is unit-tested there).
+#[test]
+fn a_plant_killed_in_lockstep_across_hosts_flies_to_the_hash_of_the_same_kill_at_home() {
+    if !available() {
+        return;
+    }
+    let scenario = "scenarios/paper-test1.toml";
+    let args = ["--duration", "3", "--chaos", "kill plant at 1s"];
+    let reference = at_home_sha(scenario, &args);
+    let m = fly_across_to("mh-kp", scenario, "2", &args, &reference);
+    assert_eq!(m["deadline_misses"].as_u64(), Some(0), "{m}");
 }
 
 #[test]

@@ -678,6 +678,9 @@ fn home_out(
                 r.tick = Some(r.tick.map_or(m.header.tick, |t| t.max(m.header.tick)));
                 p.push(r.agent as u32, &Record::Measurement(m));
                 pending_since[r.host].get_or_insert_with(Instant::now);
+                if resend::plant_went_back(r.last.as_ref().map(|l| &l.header), &m.header) {
+                    shared.answered.lock().expect("not poisoned")[r.agent] = None;
+                }
                 r.last = Some(m);
             }
         }

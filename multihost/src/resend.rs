@@ -35,6 +35,14 @@ pub fn owes(sent: Option<u64>, answered: Option<u64>) -> bool {
     sent.is_some_and(|s| answered.is_none_or(|a| a < s))
 }
 
+/// Home: whether measurement `new` comes from a plant restarted since
+/// `last` was sent: it resumes from its world sample at a tick already
+/// sent (a running plant publishes each tick once). Whatever the agent
+/// answered for that tick before counts for nothing then: it answers again.
+pub fn plant_went_back(last: Option<&Header>, new: &Header) -> bool {
+    last.is_some_and(|l| new.tick <= l.tick)
+}
+
 /// Away: per agent, the last sample forwarded on one link (measurements,
 /// or camera frames), to tell a resent sample from a new one.
 ///
@@ -88,6 +96,14 @@ mod tests {
         // An answer to a later tick than the cached one (a batch still on
         // its way) settles it too.
         assert!(!owes(Some(7), Some(8)));
+    }
+
+    #[test]
+    fn a_measurement_at_a_tick_already_sent_is_a_restarted_plants() {
+        assert!(!plant_went_back(None, &header(0, 1, 10)));
+        assert!(!plant_went_back(Some(&header(4, 5, 10)), &header(5, 6, 20)));
+        assert!(plant_went_back(Some(&header(4, 5, 10)), &header(4, 5, 30)));
+        assert!(plant_went_back(Some(&header(4, 5, 10)), &header(3, 4, 30)));
     }
 
     #[test]
