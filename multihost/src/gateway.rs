@@ -380,12 +380,17 @@ fn home_in(
                         Record::Setpoint(mut sp) => {
                             answered = true;
                             let t = sp.header.tick;
-                            newest[i] = Some(newest[i].map_or(t, |a| a.max(t)));
                             // The home host's clock from here on (the agent's
                             // publish time is in its host's).
                             sp.header.publish_ns = monotonic_ns();
-                            if let Some(p) = &setpoints[i] {
-                                let _ = p.send_copy(sp);
+                            let Some(p) = &setpoints[i] else { continue };
+                            match p.send_copy(sp) {
+                                // Owed until the plant can have it: one not
+                                // published is asked for again.
+                                Ok(_) => newest[i] = Some(newest[i].map_or(t, |a| a.max(t))),
+                                Err(e) => tracing::warn!(
+                                    "gateway: agent {i}'s set point of tick {t} not published here (it is asked for again): {e}"
+                                ),
                             }
                             let _ = wake_plant
                                 .notify_with_custom_event_id(EventId::new(WAKE_AGENT_BASE + i));
@@ -907,7 +912,8 @@ fn away_in(
                     let Some(l) = &local[i] else { continue };
                     match r {
                         Record::Measurement(mut m) => {
-                            if !measured.is_new(i, &m.header) {
+                            let home = m.header;
+                            if measured.is_repeat(i, &home) {
                                 let answers = shared.answers.lock().expect("not poisoned");
                                 if let Some(sp) = resend::replay(answers[i].as_ref(), m.header.tick)
                                 {
@@ -920,16 +926,29 @@ fn away_in(
                             // This host's clock: the agent measures its hop
                             // from here.
                             m.header.publish_ns = monotonic_ns();
-                            let _ = l.measurements.send_copy(m);
+                            match l.measurements.send_copy(m) {
+                                Ok(_) => measured.forwarded(i, &home),
+                                Err(e) => tracing::warn!(
+                                    "gateway: agent {i}'s measurement of tick {} not published here (it is sent again): {e}",
+                                    home.tick
+                                ),
+                            }
                             woken[i] = true;
                         }
                         Record::Obstacles(mut o) => {
-                            if !framed.is_new(i, &o.header) {
+                            let home = o.header;
+                            if framed.is_repeat(i, &home) {
                                 continue;
                             }
                             if let Some(p) = &l.obstacles {
                                 o.header.publish_ns = monotonic_ns();
-                                let _ = p.send_copy(*o);
+                                match p.send_copy(*o) {
+                                    Ok(_) => framed.forwarded(i, &home),
+                                    Err(e) => tracing::warn!(
+                                        "gateway: agent {i}'s camera frame of tick {} not published here: {e}",
+                                        home.tick
+                                    ),
+                                }
                                 woken[i] = true;
                             }
                         }

@@ -59,15 +59,17 @@ impl Forwarded {
         Self(vec![None; agents])
     }
 
-    /// Whether agent `i`'s sample with header `h` is new (it is then
-    /// noted as the last one forwarded); `false` for a repeat.
-    pub fn is_new(&mut self, i: usize, h: &Header) -> bool {
-        let key = Some((h.seq, h.publish_ns));
-        let new = self.0[i] != key;
-        if new {
-            self.0[i] = key;
-        }
-        new
+    /// Whether agent `i`'s sample with header `h` is the one forwarded
+    /// last.
+    pub fn is_repeat(&self, i: usize, h: &Header) -> bool {
+        self.0[i] == Some((h.seq, h.publish_ns))
+    }
+
+    /// Agent `i`'s sample with header `h` reached it. Only then: one that
+    /// could not be published must not pass for a repeat when it is sent
+    /// again.
+    pub fn forwarded(&mut self, i: usize, h: &Header) {
+        self.0[i] = Some((h.seq, h.publish_ns));
     }
 }
 
@@ -109,19 +111,26 @@ mod tests {
     #[test]
     fn a_repeat_is_the_sample_forwarded_last_and_a_restart_is_not_one() {
         let mut f = Forwarded::new(2);
-        assert!(f.is_new(0, &header(5, 6, 1000)));
-        assert!(!f.is_new(0, &header(5, 6, 1000)), "sent again");
-        assert!(!f.is_new(0, &header(5, 6, 1000)), "and again");
+        let h = header(5, 6, 1000);
+        assert!(!f.is_repeat(0, &h), "nothing forwarded yet");
+        f.forwarded(0, &h);
+        assert!(f.is_repeat(0, &h), "sent again");
+        assert!(f.is_repeat(0, &h), "and again");
         // Another agent's link is its own.
-        assert!(f.is_new(1, &header(5, 6, 1000)));
-        assert!(f.is_new(0, &header(6, 7, 2000)), "the next tick");
+        assert!(!f.is_repeat(1, &h));
+        assert!(!f.is_repeat(0, &header(6, 7, 2000)), "the next tick");
         // A plant restarted from the scenario sends tick 0 with the same
         // sequence number as before, at another time: new.
         let mut g = Forwarded::new(1);
-        assert!(g.is_new(0, &header(0, 1, 1000)));
-        assert!(g.is_new(0, &header(0, 1, 5000)));
+        g.forwarded(0, &header(0, 1, 1000));
+        assert!(!g.is_repeat(0, &header(0, 1, 5000)));
         // One restarted from its world sample goes back in sequence.
-        assert!(g.is_new(0, &header(0, 0, 5000)));
+        assert!(!g.is_repeat(0, &header(0, 0, 1000)));
+        // A sample that did not reach its agent is not a repeat when it
+        // comes again.
+        let lost = header(7, 8, 3000);
+        assert!(!f.is_repeat(0, &lost));
+        assert!(!f.is_repeat(0, &lost), "never marked forwarded");
     }
 
     #[test]
