@@ -120,6 +120,9 @@ enum HomeIn {
 struct HomeShared {
     /// Per host: traffic dropped until then (`partition host H for D`).
     cut_until: Mutex<Vec<Option<Instant>>>,
+    /// Per host: traffic was dropped since the outbound thread last looked
+    /// (a resend after a partition is expected, one without is news).
+    cut_seen: Mutex<Vec<bool>>,
     /// Per host: when each tick's batch went down.
     sent: Mutex<Vec<TickTimes>>,
     /// Per agent: the newest tick whose set point came home (remote agents
@@ -131,7 +134,10 @@ impl HomeShared {
     fn is_cut(&self, h: usize) -> bool {
         let mut cut = self.cut_until.lock().expect("not poisoned");
         match cut[h] {
-            Some(t) if Instant::now() < t => true,
+            Some(t) if Instant::now() < t => {
+                self.cut_seen.lock().expect("not poisoned")[h] = true;
+                true
+            }
             Some(_) => {
                 cut[h] = None;
                 false
@@ -210,6 +216,7 @@ pub fn run_home(h: Home) -> Result<()> {
     drop(tx);
     let shared = Arc::new(HomeShared {
         cut_until: Mutex::new(vec![None; h.placement.hosts.len()]),
+        cut_seen: Mutex::new(vec![false; h.placement.hosts.len()]),
         sent: Mutex::new(vec![TickTimes::new(); h.placement.hosts.len()]),
         answered: Mutex::new(vec![None; n]),
     });
@@ -731,6 +738,7 @@ fn home_out(
                 continue;
             }
             let answered = shared.answered.lock().expect("not poisoned");
+            let mut owing = 0;
             for r in remote.iter().filter(|r| r.host == k && bells.has(r.agent)) {
                 let Some(m) = &r.last else { continue };
                 if !resend::owes(Some(m.header.tick), answered[r.agent]) {
@@ -740,14 +748,25 @@ fn home_out(
                     again.push(r.agent as u32, &Record::Obstacles(o.clone()));
                 }
                 again.push(r.agent as u32, &Record::Measurement(*m));
+                owing += 1;
             }
             drop(answered);
             if !again.is_empty() {
-                tracing::debug!(
-                    "gateway: tick {} sent to host {} again",
+                let why = format!(
+                    "gateway: {owing} agent(s) on host {} owe answers for tick {} after {} ms: sent again",
+                    host.name,
                     again.tick(),
-                    host.name
+                    resend::RESEND.as_millis()
                 );
+                // After a partition this is the plan; without one, a batch
+                // was lost, a tick is that slow or an agent is down: worth
+                // a line.
+                let partitioned =
+                    std::mem::take(&mut shared.cut_seen.lock().expect("not poisoned")[k]);
+                match partitioned {
+                    true => tracing::debug!("{why}"),
+                    false => tracing::warn!("{why}"),
+                }
                 if let Err(e) = downs[k].put(again.seal(monotonic_ns(), 0).to_vec()).wait() {
                     tracing::warn!("gateway: to host {}: {e}", host.name);
                 }
