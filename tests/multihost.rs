@@ -207,15 +207,15 @@ impl TwoHosts {
         c.args(["netns", "exec", &self.a])
             .arg(util::formica())
             .args(args)
-            // Warnings even with `-q`: a hang's (whose answers the plant
-            // waited for) then reaches a failing test's message.
-            .env(
-                "RUST_LOG",
-                "error,formica=warn,formica_node=warn,formica_multihost=warn",
-            );
+            .env("RUST_LOG", RUN_LOG);
         util::run_watched(c, watchdog)
     }
 }
+
+/// formica's warnings even with `-q`: a hang's (whose answers the plant
+/// waited for), a resend's, a gateway's failed publish then reach a failing
+/// test's message.
+const RUN_LOG: &str = "error,formica=warn,formica_node=warn,formica_multihost=warn";
 
 impl TwoHosts {
     /// `formica run scenarios/paper-test1.toml` in realtime for `seconds`
@@ -254,7 +254,8 @@ impl TwoHosts {
         c.arg(&self.placement)
             .arg("--out")
             .arg(out)
-            .args(["--chaos", chaos]);
+            .args(["--chaos", chaos])
+            .env("RUST_LOG", RUN_LOG);
         std::thread::spawn(move || util::run_watched(c, Duration::from_secs(180)))
     }
 }
@@ -521,7 +522,12 @@ fn a_realtime_swarm_across_hosts_survives_a_remote_kill_a_partition_and_a_lost_h
         .iter()
         .map(|f| f["kind"].as_str().unwrap_or(""))
         .collect();
-    assert_eq!(kinds, ["kill", "partition", "crash"], "{faults:?}");
+    assert_eq!(
+        kinds,
+        ["kill", "partition", "crash"],
+        "{faults:?}; the run said:\n{}",
+        util::stderr(&r)
+    );
     for f in faults {
         assert_eq!(f["target"], "agent 2", "{f}");
         assert!(f["rejoined_s"].is_number(), "not rejoined: {f}");
@@ -657,7 +663,12 @@ fn a_host_killed_on_purpose_rejoins_when_its_daemon_is_back() {
     assert!(r.status.success(), "{}", util::stderr(&r));
     let m = util::metrics(&out);
     let faults = m["faults"].as_array().expect("faults");
-    assert_eq!(faults.len(), 1, "one fault, agent 2's: {faults:?}");
+    assert_eq!(
+        faults.len(),
+        1,
+        "one fault, agent 2's: {faults:?}; the run said:\n{}",
+        util::stderr(&r)
+    );
     let f = &faults[0];
     assert_eq!(
         (f["kind"].as_str(), f["target"].as_str()),
