@@ -403,13 +403,31 @@ fn a_lockstep_run_through_a_partition_flies_to_the_in_process_hash() {
     if !available() {
         return;
     }
-    let dir = TempDir::new("mh-cut-scenario");
-    let scenario = shipped_with(&dir, "paper-test1.toml", "[timing]\ndeadline_ms = 60000");
+    fly_through_a_partition("mh-cut", "paper-test1.toml");
+}
+
+/// The same with obstacles: every robot has a camera, so agent 2's newest
+/// frame is sent again with its measurement. (Whether the away gateway
+/// also holds back a repeated frame is not seen here: an agent takes the
+/// newest frame before its tick, so a frame twice changes nothing.)
+#[test]
+fn a_lockstep_run_with_cameras_through_a_partition_flies_to_the_in_process_hash() {
+    if !available() {
+        return;
+    }
+    fly_through_a_partition("mh-cut-cam", "paper-test3.toml");
+}
+
+/// The shipped scenario `name`, agent 2 on host b, 3 s in lockstep with
+/// host b cut off at 1 s for 0.5 s: the in-process hash, nothing missed.
+fn fly_through_a_partition(tag: &str, name: &str) {
+    let dir = TempDir::new(&format!("{tag}-scenario"));
+    let scenario = shipped_with(&dir, name, "[timing]\ndeadline_ms = 60000");
     let scenario = scenario.display().to_string();
     // The in-process run has no hosts to cut.
     let reference = in_process_sha(&scenario, &["--duration", "3"]);
     let m = fly_across_to(
-        "mh-cut",
+        tag,
         &scenario,
         "2",
         &[

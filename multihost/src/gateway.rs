@@ -580,10 +580,10 @@ fn home_out(
         wake: services::Event,
         /// The newest measurement tick in the pending batch.
         tick: Option<u64>,
-        /// The newest measurement and camera frame, sent again while the
-        /// agent owes the answer (`crate::resend`).
+        /// The newest measurement and camera frame (as packed), sent again
+        /// while the agent owes the answer (`crate::resend`).
         last: Option<Measurement>,
-        last_frame: Option<Box<Obstacles>>,
+        last_frame: Option<Record>,
     }
     let mut remote = Vec::new();
     for i in 0..n {
@@ -679,11 +679,8 @@ fn home_out(
             if let Some(os) = &r.obstacles {
                 while let Ok(Some(sample)) = os.receive() {
                     let frame = Record::Obstacles(Box::new(*sample.payload()));
-                    p.push(r.agent as u32, &frame);
+                    p.push(r.agent as u32, r.last_frame.insert(frame));
                     pending_since[r.host].get_or_insert_with(Instant::now);
-                    if let Record::Obstacles(o) = frame {
-                        r.last_frame = Some(o);
-                    }
                 }
             }
             for m in measurements.drain(..) {
@@ -744,8 +741,8 @@ fn home_out(
                 if !resend::owes(Some(m.header.tick), answered[r.agent]) {
                     continue;
                 }
-                if let Some(o) = &r.last_frame {
-                    again.push(r.agent as u32, &Record::Obstacles(o.clone()));
+                if let Some(frame) = &r.last_frame {
+                    again.push(r.agent as u32, frame);
                 }
                 again.push(r.agent as u32, &Record::Measurement(*m));
                 owing += 1;
